@@ -1,0 +1,194 @@
+"""Residual-cache plug-in: run a frozen policy under a cache schedule (paper Eq. 1).
+
+At ``(b, t)`` in the schedule the residual branch ``b`` is computed from its input and its
+residual cached; elsewhere the branch runs no computation and the unit's cached residual is
+added instead. Caches live inside one ``denoise`` call, so they reset at every action query.
+
+The executor also removes per-step work that is fixed per query or per model, each step
+checked equal to the reference path in the tests:
+
+* the time token's memory and its cross-attention keys/values depend only on the timestep:
+  computed once per schedule for all timesteps;
+* the observation tokens' memory and keys/values are computed once per query;
+* the DDPM update uses coefficients precomputed from diffusers' ``DDPMScheduler`` with the same
+  float32 arithmetic, and draws its noise from the caller's generator in the same order.
+
+Example:
+    >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    >>> from evo_opt.schedule import Schedule
+    >>> policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=64)).eval()
+    >>> with apply_schedule(policy, Schedule.uniform(n_layers=2, refreshes_per_unit=8)):
+    ...     out = policy.predict_action({"obs": torch.zeros(1, 2, 18)})
+    >>> policy.cache is None
+    True
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import torch
+from torch.nn import functional as F
+
+from evo_opt.schedule import Schedule, ScheduleError
+
+SA, CA, FFN = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class DDPMCoefficients:
+    """Per-step constants of ``DDPMScheduler.step`` in loop order (0-d float32 tensors)."""
+
+    sqrt_beta_prod: tuple
+    sqrt_alpha_prod: tuple
+    orig_coeff: tuple
+    sample_coeff: tuple
+    noise_std: tuple  # None where the timestep is 0 (no noise is drawn there)
+    clip_range: float | None
+
+    @classmethod
+    def from_scheduler(cls, scheduler, num_inference_steps: int) -> "DDPMCoefficients":
+        cfg = scheduler.config
+        if cfg.prediction_type != "epsilon" or cfg.thresholding or cfg.variance_type != "fixed_small":
+            raise NotImplementedError("the cached sampler supports epsilon prediction with fixed_small variance")
+        scheduler.set_timesteps(num_inference_steps)
+        rows = []
+        for t in scheduler.timesteps.tolist():
+            prev_t = scheduler.previous_timestep(t)
+            alpha_prod = scheduler.alphas_cumprod[t]
+            alpha_prod_prev = scheduler.alphas_cumprod[prev_t] if prev_t >= 0 else scheduler.one
+            beta_prod, beta_prod_prev = 1 - alpha_prod, 1 - alpha_prod_prev
+            alpha = alpha_prod / alpha_prod_prev
+            rows.append((
+                beta_prod ** 0.5, alpha_prod ** 0.5,
+                alpha_prod_prev ** 0.5 * (1 - alpha) / beta_prod, alpha ** 0.5 * beta_prod_prev / beta_prod,
+                scheduler._get_variance(t) ** 0.5 if t > 0 else None,
+            ))
+        return cls(*map(tuple, zip(*rows)), clip_range=cfg.clip_sample_range if cfg.clip_sample else None)
+
+    def step(self, k: int, eps: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
+        x0 = (sample - self.sqrt_beta_prod[k] * eps) / self.sqrt_alpha_prod[k]
+        if self.clip_range is not None:
+            x0 = x0.clamp(-self.clip_range, self.clip_range)
+        prev = self.orig_coeff[k] * x0 + self.sample_coeff[k] * sample
+        if self.noise_std[k] is not None:
+            prev = prev + self.noise_std[k] * torch.randn(eps.shape, generator=generator, dtype=eps.dtype)
+        return prev
+
+
+class CachedDenoiser:
+    """Runs the denoising loop of ``policy`` under ``schedule``. Built by :func:`apply_schedule`."""
+
+    def __init__(self, policy, schedule: Schedule):
+        model = policy.model
+        c = model.config
+        if (schedule.n_layers, schedule.n_steps) != (c.n_layer, policy.config.num_inference_steps):
+            raise ScheduleError(
+                f"schedule lattice {schedule.n_layers} layers x {schedule.n_steps} steps does not match the policy "
+                f"({c.n_layer} layers x {policy.config.num_inference_steps} steps)"
+            )
+        if model.training:
+            raise RuntimeError("apply_schedule needs the policy in eval mode (call policy.eval())")
+        self.model, self.schedule = model, schedule
+        self.coeffs = DDPMCoefficients.from_scheduler(policy.noise_scheduler, schedule.n_steps)
+        self.timesteps = policy.noise_scheduler.timesteps.clone()
+        grid = schedule.mask()
+        self.computed = [tuple(int(b) for b in grid[:, k].nonzero()[0]) for k in range(schedule.n_steps)]
+        self.n_heads, self.n_emb = c.n_head, c.n_emb
+        layers = model.decoder.layers
+        self.layers = layers
+        self.ca_layers = [l for l in range(c.n_layer) if grid[3 * l + CA].any()]
+        with torch.no_grad():
+            time_emb = model.time_embedding(self.timesteps.float())[:, None]  # (T, 1, E)
+            time_memory = model.encoder(time_emb + model.cond_pos_emb[:, :1])  # (T, 1, E)
+            # cross-attention keys/values of the time token, per layer: (T, 1, 2E)
+            self.time_kv = {l: self._kv(l, time_memory) for l in self.ca_layers}
+
+    def _kv(self, layer: int, memory: torch.Tensor) -> torch.Tensor:
+        attn = self.layers[layer].multihead_attn
+        E = self.n_emb
+        return F.linear(memory, attn.in_proj_weight[E:], attn.in_proj_bias[E:])
+
+    def _heads(self, x: torch.Tensor, parts: int) -> torch.Tensor:
+        """``(B, N, parts*E) -> (parts, B, H, N, E/H)``."""
+        B, N, _ = x.shape
+        return x.view(B, N, parts, self.n_heads, self.n_emb // self.n_heads).permute(2, 0, 3, 1, 4)
+
+    def _merge(self, x: torch.Tensor) -> torch.Tensor:
+        B, H, N, D = x.shape
+        return x.transpose(1, 2).reshape(B, N, H * D)
+
+    def _branch(self, unit: int, h: torch.Tensor, k: int, obs_kv: dict) -> torch.Tensor:
+        layer, kind = divmod(unit, 3)
+        mod = self.layers[layer]
+        if kind == SA:
+            attn = mod.self_attn
+            x = F.layer_norm(h, mod.norm1.normalized_shape, mod.norm1.weight, mod.norm1.bias, mod.norm1.eps)
+            q, kk, v = self._heads(F.linear(x, attn.in_proj_weight, attn.in_proj_bias), 3)
+            out = F.scaled_dot_product_attention(q, kk, v, is_causal=self.model.mask is not None)
+            return F.linear(self._merge(out), attn.out_proj.weight, attn.out_proj.bias)
+        if kind == CA:
+            attn = mod.multihead_attn
+            E = self.n_emb
+            x = F.layer_norm(h, mod.norm2.normalized_shape, mod.norm2.weight, mod.norm2.bias, mod.norm2.eps)
+            q = self._heads(F.linear(x, attn.in_proj_weight[:E], attn.in_proj_bias[:E]), 1)[0]
+            kv = torch.cat([self.time_kv[layer][k].expand(h.shape[0], 1, 2 * E), obs_kv[layer]], dim=1)
+            kk, v = self._heads(kv, 2)
+            out = F.scaled_dot_product_attention(q, kk, v, attn_mask=self.model.memory_mask)
+            return F.linear(self._merge(out), attn.out_proj.weight, attn.out_proj.bias)
+        x = F.layer_norm(h, mod.norm3.normalized_shape, mod.norm3.weight, mod.norm3.bias, mod.norm3.eps)
+        return F.linear(F.gelu(F.linear(x, mod.linear1.weight, mod.linear1.bias)), mod.linear2.weight, mod.linear2.bias)
+
+    @torch.no_grad()
+    def denoise(self, sample: torch.Tensor, cond: torch.Tensor, generator) -> torch.Tensor:
+        model, n_units = self.model, self.schedule.n_units
+        obs_memory = model.encoder(model.cond_obs_emb(cond) + model.cond_pos_emb[:, 1 : 1 + cond.shape[1]])
+        obs_kv = {l: self._kv(l, obs_memory) for l in self.ca_layers}
+        pos_emb = model.pos_emb[:, : sample.shape[1]]
+        cache = torch.empty((n_units, *sample.shape[:2], self.n_emb))
+        for k, computed in enumerate(self.computed):
+            h = model.input_emb(sample) + pos_emb
+            nxt = 0  # first unit whose residual is not yet added to h
+            for b in computed:
+                h = _add_cached(h, cache, nxt, b)
+                cache[b] = self._branch(b, h, k, obs_kv)
+                h = h + cache[b]
+                nxt = b + 1
+            h = _add_cached(h, cache, nxt, n_units)
+            eps = model.head(model.ln_f(h))
+            sample = self.coeffs.step(k, eps, sample, generator)
+        return sample
+
+
+def _add_cached(h: torch.Tensor, cache: torch.Tensor, start: int, stop: int) -> torch.Tensor:
+    """Add the cached residuals of units ``start..stop-1`` (skipped branches) to ``h``."""
+    if stop - start == 1:
+        return h + cache[start]
+    if stop > start:
+        return h + cache[start:stop].sum(0)
+    return h
+
+
+def apply_schedule(policy, schedule: Schedule) -> "_Handle":
+    """Attach ``schedule`` to ``policy`` (``predict_action`` then uses it); undo with ``remove_schedule``.
+
+    Also a context manager: ``with apply_schedule(policy, s): ...`` removes it on exit.
+    """
+    policy.cache = CachedDenoiser(policy, schedule)
+    return _Handle(policy)
+
+
+def remove_schedule(policy) -> None:
+    policy.cache = None
+
+
+class _Handle:
+    def __init__(self, policy):
+        self.policy = policy
+
+    def __enter__(self):
+        return self.policy
+
+    def __exit__(self, *exc):
+        remove_schedule(self.policy)

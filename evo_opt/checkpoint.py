@@ -1,0 +1,136 @@
+"""Policy checkpoints: ``model.safetensors`` + ``config.json`` in a folder (no pickle).
+
+Diffusion Policy workspace ``.ckpt`` files (torch/dill pickles holding ``cfg`` and
+``state_dicts['ema_model']``) load only with ``trust_pickle=True``: unpickling runs arbitrary
+code from the file.
+
+Example:
+    >>> import tempfile
+    >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    >>> policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=64))
+    >>> folder = tempfile.mkdtemp()
+    >>> save_policy(policy, folder, metadata={"task": "pusht"})
+    >>> load_policy(folder).config == policy.config
+    True
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from evo_opt.policy import DiffusionPolicy, PolicyConfig
+
+WEIGHTS, CONFIG = "model.safetensors", "config.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be read or does not match its config."""
+
+
+def save_policy(policy: DiffusionPolicy, folder: str | Path, metadata: dict | None = None) -> None:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().contiguous() for k, v in policy.state_dict().items()}
+    save_file(tensors, folder / WEIGHTS)
+    (folder / CONFIG).write_text(json.dumps({"policy": policy.config.to_dict(), "metadata": metadata or {}}, indent=1) + "\n")
+
+
+def load_policy(folder: str | Path) -> DiffusionPolicy:
+    """Load a policy saved by :func:`save_policy`, in eval mode."""
+    folder = Path(folder)
+    try:
+        raw = json.loads((folder / CONFIG).read_text())
+        config = PolicyConfig.from_dict(raw["policy"])
+    except FileNotFoundError:
+        raise CheckpointError(f"{folder}: no {CONFIG} (expected a folder written by save_policy)") from None
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{folder / CONFIG}: invalid policy config ({exc})") from None
+    try:
+        state = load_file(folder / WEIGHTS)
+    except FileNotFoundError:
+        raise CheckpointError(f"{folder}: no {WEIGHTS}") from None
+    except (SafetensorError, OSError) as exc:
+        raise CheckpointError(f"{folder / WEIGHTS}: unreadable safetensors file ({exc})") from None
+    policy = DiffusionPolicy.build(config)
+    load_state_strict(policy, state, source=str(folder / WEIGHTS))
+    return policy.eval()
+
+
+def load_state_strict(module: torch.nn.Module, state: dict, source: str) -> None:
+    """``load_state_dict`` with one clear error naming missing, unexpected or mis-shaped keys."""
+    expected = module.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    shapes = [f"{k} {tuple(state[k].shape)} != {tuple(v.shape)}" for k, v in expected.items()
+              if k in state and state[k].shape != v.shape]
+    problems = []
+    if missing:
+        problems.append(f"{len(missing)} missing (e.g. {missing[0]})")
+    if unexpected:
+        problems.append(f"{len(unexpected)} unexpected (e.g. {unexpected[0]})")
+    if shapes:
+        problems.append(f"{len(shapes)} with wrong shape (e.g. {shapes[0]})")
+    if problems:
+        raise CheckpointError(f"{source} does not match its config: " + "; ".join(problems) + " keys")
+    module.load_state_dict(state, strict=True)
+
+
+def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) -> DiffusionPolicy:
+    """Load the EMA policy of a Diffusion Policy low-dim transformer workspace checkpoint."""
+    path = Path(path)
+    if not trust_pickle:
+        raise CheckpointError(
+            f"{path} is a pickle and would run code from the file when loaded; "
+            "pass trust_pickle=True (CLI: --trust-pickle) only for files you trust"
+        )
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # pickle raises many kinds; one message for all
+        raise CheckpointError(f"{path}: cannot unpickle ({type(exc).__name__}: {exc})") from None
+    try:
+        cfg, state = payload["cfg"], payload["state_dicts"]["ema_model"]
+    except (KeyError, TypeError):
+        raise CheckpointError(f"{path}: not a Diffusion Policy workspace checkpoint (no cfg / state_dicts['ema_model'])") from None
+    return policy_from_diffusion_policy(_plain(cfg["policy"]), state, source=str(path))
+
+
+def policy_from_diffusion_policy(policy_cfg: dict, state: dict, source: str = "state dict") -> DiffusionPolicy:
+    """Build a policy from Diffusion Policy's ``cfg.policy`` and its ``ema_model`` state dict."""
+    model_cfg = policy_cfg["model"]
+    if model_cfg.get("n_cond_layers", 0) or not model_cfg.get("obs_as_cond", True) or not model_cfg.get("time_as_cond", True):
+        raise CheckpointError(f"{source}: only DP-T with obs_as_cond, time_as_cond and the MLP cond encoder is supported")
+    sched = {k: policy_cfg["noise_scheduler"][k] for k in (
+        "num_train_timesteps", "beta_start", "beta_end", "beta_schedule", "variance_type", "clip_sample", "prediction_type")}
+    emb = model_cfg["n_emb"]
+    config = PolicyConfig(
+        obs_dim=policy_cfg["obs_dim"], action_dim=policy_cfg["action_dim"], horizon=policy_cfg["horizon"],
+        n_obs_steps=policy_cfg["n_obs_steps"], n_action_steps=policy_cfg["n_action_steps"],
+        num_inference_steps=policy_cfg.get("num_inference_steps") or sched["num_train_timesteps"],
+        n_layer=model_cfg["n_layer"], n_head=model_cfg["n_head"], n_emb=emb,
+        p_drop_emb=model_cfg.get("p_drop_emb", 0.0), p_drop_attn=model_cfg.get("p_drop_attn", 0.3), scheduler=sched,
+    )
+    policy = DiffusionPolicy.build(config)
+    model_state = {k[len("model."):]: v for k, v in state.items() if k.startswith("model.")}
+    load_state_strict(policy.model, model_state, source=source)
+    for name, norm in (("obs", policy.obs_normalizer), ("action", policy.action_normalizer)):
+        for field in ("scale", "offset"):
+            key = f"normalizer.params_dict.{name}.{field}"
+            if key not in state:
+                raise CheckpointError(f"{source} does not match its config: missing {key}")
+            getattr(norm, field).copy_(state[key].reshape(-1))
+    return policy.eval()
+
+
+def _plain(cfg) -> dict:
+    """OmegaConf (or dict) -> plain dict."""
+    try:
+        from omegaconf import OmegaConf
+
+        return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    except ImportError:
+        return dict(cfg)

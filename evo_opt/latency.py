@@ -1,0 +1,147 @@
+"""Wall-clock latency of ``predict_action``, following the paper's protocol.
+
+Batch 1; per process 10 warm-up then 50 timed calls of the uncached policy and of the cached
+one (same process, same observation, alternating which goes first per process); 3 fresh
+processes; CUDA is synchronised around each call when the policy runs on a GPU. Prints mean
+and median ms, Hz, and the speedup of the cached policy vs the uncached one.
+
+    python -m evo_opt.latency --random-k 192            # paper-size DP-T, random K=192 schedule
+    python -m evo_opt.latency --checkpoint checkpoints/pusht --schedule best.json --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+from evo_opt.cache import apply_schedule, remove_schedule
+from evo_opt.checkpoint import CheckpointError, load_policy
+from evo_opt.flops import flops_report
+from evo_opt.policy import DiffusionPolicy, PolicyConfig
+from evo_opt.schedule import Schedule, ScheduleError
+
+
+def time_calls(policy, obs: dict, warmup: int, iters: int, device: str) -> list[float]:
+    sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+    generator = torch.Generator(device=device).manual_seed(0)
+    for _ in range(warmup):
+        policy.predict_action(obs, generator=generator)
+    times = []
+    for _ in range(iters):
+        sync()
+        start = time.perf_counter()
+        policy.predict_action(obs, generator=generator)
+        sync()
+        times.append((time.perf_counter() - start) * 1e3)
+    return times
+
+
+def _load(args):
+    if args.checkpoint:
+        policy = load_policy(args.checkpoint)
+    else:
+        torch.manual_seed(0)  # weights do not change the cost; fixed for repeatability
+        policy = DiffusionPolicy.build(PolicyConfig(obs_dim=args.obs_dim, action_dim=args.action_dim)).eval()
+    c = policy.config
+    if args.schedule:
+        schedule = Schedule.load(args.schedule)
+    else:
+        schedule = Schedule.random(args.random_k, np.random.default_rng(args.seed), c.n_layer, c.num_inference_steps)
+    return policy, schedule
+
+
+def worker(args) -> dict:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    policy, schedule = _load(args)
+    policy.to(args.device)
+    obs = {"obs": torch.randn(1, policy.config.n_obs_steps, policy.config.obs_dim, generator=torch.Generator().manual_seed(1))}
+    runs = {}
+    order = ["uncached", "cached"] if args.process_index % 2 == 0 else ["cached", "uncached"]
+    for name in order:
+        if name == "cached":
+            apply_schedule(policy, schedule)
+        runs[name] = time_calls(policy, obs, args.warmup, args.iters, args.device)
+        remove_schedule(policy)
+    return {"threads": torch.get_num_threads(), **runs}
+
+
+def summarize(results: list[dict], policy_cfg, schedule) -> dict:
+    out = {"processes": len(results), "threads": results[0]["threads"], **flops_report(policy_cfg, schedule)}
+    for name in ("uncached", "cached"):
+        per_process = [statistics.mean(r[name]) for r in results]
+        all_calls = [t for r in results for t in r[name]]
+        out[name] = {
+            "mean_ms": statistics.mean(all_calls),
+            "median_ms": statistics.median(all_calls),
+            "per_process_mean_ms": per_process,
+            "hz": 1e3 / statistics.mean(all_calls),
+        }
+    out["speedup_mean"] = out["uncached"]["mean_ms"] / out["cached"]["mean_ms"]
+    out["speedup_median"] = out["uncached"]["median_ms"] / out["cached"]["median_ms"]
+    out["speedup_per_process"] = [u / c for u, c in zip(out["uncached"]["per_process_mean_ms"], out["cached"]["per_process_mean_ms"])]
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T, random weights)")
+    parser.add_argument("--schedule", help="schedule file (JSON or per-unit table)")
+    parser.add_argument("--random-k", type=int, default=192, help="K of a random valid schedule (if no --schedule)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random schedule")
+    parser.add_argument("--obs-dim", type=int, default=18)
+    parser.add_argument("--action-dim", type=int, default=2)
+    parser.add_argument("--processes", type=int, default=3)
+    parser.add_argument("--warmup", type=int, default=10)
+    parser.add_argument("--iters", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--json", help="write the summary here")
+    parser.add_argument("--process-index", type=int, default=-1, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+
+    if args.process_index >= 0:  # a fresh worker process: print raw timings for the parent
+        print(json.dumps(worker(args)))
+        return 0
+    try:  # validate inputs once, before spawning workers
+        policy, schedule = _load(args)
+    except (ScheduleError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    results = []
+    passthrough = list(argv if argv is not None else sys.argv[1:])
+    for i in range(args.processes):
+        proc = subprocess.run([sys.executable, "-m", "evo_opt.latency", *passthrough, "--process-index", str(i)],
+                              capture_output=True, text=True)
+        if proc.returncode:
+            sys.stderr.write(proc.stderr)
+            return proc.returncode
+        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        print(f"process {i + 1}/{args.processes}: uncached {statistics.mean(results[-1]['uncached']):.1f} ms, "
+              f"cached {statistics.mean(results[-1]['cached']):.1f} ms", flush=True)
+    summary = summarize(results, policy.config, schedule)
+    summary.update(device=args.device, batch=1, warmup=args.warmup, iters=args.iters, schedule_signature=schedule.signature())
+    u, c = summary["uncached"], summary["cached"]
+    print(f"device {args.device}, batch 1, {args.processes} processes x ({args.warmup} warm-up + {args.iters} timed), "
+          f"torch threads {summary['threads']}")
+    print(f"uncached: mean {u['mean_ms']:.1f} ms  median {u['median_ms']:.1f} ms  {u['hz']:.2f} Hz  "
+          f"{summary['gflops_uncached']:.2f} GFLOP")
+    print(f"cached K={schedule.k}: mean {c['mean_ms']:.1f} ms  median {c['median_ms']:.1f} ms  {c['hz']:.2f} Hz  "
+          f"{summary['gflops_cached']:.2f} GFLOP")
+    print(f"speedup: {summary['speedup_mean']:.2f}x (mean), {summary['speedup_median']:.2f}x (median); "
+          f"FLOPs ratio {summary['flops_ratio']:.2f}x")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(summary, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,229 @@
+"""Cache schedules: exactly K unique (unit, step) positions on the B x T lattice.
+
+Units are the residual branches of the decoder, ``b = 3 * layer + kind`` with kind
+0 = self-attention (``layers.{i}.SA``), 1 = cross-attention (``CA``), 2 = feed-forward
+(``FFN``). Steps are denoising iterations in loop order: step 0 is the first call of the
+denoiser (the noisiest timestep). At a position in the schedule the branch is computed and its
+residual cached; elsewhere the unit's last cached residual is reused (paper Eq. 1).
+
+Budget semantics: every executed branch counts toward K, and caches are empty at the start of
+each action query, so ``(b, 0)`` is in every valid schedule and K ranges over
+``[B, B * T]``.
+
+Example:
+    >>> s = Schedule.uniform(n_layers=8, n_steps=100, refreshes_per_unit=8)
+    >>> s.k, s.unit_counts()["layers.0.SA"]
+    (192, 8)
+    >>> Schedule.from_dict(s.to_dict()) == s
+    True
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+KINDS = ("SA", "CA", "FFN")
+FORMAT = "evo_opt.schedule/1"
+_UNIT_NAME = re.compile(r"^layers\.(\d+)\.(SA|CA|FFN)$")
+
+
+class ScheduleError(ValueError):
+    """A schedule that breaks the lattice, budget or step-0 rule."""
+
+
+def unit_name(unit: int) -> str:
+    return f"layers.{unit // 3}.{KINDS[unit % 3]}"
+
+
+def unit_index(name: str, n_layers: int) -> int:
+    match = _UNIT_NAME.match(name.strip())
+    if not match:
+        raise ScheduleError(f"unknown unit name {name!r}: expected 'layers.<i>.SA|CA|FFN'")
+    layer = int(match.group(1))
+    if layer >= n_layers:
+        raise ScheduleError(f"unit {name!r}: layer {layer} out of range for {n_layers} layers")
+    return 3 * layer + KINDS.index(match.group(2))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """An immutable, validated set of refresh positions (sorted tuple of ``(unit, step)``)."""
+
+    positions: tuple[tuple[int, int], ...]
+    n_layers: int = 8
+    n_steps: int = 100
+
+    def __init__(self, positions, n_layers: int = 8, n_steps: int = 100, k: int | None = None):
+        if n_layers < 1 or n_steps < 1:
+            raise ScheduleError(f"lattice must be at least 1x1, got n_layers={n_layers}, n_steps={n_steps}")
+        pairs = [(int(b), int(t)) for b, t in positions]
+        n_units = 3 * n_layers
+        for b, t in pairs:
+            if not 0 <= b < n_units:
+                raise ScheduleError(f"unit {b} out of range [0, {n_units})")
+            if not 0 <= t < n_steps:
+                raise ScheduleError(f"step {t} of unit {unit_name(b)} out of range [0, {n_steps})")
+        unique = sorted(set(pairs))
+        if len(unique) != len(pairs):
+            seen, dup = set(), None
+            for p in pairs:
+                if p in seen:
+                    dup = p
+                    break
+                seen.add(p)
+            raise ScheduleError(f"duplicate position {unit_name(dup[0])} step {dup[1]}")
+        missing = sorted(set(range(n_units)) - {b for b, t in unique if t == 0})
+        if missing:
+            raise ScheduleError(
+                f"step 0 missing for {len(missing)} unit(s), e.g. {unit_name(missing[0])}: "
+                "caches are empty at each query, so every unit computes at step 0"
+            )
+        if k is not None and len(unique) != k:
+            raise ScheduleError(f"schedule has K={len(unique)} positions, expected K={k}")
+        object.__setattr__(self, "positions", tuple(unique))
+        object.__setattr__(self, "n_layers", n_layers)
+        object.__setattr__(self, "n_steps", n_steps)
+
+    # ---- views -------------------------------------------------------------------------
+    @property
+    def n_units(self) -> int:
+        return 3 * self.n_layers
+
+    @property
+    def k(self) -> int:
+        return len(self.positions)
+
+    @property
+    def mean_refreshes(self) -> float:
+        """M = K / B."""
+        return self.k / self.n_units
+
+    def mask(self) -> np.ndarray:
+        """Boolean ``(n_units, n_steps)`` lattice, True where the branch is computed."""
+        grid = np.zeros((self.n_units, self.n_steps), dtype=bool)
+        b, t = np.array(self.positions).T
+        grid[b, t] = True
+        return grid
+
+    def steps_of(self, unit: int) -> list[int]:
+        return [t for b, t in self.positions if b == unit]
+
+    def unit_counts(self) -> dict[str, int]:
+        counts = self.mask().sum(axis=1)
+        return {unit_name(b): int(counts[b]) for b in range(self.n_units)}
+
+    def signature(self) -> str:
+        """Stable identity of the canonical form (lattice size included)."""
+        text = f"{self.n_layers}x{self.n_steps}:" + ";".join(f"{b},{t}" for b, t in self.positions)
+        return hashlib.sha1(text.encode()).hexdigest()
+
+    def is_full(self) -> bool:
+        return self.k == self.n_units * self.n_steps
+
+    # ---- constructors ------------------------------------------------------------------
+    @classmethod
+    def full(cls, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        return cls([(b, t) for b in range(3 * n_layers) for t in range(n_steps)], n_layers, n_steps)
+
+    @classmethod
+    def uniform(cls, n_layers: int = 8, n_steps: int = 100, refreshes_per_unit: int = 8) -> "Schedule":
+        """Every unit refreshes together every ``n_steps / M`` steps (EfficientVLA-style)."""
+        if not 1 <= refreshes_per_unit <= n_steps:
+            raise ScheduleError(f"refreshes_per_unit must be in [1, {n_steps}], got {refreshes_per_unit}")
+        steps = sorted({int(s) for s in np.floor(np.arange(refreshes_per_unit) * n_steps / refreshes_per_unit)})
+        return cls([(b, t) for b in range(3 * n_layers) for t in steps], n_layers, n_steps)
+
+    @classmethod
+    def random(cls, k: int, rng: np.random.Generator, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        """Step 0 of every unit plus ``k - B`` positions drawn uniformly from the rest."""
+        n_units = 3 * n_layers
+        if not n_units <= k <= n_units * n_steps:
+            raise ScheduleError(f"K={k} outside its valid range [{n_units}, {n_units * n_steps}]")
+        free = np.array([(b, t) for b in range(n_units) for t in range(1, n_steps)])
+        chosen = free[rng.choice(len(free), size=k - n_units, replace=False)]
+        return cls([(b, 0) for b in range(n_units)] + [tuple(p) for p in chosen], n_layers, n_steps)
+
+    # ---- formats -----------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {
+            "format": FORMAT,
+            "n_layers": self.n_layers,
+            "n_steps": self.n_steps,
+            "k": self.k,
+            "signature": self.signature(),
+            "units": {unit_name(b): self.steps_of(b) for b in range(self.n_units)},
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Schedule":
+        """Read this project's format or the reference EVO JSON (``selected_block_timestep_pairs``)."""
+        if not isinstance(data, dict):
+            raise ScheduleError(f"schedule must be a JSON object, got {type(data).__name__}")
+        if "selected_block_timestep_pairs" in data:
+            return cls.from_reference_pairs(
+                data["selected_block_timestep_pairs"],
+                n_layers=int(data.get("n_layers", 8)),
+                n_steps=int(data.get("n_steps", data.get("num_inference_steps", 100))),
+            )
+        if data.get("format") != FORMAT or "units" not in data:
+            raise ScheduleError(f"not a schedule: expected format {FORMAT!r} with 'units', or 'selected_block_timestep_pairs'")
+        n_layers, n_steps = int(data["n_layers"]), int(data["n_steps"])
+        positions = [(unit_index(name, n_layers), t) for name, steps in data["units"].items() for t in steps]
+        schedule = cls(positions, n_layers, n_steps, k=data.get("k"))
+        if "signature" in data and data["signature"] != schedule.signature():
+            raise ScheduleError("schedule signature does not match its positions (file edited or corrupted)")
+        return schedule
+
+    @classmethod
+    def from_reference_pairs(cls, pairs, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        """``[[block_idx, step], ...]`` with block = 3 * layer + {0 SA, 1 CA, 2 FFN}."""
+        try:
+            positions = [(int(b), int(t)) for b, t in pairs]
+        except (TypeError, ValueError) as exc:
+            raise ScheduleError(f"selected_block_timestep_pairs must be [block, step] pairs: {exc}") from None
+        return cls(positions, n_layers, n_steps)
+
+    @classmethod
+    def from_table(cls, text: str, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        """Per-unit step table, one line per unit: ``layers.0.SA: 0, 12, 22, ...``."""
+        positions = []
+        for line_no, line in enumerate(text.splitlines(), 1):
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            if ":" not in line:
+                raise ScheduleError(f"line {line_no}: expected 'layers.<i>.<SA|CA|FFN>: step, step, ...'")
+            name, steps = line.split(":", 1)
+            unit = unit_index(name, n_layers)
+            try:
+                positions += [(unit, int(s)) for s in steps.replace(",", " ").split()]
+            except ValueError:
+                raise ScheduleError(f"line {line_no}: steps must be integers, got {steps.strip()!r}") from None
+        return cls(positions, n_layers, n_steps)
+
+    def to_table(self) -> str:
+        return "\n".join(f"{unit_name(b)}: " + ", ".join(map(str, self.steps_of(b))) for b in range(self.n_units))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Schedule":
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ScheduleError(f"cannot read schedule {path}: {exc.strerror}") from None
+        if path.suffix in (".txt", ".table"):
+            return cls.from_table(text)
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ScheduleError(f"{path}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
+        return cls.from_dict(data)

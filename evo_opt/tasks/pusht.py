@@ -1,0 +1,74 @@
+"""Push-T environment helpers (gym-pusht 0.1.8).
+
+Observation
+-----------
+``make_env`` uses ``obs_type="environment_state_agent_pos"``; gym-pusht then returns
+a dict with
+
+* ``environment_state`` -- float64 (16,): the world coordinates of the T block's 8
+  polygon vertices, flattened as ``[x0, y0, x1, y1, ..., x7, y7]`` (pixels, ~[0, 512]).
+  The T is built from two pymunk boxes and the vertices come out in pymunk's order,
+  in the block's body frame (origin = top-middle of the bar, +y towards the stem):
+  bar corners ``0:(-60,0) 1:(60,0) 2:(60,30) 3:(-60,30)`` then stem corners
+  ``4:(-15,30) 5:(15,30) 6:(15,120) 7:(-15,120)``, each rotated by the block angle
+  and translated by the block position. (The diagram in gym-pusht's
+  ``get_keypoints`` docstring does not match this order; the values above are what
+  ``shape.get_vertices()`` really yields.)
+* ``agent_pos`` -- float64 (2,): the agent (pusher disc, radius 15) centre.
+
+``flatten_obs`` concatenates them into float32 (18,) = 16 keypoint coords + agent xy.
+
+Action: (2,) absolute target position for the agent in [0, 512]; a PD controller
+(kp=100, kv=20, 10 physics sub-steps of 0.01 s per control step) drives the agent.
+
+Reward / success
+----------------
+Each step gym-pusht computes ``coverage`` = area(block ∩ goal T) / area(goal T)
+(goal pose (256, 256, pi/4)), returns ``reward = clip(coverage / 0.95, 0, 1)`` and puts
+``info["coverage"]`` and ``info["is_success"] = coverage > 0.95`` in the info dict
+(``terminated`` is the same flag). Following Diffusion Policy, an episode's score is
+the max reward over its steps, and we call it a success when its max coverage is
+>= ``SUCCESS_COVERAGE``. ``reset`` puts no ``coverage`` in info.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
+import numpy as np
+
+ENV_ID = "gym_pusht/PushT-v0"
+OBS_DIM = 18
+ACTION_DIM = 2
+MAX_EPISODE_STEPS = 300
+SUCCESS_COVERAGE = 0.95
+TEST_SEED_START = 100000  # Diffusion Policy's Push-T test seeds start here
+
+
+def make_env(**kwargs) -> gym.Env:
+    """Push-T with keypoint + agent-position observations and a 300-step limit."""
+    kwargs.setdefault("obs_type", "environment_state_agent_pos")
+    kwargs.setdefault("max_episode_steps", MAX_EPISODE_STEPS)
+    return gym.make(ENV_ID, **kwargs)
+
+
+def flatten_obs(obs: dict) -> np.ndarray:
+    """Dict observation -> float32 (18,) = 16 T-keypoint coords + agent (x, y)."""
+    return np.concatenate(
+        [np.asarray(obs["environment_state"], dtype=np.float32).reshape(16),
+         np.asarray(obs["agent_pos"], dtype=np.float32).reshape(2)]
+    ).astype(np.float32, copy=False)
+
+
+def coverage_to_reward(coverage: float) -> float:
+    return float(np.clip(coverage / SUCCESS_COVERAGE, 0.0, 1.0))
+
+
+def episode_score(rewards) -> float:
+    """Diffusion Policy's Push-T score: the max reward over the episode's steps."""
+    rewards = np.asarray(rewards, dtype=np.float64)
+    return float(rewards.max()) if rewards.size else 0.0
+
+
+def is_success(max_coverage: float) -> bool:
+    return bool(max_coverage >= SUCCESS_COVERAGE)

@@ -1,0 +1,20 @@
+import pytest
+import torch
+
+from evo_opt.policy import DiffusionPolicy, PolicyConfig
+
+# Small enough for fast tests, same architecture as the paper's DP-T (24 units at n_layer=8).
+TINY = dict(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, n_head=4, num_inference_steps=10)
+
+
+@pytest.fixture
+def tiny_policy():
+    torch.manual_seed(0)
+    policy = DiffusionPolicy.build(PolicyConfig(**TINY)).eval()
+    # random (not DP-initialised) normalizers and embeddings so nothing is trivially zero
+    policy.action_normalizer.scale.uniform_(0.5, 2.0)
+    policy.action_normalizer.offset.uniform_(-0.5, 0.5)
+    for p in policy.model.parameters():
+        if p.numel():
+            p.data.add_(0.05 * torch.randn_like(p))
+    return policy

@@ -1,0 +1,125 @@
+import numpy as np
+import pytest
+import torch
+
+from evo_opt.cache import CachedDenoiser, DDPMCoefficients, apply_schedule, remove_schedule
+from evo_opt.schedule import Schedule, ScheduleError
+
+OBS = torch.randn(3, 2, 18, generator=torch.Generator().manual_seed(7))
+
+
+def predict(policy, seed=1):
+    return policy.predict_action({"obs": OBS}, generator=torch.Generator().manual_seed(seed))
+
+
+def test_reference_path_is_reproducible(tiny_policy):
+    a, b = predict(tiny_policy), predict(tiny_policy)
+    assert torch.equal(a["action_pred"], b["action_pred"])
+    assert a["action"].shape == (3, 8, 2)
+    assert torch.equal(a["action"], a["action_pred"][:, 1:9])  # starts at n_obs_steps - 1
+    assert not torch.equal(predict(tiny_policy, seed=2)["action"], a["action"])
+
+
+def test_full_schedule_reproduces_uncached_actions(tiny_policy):
+    reference = predict(tiny_policy)["action_pred"]
+    with apply_schedule(tiny_policy, Schedule.full(n_layers=2, n_steps=10)):
+        cached = predict(tiny_policy)["action_pred"]
+        again = predict(tiny_policy)["action_pred"]
+    assert torch.equal(cached, again)  # same code path, same generator: identical tensors
+    assert (cached - reference).abs().max().item() <= 1e-6
+    assert tiny_policy.cache is None  # the context manager removed the plug-in
+
+
+def test_full_schedule_paper_size_matches_reference():
+    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+
+    torch.manual_seed(0)
+    policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2)).eval()
+    obs = {"obs": OBS[:1]}
+    reference = policy.predict_action(obs, generator=torch.Generator().manual_seed(3))["action_pred"]
+    apply_schedule(policy, Schedule.full())
+    cached = policy.predict_action(obs, generator=torch.Generator().manual_seed(3))["action_pred"]
+    assert (cached - reference).abs().max().item() <= 1e-6
+
+
+def test_ddpm_coefficients_match_diffusers(tiny_policy):
+    scheduler = tiny_policy.noise_scheduler
+    coeffs = DDPMCoefficients.from_scheduler(scheduler, 10)
+    sample, eps = torch.randn(2, 16, 2), torch.randn(2, 16, 2)
+    for k, t in enumerate(scheduler.timesteps):
+        ours = coeffs.step(k, eps, sample, torch.Generator().manual_seed(k))
+        theirs = scheduler.step(eps, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
+        assert torch.equal(ours, theirs)
+
+
+def cached_by_definition(policy, schedule, obs, generator):
+    """Eq. 1 written out on the reference modules: a slow, independent re-implementation."""
+    model, grid = policy.model, schedule.mask()
+    scheduler = policy.noise_scheduler
+    scheduler.set_timesteps(schedule.n_steps)
+    cond = policy.obs_normalizer.normalize(obs)
+    sample = torch.randn((obs.shape[0], 16, 2), generator=generator)
+    for k, t in enumerate(scheduler.timesteps):
+        cache = {} if k == 0 else cache
+        time_emb = model.time_embedding(t[None].expand(obs.shape[0])).unsqueeze(1)
+        memory = model.encoder(torch.cat([time_emb, model.cond_obs_emb(cond)], 1) + model.cond_pos_emb)
+        x = model.input_emb(sample) + model.pos_emb
+        for layer_idx, layer in enumerate(model.decoder.layers):
+            branches = (
+                lambda h: layer._sa_block(layer.norm1(h), model.mask, None, is_causal=True),
+                lambda h: layer._mha_block(layer.norm2(h), memory, model.memory_mask, None),
+                lambda h: layer._ff_block(layer.norm3(h)),
+            )
+            for kind, branch in enumerate(branches):
+                b = 3 * layer_idx + kind
+                if grid[b, k]:
+                    cache[b] = branch(x)
+                x = x + cache[b]
+        eps = model.head(model.ln_f(x))
+        sample = scheduler.step(eps, t, sample, generator=generator).prev_sample
+    return policy.action_normalizer.unnormalize(sample)
+
+
+def test_sparse_schedule_follows_eq1(tiny_policy):
+    schedule = Schedule.random(14, np.random.default_rng(0), n_layers=2, n_steps=10)
+    with torch.no_grad():
+        expected = cached_by_definition(tiny_policy, schedule, OBS, torch.Generator().manual_seed(1))
+    apply_schedule(tiny_policy, schedule)
+    got = predict(tiny_policy)["action_pred"]
+    assert (got - expected).abs().max().item() <= 1e-5
+    # and the cache matters: a different sparse schedule gives different actions
+    apply_schedule(tiny_policy, Schedule.random(14, np.random.default_rng(1), n_layers=2, n_steps=10))
+    assert (predict(tiny_policy)["action_pred"] - got).abs().max().item() > 1e-4
+
+
+def test_skipped_branches_run_no_computation(tiny_policy):
+    calls = []
+    schedule = Schedule.random(9, np.random.default_rng(0), n_layers=2, n_steps=10)
+    denoiser = CachedDenoiser(tiny_policy, schedule)
+    original = denoiser._branch
+    denoiser._branch = lambda b, h, k, kv: calls.append((b, k)) or original(b, h, k, kv)
+    tiny_policy.cache = denoiser
+    predict(tiny_policy)
+    assert sorted(calls) == sorted((b, t) for b, t in schedule.positions)
+
+
+def test_caches_reset_per_query(tiny_policy):
+    apply_schedule(tiny_policy, Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2))
+    first = predict(tiny_policy)["action"]
+    predict(tiny_policy, seed=5)  # a different query in between must not leak into the next
+    assert torch.equal(predict(tiny_policy)["action"], first)
+
+
+def test_plugin_leaves_policy_unchanged(tiny_policy):
+    before = {k: v.clone() for k, v in tiny_policy.state_dict().items()}
+    reference = predict(tiny_policy)["action"]
+    apply_schedule(tiny_policy, Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=3))
+    predict(tiny_policy)
+    remove_schedule(tiny_policy)
+    assert all(torch.equal(v, tiny_policy.state_dict()[k]) for k, v in before.items())
+    assert torch.equal(predict(tiny_policy)["action"], reference)
+
+
+def test_lattice_mismatch_is_rejected(tiny_policy):
+    with pytest.raises(ScheduleError, match="does not match the policy"):
+        apply_schedule(tiny_policy, Schedule.uniform())

@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+import torch
+from torch.nn.attention import SDPBackend, sdpa_kernel
+from torch.utils.flop_counter import FlopCounterMode
+
+from evo_opt.cache import CachedDenoiser, apply_schedule
+from evo_opt.flops import flops_report, reference_flops, schedule_flops, schedule_setup_flops, unit_flops
+from evo_opt.policy import PolicyConfig
+from evo_opt.schedule import Schedule
+
+
+def counted(fn) -> int:
+    # the math backend decomposes attention into matmuls, which FlopCounterMode counts on CPU
+    with sdpa_kernel(SDPBackend.MATH), FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_analytic_flops_match_flop_counter(tiny_policy, batch):
+    obs = {"obs": torch.randn(batch, 2, 18)}
+    cfg = tiny_policy.config
+    assert counted(lambda: tiny_policy.predict_action(obs)) == reference_flops(cfg, batch)
+    for k in (6, 17, 60):
+        schedule = Schedule.random(k, np.random.default_rng(k), n_layers=2, n_steps=10)
+        assert counted(lambda: CachedDenoiser(tiny_policy, schedule)) == schedule_setup_flops(cfg, schedule)
+        apply_schedule(tiny_policy, schedule)
+        assert counted(lambda: tiny_policy.predict_action(obs)) == schedule_flops(cfg, schedule, batch)
+
+
+def test_branch_kinds_cost_differently():
+    u = unit_flops(PolicyConfig(obs_dim=18, action_dim=2))
+    assert u.ffn > u.sa > u.ca > 0
+
+
+def test_paper_size_k192_is_at_least_11x_cheaper():
+    cfg = PolicyConfig(obs_dim=18, action_dim=2)
+    for schedule in (Schedule.uniform(refreshes_per_unit=8), Schedule.random(192, np.random.default_rng(0))):
+        report = flops_report(cfg, schedule)
+        assert report["k"] == 192
+        assert report["flops_ratio"] >= 11.0, report
+    assert 24 < reference_flops(cfg) / 1e9 < 25.5
