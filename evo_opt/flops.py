@@ -97,3 +97,34 @@ def flops_report(cfg, schedule: Schedule, batch: int = 1) -> dict:
         "gflops_cached": cached / 1e9,
         "flops_ratio": full / cached,
     }
+
+
+def main(argv=None) -> int:
+    """``python -m evo_opt.flops [--checkpoint DIR] [--schedule FILE|uniform:M|random:K[:seed]]``"""
+    import argparse
+    import json
+    import sys
+
+    from evo_opt.checkpoint import CheckpointError, load_policy
+    from evo_opt.evaluate import parse_schedule_arg
+    from evo_opt.policy import PolicyConfig
+    from evo_opt.schedule import ScheduleError
+
+    parser = argparse.ArgumentParser(description="GFLOPs per action query, uncached vs a cache schedule.")
+    parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T)")
+    parser.add_argument("--schedule", default="uniform:8", help="file, uniform:M, random:K[:seed] or full")
+    parser.add_argument("--batch", type=int, default=1)
+    args = parser.parse_args(argv)
+    try:
+        cfg = load_policy(args.checkpoint).config if args.checkpoint else PolicyConfig(obs_dim=18, action_dim=2)
+        schedule = parse_schedule_arg(args.schedule, cfg)
+    except (CheckpointError, ScheduleError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    report = flops_report(cfg, schedule, args.batch)
+    print(json.dumps(report | {"unit_counts": schedule.unit_counts()}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

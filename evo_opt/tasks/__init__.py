@@ -1,0 +1,19 @@
+"""Tasks: an environment factory plus the scoring protocol of its benchmark.
+
+A task object has ``name``, ``obs_dim``, ``action_dim``, ``max_steps``, ``test_seed_start``,
+``make_env()`` (a gymnasium env), ``observe(obs) -> np.ndarray`` (the flat low-dim vector the
+policy sees) and ``episode_metrics(rewards, infos) -> (score, success)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+TASKS = {"pusht": "evo_opt.tasks.pusht:PushTTask"}
+
+
+def get_task(name: str):
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known: {', '.join(sorted(TASKS))}")
+    module, cls = TASKS[name].split(":")
+    return getattr(importlib.import_module(module), cls)()

@@ -72,3 +72,23 @@ def episode_score(rewards) -> float:
 
 def is_success(max_coverage: float) -> bool:
     return bool(max_coverage >= SUCCESS_COVERAGE)
+
+
+class PushTTask:
+    """Push-T under Diffusion Policy's protocol (score = max reward; test seeds from 100000)."""
+
+    name = "pusht"
+    obs_dim = OBS_DIM
+    action_dim = ACTION_DIM
+    max_steps = MAX_EPISODE_STEPS
+    test_seed_start = TEST_SEED_START
+
+    def make_env(self) -> gym.Env:
+        return make_env()
+
+    def observe(self, obs: dict) -> np.ndarray:
+        return flatten_obs(obs)
+
+    def episode_metrics(self, rewards, infos) -> tuple[float, bool]:
+        max_coverage = max((info.get("coverage", 0.0) for info in infos), default=0.0)
+        return episode_score(rewards), is_success(max_coverage)

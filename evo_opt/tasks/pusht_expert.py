@@ -11,11 +11,15 @@ Each time the previous primitive is done, the expert enumerates push primitives
 simulates each one in a private pymunk copy of the scene (same PD controller, same
 physics step; the block stops as soon as it is no longer pushed because gym-pusht's
 space damping is 0), and scores it by the mean distance of 10 block points to their
-goal-pose positions after the push, plus a small penalty on the approach path length.
-The best primitive is executed: the agent target follows a collision-free path
+goal-pose positions after the push, plus a small penalty on the approach path length
+(scaled down near the goal). Only primitives predicted to reduce the error count; if
+none of the coarse set does, a finer set (6 px contact spacing, +-60 deg in 10 deg steps,
+sub-px to 16 px lengths) is searched. The best primitive is executed: the agent target follows a collision-free path
 around the block (visibility graph over the block's outline inflated by the agent
-radius + margin) to the pre-contact point, waits for the agent to arrive, then moves
-along the push direction at a fixed speed and holds briefly.
+radius + margin) to the pre-contact point; on arrival the push is re-simulated from the
+actual agent state and started as soon as it still gives most of the planned gain
+(else the expert waits or re-plans); the target then moves along the push direction at
+a fixed speed and holds one step.
 
 The expert reads the unwrapped env's state (block pose, agent position/velocity) but
 only emits ordinary env actions: absolute agent targets in [0, 512], and the target
@@ -221,12 +225,12 @@ class PushTExpert:
     each step. ``noise`` scales the per-episode randomization (0 = deterministic).
     """
 
-    V_APP = 11.0  # approach speed of the target, px/step
-    V_PUSH = 8.0  # push speed of the target, px/step
-    PATH_W = 0.02  # approach-path penalty, px of pose error per px of path (far from goal)
+    V_APP = 14.0  # approach speed of the target, px/step
+    V_PUSH = 10.0  # push speed of the target, px/step
+    PATH_W = 0.03  # approach-path penalty, px of pose error per px of path (far from goal)
 
     def __init__(self, rng: np.random.Generator | None = None, noise: float = 1.0,
-                 max_step: float = 15.0):
+                 max_step: float = 18.0):
         self.rng = rng if rng is not None else np.random.default_rng()
         self.noise = float(noise)
         self.max_step = float(max_step)

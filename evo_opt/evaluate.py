@@ -1,0 +1,197 @@
+"""Batched closed-loop evaluation: all live episodes advance in lockstep.
+
+One batched ``predict_action`` per action chunk serves every live episode; each episode then
+executes the chunk's ``n_action_steps`` actions (Diffusion Policy's ``MultiStepWrapper``:
+observation history of ``n_obs_steps``, first observation repeated at reset) until it
+terminates or reaches the task's step limit. The result is one JSON-able dict in the style of
+LeRobot's eval: per-episode records and aggregates.
+
+Determinism: the policy's noise comes from one ``torch.Generator`` per evaluation seeded with
+``noise_seed``, so the same seeds, batch size and noise seed give the same scores. (An
+episode's noise depends on which other episodes are live in its batch.)
+
+    python -m evo_opt.evaluate --checkpoint checkpoints/pusht --episodes 50 --groups 3
+    python -m evo_opt.evaluate --checkpoint checkpoints/pusht --schedule best.json --out eval.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from evo_opt.cache import apply_schedule, remove_schedule
+from evo_opt.tasks import get_task
+
+
+@dataclass
+class Episode:
+    seed: int
+    score: float
+    success: bool
+    steps: int
+
+
+class LockstepEvaluator:
+    """Keeps ``batch_size`` environments of ``task`` and runs episodes on them in lockstep."""
+
+    def __init__(self, task, batch_size: int = 50):
+        self.task = get_task(task) if isinstance(task, str) else task
+        self.batch_size = batch_size
+        self.envs = [self.task.make_env() for _ in range(batch_size)]
+
+    def run(self, policy, seeds, noise_seed: int = 0, progress: bool = True, desc: str = "episodes") -> list[Episode]:
+        seeds = [int(s) for s in seeds]
+        generator = torch.Generator().manual_seed(noise_seed)
+        results: list[Episode] = []
+        with tqdm(total=len(seeds), desc=desc, disable=not progress, leave=False) as bar:
+            for start in range(0, len(seeds), self.batch_size):
+                chunk = seeds[start : start + self.batch_size]
+                results += self._run_batch(policy, chunk, generator)
+                bar.update(len(chunk))
+        return results
+
+    def _run_batch(self, policy, seeds: list[int], generator) -> list[Episode]:
+        task, cfg = self.task, policy.config
+        envs = self.envs[: len(seeds)]
+        first = np.stack([task.observe(env.reset(seed=s)[0]) for env, s in zip(envs, seeds)])
+        history = np.repeat(first[:, None], cfg.n_obs_steps, axis=1)  # (N, To, Do)
+        rewards = [[] for _ in seeds]
+        infos = [[] for _ in seeds]
+        steps = np.zeros(len(seeds), dtype=int)
+        live = np.ones(len(seeds), dtype=bool)
+        while live.any():
+            idx = np.flatnonzero(live)
+            actions = policy.predict_action({"obs": torch.from_numpy(history[idx])}, generator=generator)["action"].numpy()
+            for row, i in enumerate(idx):
+                for action in actions[row]:
+                    obs, reward, terminated, truncated, info = envs[i].step(action)
+                    rewards[i].append(float(reward))
+                    infos[i].append(info)
+                    steps[i] += 1
+                    history[i] = np.roll(history[i], -1, axis=0)
+                    history[i, -1] = task.observe(obs)
+                    if terminated or truncated or steps[i] >= task.max_steps:
+                        live[i] = False
+                        break
+        out = []
+        for i, seed in enumerate(seeds):
+            score, success = task.episode_metrics(rewards[i], infos[i])
+            out.append(Episode(seed=seed, score=float(score), success=bool(success), steps=int(steps[i])))
+        return out
+
+
+def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
+    """Aggregates over all episodes plus mean ± std across seed groups and a 95% interval."""
+    episodes = [e for g in groups for e in g]
+    scores = np.array([e.score for e in episodes])
+    group_means = [float(np.mean([e.score for e in g])) for g in groups]
+    n = len(scores)
+    half = 1.96 * float(scores.std(ddof=1)) / math.sqrt(n) if n > 1 else float("nan")
+    return {
+        "n_episodes": n,
+        "n_groups": len(groups),
+        "mean_score": float(scores.mean()),
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "group_mean_scores": group_means,
+        "group_success_rates": [float(np.mean([e.success for e in g])) for g in groups],
+        "std_across_groups": float(statistics.stdev(group_means)) if len(groups) > 1 else 0.0,
+        "ci95": [float(scores.mean()) - half, float(scores.mean()) + half],
+        "mean_steps": float(np.mean([e.steps for e in episodes])),
+        "wall_time_s": wall_time_s,
+    }
+
+
+def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: int | None = None,
+             schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool = True,
+             evaluator: LockstepEvaluator | None = None) -> dict:
+    """Evaluate ``policy`` (under ``schedule`` if given) on ``n_groups`` × ``n_episodes`` seeds.
+
+    Group g uses reset seeds ``seed_start + g * n_episodes + i`` (default start: the task's test
+    seeds) and noise seed ``noise_seed + g``.
+    """
+    evaluator = evaluator or LockstepEvaluator(task, batch_size or n_episodes)
+    seed_start = evaluator.task.test_seed_start if seed_start is None else seed_start
+    if schedule is not None:
+        apply_schedule(policy, schedule)
+    start = time.perf_counter()
+    try:
+        groups = [
+            evaluator.run(policy, range(seed_start + g * n_episodes, seed_start + (g + 1) * n_episodes),
+                          noise_seed=noise_seed + g, progress=progress, desc=f"group {g + 1}/{n_groups}")
+            for g in range(n_groups)
+        ]
+    finally:
+        if schedule is not None:
+            remove_schedule(policy)
+    result = summarize(groups, time.perf_counter() - start)
+    result.update(
+        task=evaluator.task.name, schedule_k=None if schedule is None else schedule.k,
+        schedule_signature=None if schedule is None else schedule.signature(),
+        seed_start=seed_start, noise_seed=noise_seed, batch_size=evaluator.batch_size,
+        per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],
+    )
+    return result
+
+
+def main(argv=None) -> int:
+    from evo_opt.checkpoint import CheckpointError, load_policy
+    from evo_opt.schedule import Schedule, ScheduleError
+
+    parser = argparse.ArgumentParser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
+    parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json)")
+    parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
+    parser.add_argument("--schedule", help="schedule file; 'uniform:M' or 'random:K[:seed]' for generated ones")
+    parser.add_argument("--episodes", type=int, default=50, help="episodes per seed group")
+    parser.add_argument("--groups", type=int, default=3, help="seed groups (mean ± std across groups)")
+    parser.add_argument("--seed-start", type=int, default=None, help="first reset seed (default: task's test seeds)")
+    parser.add_argument("--noise-seed", type=int, default=0)
+    parser.add_argument("--batch-size", type=int, default=None, help="episodes in lockstep (default: --episodes)")
+    parser.add_argument("--out", help="write the JSON result here")
+    args = parser.parse_args(argv)
+    try:
+        policy = load_policy(args.checkpoint)
+        schedule = parse_schedule_arg(args.schedule, policy.config) if args.schedule else None
+        task = args.task or json.load(open(f"{args.checkpoint}/config.json"))["metadata"].get("task")
+        if task is None:
+            raise ValueError("the checkpoint names no task; pass --task")
+        result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
+                          args.batch_size, args.noise_seed)
+    except (CheckpointError, ScheduleError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{result['task']}: mean score {result['mean_score']:.3f} ± {result['std_across_groups']:.3f} "
+          f"(std across {args.groups} groups × {args.episodes}), success {result['success_rate']:.3f}, "
+          f"K={result['schedule_k'] or 'full'}, {result['wall_time_s']:.1f} s")
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
+
+
+def parse_schedule_arg(text: str, policy_cfg):
+    """A schedule file, or ``uniform:M`` / ``random:K[:seed]`` / ``full`` generated for the policy."""
+    from evo_opt.schedule import Schedule
+
+    L, T = policy_cfg.n_layer, policy_cfg.num_inference_steps
+    kind, _, rest = text.partition(":")
+    if kind == "full":
+        return Schedule.full(L, T)
+    if kind == "uniform" and rest:
+        return Schedule.uniform(L, T, int(rest))
+    if kind == "random" and rest:
+        k, _, seed = rest.partition(":")
+        return Schedule.random(int(k), np.random.default_rng(int(seed or 0)), L, T)
+    return Schedule.load(text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Train a DP-T policy on demonstrations with Diffusion Policy's recipe.
+
+AdamW (betas 0.9/0.95; weight decay on linear weights only), cosine learning rate with linear
+warm-up, EMA weights (power 0.75, max decay 0.9999) used for evaluation and export. Resumable:
+the run folder keeps ``state.pt`` (model, EMA, optimizer, LR schedule, step, RNG), a JSONL log
+and the exported EMA policy (safetensors + config) after every evaluation.
+
+    python -m evo_opt.train --demos data/pusht_demos.npz --out runs/train/pusht --steps 20000
+    # rerun the same command to resume; --export checkpoints/pusht copies the final EMA policy
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from diffusers.optimization import get_cosine_schedule_with_warmup
+from diffusers.training_utils import EMAModel
+from tqdm.auto import tqdm
+
+from evo_opt.checkpoint import save_policy
+from evo_opt.data import EpisodeWindows
+from evo_opt.demos import load_demos
+from evo_opt.policy import DiffusionPolicy, PolicyConfig
+
+# Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
+# half width, which trains about 3x faster on 2 cores (see docs/pusht.md).
+PRESETS = {
+    "paper": dict(n_layer=8, n_head=4, n_emb=256),
+    "cpu": dict(n_layer=8, n_head=4, n_emb=128),
+    "tiny": dict(n_layer=2, n_head=2, n_emb=32),
+}
+
+
+def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    """Diffusion Policy's split: decay linear/attention weights; not biases, norms, embeddings."""
+    decay, no_decay = [], []
+    for name, p in model.named_parameters():
+        if not p.numel():
+            continue
+        wants_decay = name.endswith("weight") and p.ndim == 2 and "norm" not in name and "ln_f" not in name
+        (decay if wants_decay else no_decay).append(p)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def train(args) -> Path:
+    torch.set_num_threads(args.threads or torch.get_num_threads())
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    demos = load_demos(args.demos)
+    task = args.task or demos["meta"].get("task")
+    config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1], **PRESETS[args.preset])
+    windows = EpisodeWindows(demos, config.horizon, config.n_obs_steps - 1, config.n_action_steps - 1)
+
+    torch.manual_seed(args.seed)
+    policy = DiffusionPolicy.build(config)
+    policy.obs_normalizer.fit(torch.from_numpy(demos["obs"]))
+    policy.action_normalizer.fit(torch.from_numpy(demos["action"]))
+    optimizer = torch.optim.AdamW(optim_groups(policy.model, args.weight_decay), lr=args.lr, betas=(0.9, 0.95))
+    lr_schedule = get_cosine_schedule_with_warmup(optimizer, args.warmup, args.steps)
+    ema = EMAModel(policy.model.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0, power=0.75)
+    rng = np.random.default_rng(args.seed)
+    step = 0
+    state_path = out / "state.pt"
+    if state_path.exists():
+        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        policy.load_state_dict(state["policy"])
+        optimizer.load_state_dict(state["optimizer"])
+        lr_schedule.load_state_dict(state["lr_schedule"])
+        ema.load_state_dict(state["ema"])
+        rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        step = state["step"]
+        print(f"resumed {out} at step {step}/{args.steps}", flush=True)
+    meta = {"task": task, "demos": args.demos, "preset": args.preset, "train_args": vars(args)}
+
+    def checkpoint(eval_result=None):
+        torch.save({"policy": policy.state_dict(), "optimizer": optimizer.state_dict(), "lr_schedule": lr_schedule.state_dict(),
+                    "ema": ema.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                    "step": step}, out / "state.pt.tmp")
+        (out / "state.pt.tmp").replace(state_path)  # atomic: a kill never leaves a half-written state
+        ema_policy = copy.deepcopy(policy)
+        ema.copy_to(ema_policy.model.parameters())
+        save_policy(ema_policy.eval(), out / "ema", metadata=meta | {"step": step, "eval": eval_result})
+        return ema_policy.eval()
+
+    log = open(out / "log.jsonl", "a")
+    policy.train()
+    bar = tqdm(total=args.steps, initial=step, desc="train", dynamic_ncols=True)
+    losses, tick = [], time.perf_counter()
+    while step < args.steps:
+        obs, action = windows.batch(rng.integers(0, len(windows), size=args.batch_size))
+        loss = policy.compute_loss(obs, action)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        lr_schedule.step()
+        ema.step(policy.model.parameters())
+        step += 1
+        losses.append(loss.item())
+        bar.update(1)
+        if step % args.log_every == 0 or step == args.steps:
+            record = {"step": step, "loss": float(np.mean(losses)), "lr": lr_schedule.get_last_lr()[0],
+                      "s_per_step": (time.perf_counter() - tick) / len(losses)}
+            bar.set_postfix(loss=f"{record['loss']:.4f}")
+            log.write(json.dumps(record) + "\n")
+            log.flush()
+            losses, tick = [], time.perf_counter()
+        if step % args.eval_every == 0 or step == args.steps:
+            eval_result = None
+            ema_policy = checkpoint()
+            if args.eval_episodes and task:
+                from evo_opt.evaluate import evaluate
+
+                res = evaluate(ema_policy, task, n_episodes=args.eval_episodes, progress=False)
+                eval_result = {k: res[k] for k in ("mean_score", "success_rate", "wall_time_s")}
+                log.write(json.dumps({"step": step, "eval": eval_result}) + "\n")
+                log.flush()
+                bar.write(f"step {step}: EMA policy mean score {eval_result['mean_score']:.3f}, "
+                          f"success {eval_result['success_rate']:.2f} ({args.eval_episodes} episodes)")
+                checkpoint(eval_result)
+            tick = time.perf_counter()
+    bar.close()
+    if args.export:
+        shutil.copytree(out / "ema", args.export, dirs_exist_ok=True)
+    return out / "ema"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--demos", required=True, help="npz written by python -m evo_opt.demos")
+    parser.add_argument("--out", required=True, help="run folder (resumes if it holds state.pt)")
+    parser.add_argument("--task", default=None, help="task name if the demos do not record it")
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    parser.add_argument("--steps", type=int, default=20000)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--weight-decay", type=float, default=1e-3)
+    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--log-every", type=int, default=50)
+    parser.add_argument("--eval-every", type=int, default=2000)
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--export", help="copy the final EMA policy folder here")
+    args = parser.parse_args(argv)
+    try:
+        train(args)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

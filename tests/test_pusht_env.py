@@ -1,0 +1,100 @@
+"""Fast checks of the Push-T helpers, the demo file format and the scripted expert."""
+
+import numpy as np
+import pytest
+
+from evo_opt.demos import load_demos, run_expert_episode, save_demos
+from evo_opt.tasks.pusht import (
+    SUCCESS_COVERAGE,
+    coverage_to_reward,
+    episode_score,
+    flatten_obs,
+    make_env,
+)
+from evo_opt.tasks.pusht_expert import PushTExpert
+
+EXPERT_SEED = 7  # verified: solved in ~80 steps (< 1 s)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = make_env()
+    yield e
+    e.close()
+
+
+def test_flatten_obs_shape_dtype(env):
+    obs, _ = env.reset(seed=0)
+    x = flatten_obs(obs)
+    assert x.shape == (18,) and x.dtype == np.float32
+    np.testing.assert_allclose(x[:16], obs["environment_state"], rtol=1e-6)
+    np.testing.assert_allclose(x[16:], obs["agent_pos"], rtol=1e-6)
+
+
+def test_keypoints_are_block_vertices(env):
+    env.reset(seed=3)
+    u = env.unwrapped
+    kp = flatten_obs(u.get_obs())[:16].reshape(8, 2)
+    body = [(-60, 0), (60, 0), (60, 30), (-60, 30), (-15, 30), (15, 30), (15, 120), (-15, 120)]
+    world = np.array([u.block.local_to_world(v) for v in body])
+    np.testing.assert_allclose(kp, world, atol=1e-3)
+
+
+def test_same_seed_same_obs(env):
+    a = flatten_obs(env.reset(seed=123)[0])
+    b = flatten_obs(env.reset(seed=123)[0])
+    c = flatten_obs(env.reset(seed=124)[0])
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_score_is_max_reward(env):
+    # block started partly over the goal, then pushed away: a non-constant reward stream
+    env.reset(seed=5, options={"reset_to_state": [100.0, 100.0, 256.0, 256.0, np.pi / 4]})
+    rng = np.random.default_rng(0)
+    agent = np.array(env.unwrapped.agent.position)
+    block = np.array(env.unwrapped.block.position)
+    rewards, covs = [], []
+    for t in range(40):  # sweep the agent through the block so the reward changes
+        a = np.clip(agent + (block - agent) * min(1.0, (t + 1) / 20) + rng.normal(0, 2, 2), 0, 512)
+        _, r, term, trunc, info = env.step(a.astype(np.float32))
+        rewards.append(r)
+        covs.append(info["coverage"])
+        assert r == pytest.approx(coverage_to_reward(info["coverage"]))
+        if term or trunc:
+            break
+    assert episode_score(rewards) == pytest.approx(max(rewards))
+    assert episode_score(rewards) == pytest.approx(min(1.0, max(covs) / SUCCESS_COVERAGE))
+    assert len(set(np.round(rewards, 6))) > 1
+
+
+def test_demo_roundtrip(tmp_path):
+    rng = np.random.default_rng(0)
+    eps = [
+        {"obs": rng.random((n, 18), dtype=np.float32) * 512, "action": rng.random((n, 2), dtype=np.float32),
+         "seed": s}
+        for n, s in [(5, 11), (3, 42), (7, 9)]
+    ]
+    meta = {"task": "pusht", "n_kept": 3}
+    path = tmp_path / "demos.npz"
+    save_demos(path, eps, meta)
+    d = load_demos(path)
+    assert d["obs"].dtype == np.float32 and d["obs"].shape == (15, 18)
+    assert d["action"].dtype == np.float32 and d["action"].shape == (15, 2)
+    assert d["episode_ends"].dtype == np.int64 and d["episode_ends"].tolist() == [5, 8, 15]
+    assert d["seeds"].dtype == np.int64 and d["seeds"].tolist() == [11, 42, 9]
+    assert d["meta"] == meta
+    np.testing.assert_array_equal(d["obs"][5:8], eps[1]["obs"])
+    np.testing.assert_array_equal(d["action"][8:], eps[2]["action"])
+
+
+def test_expert_solves_fixed_seed(env):
+    expert = PushTExpert(np.random.default_rng([0, EXPERT_SEED]))
+    ep = run_expert_episode(env, expert, EXPERT_SEED, max_steps=300)
+    assert ep["success"] and ep["max_coverage"] >= SUCCESS_COVERAGE
+    assert ep["steps"] <= 300
+    acts = ep["action"]
+    assert acts.dtype == np.float32 and acts.shape[1] == 2
+    assert acts.min() >= 0 and acts.max() <= 512
+    assert np.linalg.norm(np.diff(acts, axis=0), axis=1).max() <= expert.max_step + 1e-3
+    assert ep["obs"].shape == (len(acts), 18)

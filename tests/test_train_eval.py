@@ -1,0 +1,75 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from evo_opt.data import EpisodeWindows
+from evo_opt.evaluate import LockstepEvaluator, evaluate, parse_schedule_arg
+from evo_opt.schedule import Schedule
+from evo_opt.train import main as train_main
+
+
+def test_windows_pad_within_episodes():
+    demos = {"obs": np.arange(10.0)[:, None], "action": 100 + np.arange(10.0)[:, None], "episode_ends": np.array([4, 10])}
+    w = EpisodeWindows(demos, horizon=4, pad_before=1, pad_after=2)
+    # episode of length L yields L - horizon + pad_before + pad_after + 1 windows
+    assert len(w) == (4 - 4 + 3 + 1) + (6 - 4 + 3 + 1)
+    obs, action = w.batch(np.arange(len(w)))
+    assert obs[0, :, 0].tolist() == [0, 0, 1, 2]  # first step repeated before the episode
+    assert obs[3, :, 0].tolist() == [2, 3, 3, 3]  # last step repeated after it
+    assert obs[4, :, 0].tolist() == [4, 4, 5, 6]  # never crosses into the previous episode
+    assert torch.equal(action - 100, obs)
+
+
+def test_tiny_training_reduces_loss(tmp_path):
+    rng = np.random.default_rng(0)
+    # a learnable toy dataset: action is a fixed linear function of the observation
+    obs = rng.uniform(0, 512, size=(600, 18)).astype(np.float32)
+    action = (obs[:, :2] * 0.5 + 50).astype(np.float32)
+    np.savez(tmp_path / "demos.npz", obs=obs, action=action, episode_ends=np.array([200, 400, 600]),
+             seeds=np.arange(3), meta=json.dumps({"task": "pusht"}))
+    out = tmp_path / "run"
+    args = ["--demos", str(tmp_path / "demos.npz"), "--out", str(out), "--preset", "tiny", "--batch-size", "64",
+            "--lr", "1e-3", "--warmup", "10", "--log-every", "20", "--eval-every", "1000", "--eval-episodes", "0"]
+    assert train_main(args + ["--steps", "120"]) == 0
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    losses = [r["loss"] for r in log if "loss" in r]
+    assert losses[-1] < 0.6 * losses[0], losses
+    assert (out / "ema" / "model.safetensors").exists()
+    # rerunning the same command with more steps resumes where it stopped
+    assert train_main(args + ["--steps", "140"]) == 0
+    steps = [r["step"] for r in (json.loads(l) for l in (out / "log.jsonl").read_text().splitlines()) if "loss" in r]
+    assert steps[-2:] == [120, 140]
+
+
+@pytest.fixture(scope="module")
+def evaluator():
+    return LockstepEvaluator("pusht", batch_size=3)
+
+
+def test_evaluation_is_deterministic(tiny_policy, evaluator):
+    kwargs = dict(n_episodes=3, n_groups=1, seed_start=100000, progress=False, evaluator=evaluator)
+    a, b = evaluate(tiny_policy, "pusht", **kwargs), evaluate(tiny_policy, "pusht", **kwargs)
+    assert [e["score"] for e in a["per_episode"]] == [e["score"] for e in b["per_episode"]]
+    assert a["per_episode"][0]["seed"] == 100000 and a["n_episodes"] == 3
+    for e in a["per_episode"]:
+        assert 0.0 <= e["score"] <= 1.0 and 1 <= e["steps"] <= 300
+    c = evaluate(tiny_policy, "pusht", **kwargs | {"seed_start": 5})
+    assert [e["score"] for e in c["per_episode"]] != [e["score"] for e in a["per_episode"]]
+
+
+def test_evaluation_under_schedule_and_json_fields(tiny_policy, evaluator):
+    schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
+    res = evaluate(tiny_policy, "pusht", n_episodes=3, n_groups=2, schedule=schedule, progress=False, evaluator=evaluator)
+    assert res["schedule_k"] == 12 and tiny_policy.cache is None
+    assert res["n_groups"] == 2 and len(res["group_mean_scores"]) == 2
+    assert res["ci95"][0] <= res["mean_score"] <= res["ci95"][1]
+    assert json.loads(json.dumps(res)) == res
+
+
+def test_schedule_arguments(tiny_policy):
+    cfg = tiny_policy.config
+    assert parse_schedule_arg("uniform:2", cfg).k == 12
+    assert parse_schedule_arg("random:20:3", cfg) == Schedule.random(20, np.random.default_rng(3), 2, 10)
+    assert parse_schedule_arg("full", cfg).is_full()
