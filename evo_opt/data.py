@@ -11,7 +11,7 @@ Example:
     ...          "episode_ends": np.array([4, 10])}
     >>> windows = EpisodeWindows(demos, horizon=4, pad_before=1, pad_after=1)
     >>> len(windows), windows.batch(np.array([0]))[0][0, :, 0].tolist()
-    (10, [0.0, 0.0, 1.0, 2.0])
+    (8, [0.0, 0.0, 1.0, 2.0])
 """
 
 from __future__ import annotations
