@@ -1,0 +1,232 @@
+"""A genetic sampler over subsets of exactly ``k`` of ``n_items`` (pure Optuna + numpy).
+
+Each trial's candidate is written by the sampler in ``before_trial`` as the user attribute
+``items``: the sorted list of chosen item indices (the objective reads it with
+:func:`proposed_items`; no Optuna params are
+used, since thousands of float params per trial are slow to store). Generations and parent
+populations live in storage (``BaseGASampler``), so many workers and resumed runs share them.
+
+Operators (EVO): tournament selection on fitness, set crossover (positions both parents share
+are kept, the rest drawn from either parent), mutation that resamples a position from the whole
+lattice with probability ``mutation_prob``, repair to exactly the required counts, elitism (the
+``n_elites`` best trials so far stay in every parent population), and no candidate proposed twice
+in a study. The initial population mixes *guided* individuals drawn with
+``p ∝ (prior_eps + prior)^prior_gamma`` and uniformly random ones (``random_fraction``).
+
+``required`` items are in every candidate (e.g. step 0 of every cache unit). ``groups`` (a group id
+per item) with ``group_quota`` (items per group, required ones included) makes the block-wise
+variant: every group keeps exactly its quota.
+
+Example:
+    >>> import optuna
+    >>> sampler = FixedCardinalityGASampler(n_items=20, k=5, required=[0], population_size=4, n_elites=2, seed=0)
+    >>> study = optuna.create_study(direction="maximize", sampler=sampler)
+    >>> study.optimize(lambda t: float(sum(proposed_items(t))), n_trials=12)
+    >>> all(len(t.user_attrs["items"]) == 5 and 0 in t.user_attrs["items"] for t in study.trials)
+    True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import optuna
+from optuna.samplers import BaseGASampler, RandomSampler
+from optuna.trial import FrozenTrial, TrialState
+
+ITEMS_KEY = "items"
+ORIGIN_KEY = "origin"
+
+
+class FixedCardinalityGASampler(BaseGASampler):
+    def __init__(
+        self,
+        *,
+        n_items: int,
+        k: int,
+        required: Sequence[int] = (),
+        groups: Sequence[int] | None = None,
+        group_quota: dict[int, int] | None = None,
+        population_size: int = 30,
+        n_elites: int = 10,
+        tournament_size: int = 3,
+        crossover_prob: float = 0.8,
+        mutation_prob: float = 0.1,
+        random_fraction: float = 0.3,
+        prior: Sequence[float] | None = None,
+        prior_eps: float = 0.005,
+        prior_gamma: float = 1.0,
+        max_retries: int = 200,
+        seed: int | None = None,
+    ):
+        super().__init__(population_size=population_size)
+        required = np.unique(np.asarray(required, dtype=int))
+        if n_items < 1 or not 0 < k <= n_items:
+            raise ValueError(f"need 0 < k <= n_items, got k={k}, n_items={n_items}")
+        if required.size and (required.min() < 0 or required.max() >= n_items):
+            raise ValueError("required items must lie in [0, n_items)")
+        if groups is None:
+            groups, group_quota = np.zeros(n_items, dtype=int), {0: k}
+        groups = np.asarray(groups, dtype=int)
+        if groups.shape != (n_items,) or group_quota is None:
+            raise ValueError("groups needs one group id per item and a group_quota")
+        if sum(group_quota.values()) != k:
+            raise ValueError(f"group quotas sum to {sum(group_quota.values())}, expected k={k}")
+        self._free, self._need = {}, {}
+        for g, quota in sorted(group_quota.items()):
+            members = np.flatnonzero(groups == g)
+            n_req = np.isin(members, required).sum()
+            self._free[g] = np.setdiff1d(members, required)
+            self._need[g] = quota - n_req
+            if not 0 <= self._need[g] <= len(self._free[g]):
+                raise ValueError(f"group {g}: quota {quota} impossible with {len(members)} items, {n_req} required")
+        if not 1 <= n_elites <= population_size or tournament_size < 1:
+            raise ValueError("need 1 <= n_elites <= population_size and tournament_size >= 1")
+        for name, p in (("crossover_prob", crossover_prob), ("mutation_prob", mutation_prob), ("random_fraction", random_fraction)):
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {p}")
+        self.n_items, self.k, self.required = n_items, k, required
+        self.n_elites, self.tournament_size = n_elites, tournament_size
+        self.crossover_prob, self.mutation_prob, self.random_fraction = crossover_prob, mutation_prob, random_fraction
+        self.max_retries, self._seed = max_retries, seed
+        if prior is not None:
+            prior = np.asarray(prior, dtype=float)
+            if prior.shape != (n_items,) or not np.all(np.isfinite(prior)) or prior.min() < 0:
+                raise ValueError(f"prior must be {n_items} finite non-negative weights")
+            prior = (prior_eps + prior) ** prior_gamma
+        self.prior = prior
+        self._fallback = RandomSampler(seed=seed)
+
+    # ---- Optuna sampler interface ------------------------------------------------------
+    def infer_relative_search_space(self, study, trial):
+        return {}
+
+    def sample_relative(self, study, trial, search_space):
+        return {}
+
+    def sample_independent(self, study, trial, param_name, param_distribution):
+        return self._fallback.sample_independent(study, trial, param_name, param_distribution)
+
+    def before_trial(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        generation = self.get_trial_generation(study, trial)  # tags enqueued trials too
+        if ITEMS_KEY in trial.user_attrs:
+            items = self.repair(np.asarray(trial.user_attrs[ITEMS_KEY], dtype=int), self._rng(trial))
+            _set_user_attr(study, trial, ITEMS_KEY, items.tolist())
+            return
+        rng = self._rng(trial)
+        seen = self._seen(study, trial)
+        for attempt in range(self.max_retries):
+            items, origin = self._propose(study, generation, trial, rng)
+            if tuple(items) not in seen:
+                break
+        else:
+            raise RuntimeError(f"no unseen candidate after {self.max_retries} tries; the search space may be exhausted")
+        _set_user_attr(study, trial, ITEMS_KEY, items.tolist())
+        _set_user_attr(study, trial, ORIGIN_KEY, origin)
+
+    def select_parent(self, study: optuna.Study, generation: int) -> list[FrozenTrial]:
+        """Elites of everything so far, then the best of the newest generation."""
+        previous = self.get_parent_population(study, generation - 1)
+        newest = self.get_population(study, generation - 1)
+        pool = {t.number: t for t in previous + newest if t.state == TrialState.COMPLETE}
+        ranked = self._rank(study, list(pool.values()))
+        elites = ranked[: self.n_elites]
+        elite_numbers = {t.number for t in elites}
+        rest = [t for t in self._rank(study, newest) if t.number not in elite_numbers]
+        return (elites + rest)[: self.population_size]
+
+    # ---- operators ---------------------------------------------------------------------
+    def random_individual(self, rng: np.random.Generator, guided: bool = False) -> np.ndarray:
+        parts = [self.required]
+        for g, free in self._free.items():
+            p = None
+            if guided and self.prior is not None:
+                p = self.prior[free] / self.prior[free].sum()
+            parts.append(rng.choice(free, size=self._need[g], replace=False, p=p))
+        return np.sort(np.concatenate(parts).astype(int))
+
+    def crossover(self, a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Keep the positions both parents share; draw the rest from either parent."""
+        parts = [self.required]
+        for g, free in self._free.items():
+            ga, gb = np.intersect1d(a, free), np.intersect1d(b, free)
+            common = np.intersect1d(ga, gb)
+            either = np.setxor1d(ga, gb)
+            n = self._need[g] - len(common)
+            parts += [common, rng.choice(either, size=min(n, len(either)), replace=False)]
+        return self.repair(np.concatenate(parts).astype(int), rng)
+
+    def mutate(self, items: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Each free position moves, with probability mutation_prob, to a random unused one of its group."""
+        parts = [self.required]
+        for g, free in self._free.items():
+            mine = np.intersect1d(items, free)
+            move = rng.random(len(mine)) < self.mutation_prob
+            unused = np.setdiff1d(free, mine)
+            n_move = min(int(move.sum()), len(unused))
+            parts += [mine[~move], rng.choice(unused, size=n_move, replace=False), mine[move][n_move:]]
+        return self.repair(np.concatenate(parts).astype(int), rng)
+
+    def repair(self, items: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Exactly the required items plus each group's quota of unique free items."""
+        items = np.unique(items[(items >= 0) & (items < self.n_items)])
+        parts = [self.required]
+        for g, free in self._free.items():
+            mine = np.intersect1d(items, free)
+            need = self._need[g]
+            if len(mine) > need:
+                mine = rng.choice(mine, size=need, replace=False)
+            elif len(mine) < need:
+                mine = np.concatenate([mine, rng.choice(np.setdiff1d(free, mine), size=need - len(mine), replace=False)])
+            parts.append(mine)
+        return np.sort(np.concatenate(parts).astype(int))
+
+    # ---- helpers -----------------------------------------------------------------------
+    def _propose(self, study, generation: int, trial: FrozenTrial, rng) -> tuple[np.ndarray, str]:
+        if generation == 0:
+            n_random = round(self.random_fraction * self.population_size)
+            guided = self.prior is not None and trial.number % self.population_size >= n_random
+            return self.random_individual(rng, guided=guided), "guided" if guided else "random"
+        parents = self.get_parent_population(study, generation)
+        if not parents:
+            return self.random_individual(rng), "random"
+        a, b = self._tournament(study, parents, rng), self._tournament(study, parents, rng)
+        items = np.asarray(a.user_attrs[ITEMS_KEY], dtype=int)
+        origin = "mutation"
+        if rng.random() < self.crossover_prob:
+            items = self.crossover(items, np.asarray(b.user_attrs[ITEMS_KEY], dtype=int), rng)
+            origin = "crossover+mutation"
+        return self.mutate(items, rng), origin
+
+    def _tournament(self, study, parents: list[FrozenTrial], rng) -> FrozenTrial:
+        picks = rng.choice(len(parents), size=min(self.tournament_size, len(parents)), replace=False)
+        return self._rank(study, [parents[i] for i in picks])[0]
+
+    @staticmethod
+    def _rank(study, trials: list[FrozenTrial]) -> list[FrozenTrial]:
+        maximize = study.direction == optuna.study.StudyDirection.MAXIMIZE
+        done = [t for t in trials if t.state == TrialState.COMPLETE and t.value is not None]
+        return sorted(done, key=lambda t: (-t.value if maximize else t.value, t.number))
+
+    def _rng(self, trial: FrozenTrial) -> np.random.Generator:
+        return np.random.default_rng(None if self._seed is None else [self._seed, trial.number])
+
+    @staticmethod
+    def _seen(study, trial: FrozenTrial) -> set[tuple]:
+        trials = study._get_trials(deepcopy=False, use_cache=False)
+        return {tuple(t.user_attrs[ITEMS_KEY]) for t in trials
+                if t.number != trial.number and ITEMS_KEY in t.user_attrs and t.state != TrialState.FAIL}
+
+
+def _set_user_attr(study, trial: FrozenTrial, key: str, value) -> None:
+    study._storage.set_trial_user_attr(trial._trial_id, key, value)
+    trial.user_attrs[key] = value  # the Trial handed to the objective caches this FrozenTrial
+
+
+def proposed_items(trial: optuna.Trial) -> list[int] | None:
+    """The candidate a sampler wrote for ``trial`` (``None`` when the sampler proposes none)."""
+    items = trial.user_attrs.get(ITEMS_KEY)
+    if items is None:
+        items = trial.study._storage.get_trial_user_attrs(trial._trial_id).get(ITEMS_KEY)
+    return items

@@ -1,0 +1,195 @@
+"""The GA sampler and the encodings, on cheap stand-in objectives (no robots involved).
+
+The stand-in objective scores a subset by how many of a hidden 'good' set it contains: a
+choose-k-of-n problem with a known optimum, standing in for rollout fitness.
+"""
+
+import subprocess
+import sys
+
+import numpy as np
+import optuna
+import pytest
+
+from samplers.encodings import IndexEncoding, PriorityEncoding
+from samplers.fixed_cardinality import ITEMS_KEY, FixedCardinalityGASampler, proposed_items
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+N, K, REQUIRED = 60, 12, [0, 1, 2]
+GOOD = set(range(40, 49))
+
+
+def hidden_set_score(trial) -> float:
+    return float(len(GOOD & set(proposed_items(trial))))
+
+
+def make_sampler(**kw):
+    base = dict(n_items=N, k=K, required=REQUIRED, population_size=8, n_elites=3, seed=0)
+    return FixedCardinalityGASampler(**(base | kw))
+
+
+def run(sampler, n_trials=60, storage=None, **kw):
+    study = optuna.create_study(direction="maximize", sampler=sampler, storage=storage, **kw)
+    study.optimize(hidden_set_score, n_trials=n_trials)
+    return study
+
+
+def valid(items, k=K):
+    return len(items) == k == len(set(items)) and set(REQUIRED) <= set(items) and all(0 <= i < N for i in items)
+
+
+def test_operators_keep_exactly_k_unique_valid_items():
+    s = make_sampler()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a, b = s.random_individual(rng), s.random_individual(rng)
+        assert valid(a.tolist()) and valid(b.tolist())
+        child = s.crossover(a, b, rng)
+        assert valid(child.tolist())
+        assert set(np.intersect1d(a, b)) <= set(child)  # shared positions survive crossover
+        assert set(child) <= set(a) | set(b)
+        assert valid(s.mutate(child, rng).tolist())
+    assert valid(s.repair(np.array([5, 5, 5, 70, -1]), rng).tolist())
+    assert valid(s.repair(np.arange(N), rng).tolist())
+
+
+def test_mutation_reaches_the_whole_lattice():
+    s = make_sampler(mutation_prob=0.5)
+    rng = np.random.default_rng(1)
+    base = s.random_individual(rng)
+    reached = set()
+    for _ in range(300):
+        reached |= set(s.mutate(base, rng).tolist())
+    assert reached == set(range(N))
+
+
+def test_guided_individuals_follow_the_prior():
+    prior = np.zeros(N)
+    prior[50:60] = 1.0
+    s = make_sampler(prior=prior, prior_eps=1e-6)
+    rng = np.random.default_rng(0)
+    guided = np.concatenate([s.random_individual(rng, guided=True) for _ in range(50)])
+    unguided = np.concatenate([s.random_individual(rng) for _ in range(50)])
+    assert np.mean(guided >= 50) > 0.6 > np.mean(unguided >= 50)
+
+
+def test_study_children_valid_no_duplicates_and_generations():
+    study = run(make_sampler(random_fraction=0.5, prior=np.linspace(0, 1, N)))
+    trials = study.trials
+    assert all(valid(t.user_attrs[ITEMS_KEY]) for t in trials)
+    assert len({tuple(t.user_attrs[ITEMS_KEY]) for t in trials}) == len(trials)
+    generations = [t.system_attrs["FixedCardinalityGASampler:generation"] for t in trials]
+    assert max(generations) >= 5 and all(generations.count(g) == 8 for g in range(max(generations)))
+    origins = {t.user_attrs["origin"] for t in trials}
+    assert {"random", "guided"} <= origins and any("mutation" in o for o in origins)
+
+
+def test_elitism_keeps_the_best_in_every_parent_population():
+    sampler = make_sampler()
+    study = run(sampler, n_trials=64)
+    gen_key = "FixedCardinalityGASampler:generation"
+    last = max(t.system_attrs[gen_key] for t in study.trials)
+    for g in range(1, last + 1):
+        parents = sampler.get_parent_population(study, g)
+        before = [t for t in study.trials if t.system_attrs[gen_key] < g]
+        best = max(t.value for t in before)
+        assert max(t.value for t in parents) == best
+        assert len(parents) == 8
+
+
+def test_ga_beats_random_search_on_the_stand_in_problem():
+    enc = IndexEncoding(N, K, REQUIRED)
+    for seed in (1, 2):
+        ga = run(make_sampler(seed=seed), n_trials=120)
+        rnd = optuna.create_study(direction="maximize", sampler=optuna.samplers.RandomSampler(seed=seed))
+        rnd.optimize(lambda t: float(len(GOOD & set(enc.suggest(t)))), n_trials=120)
+        assert ga.best_value >= rnd.best_value + 2  # random subsets hold ~1.4 of the 9 good items
+
+
+def test_reproducible_with_a_seed():
+    a = [t.user_attrs[ITEMS_KEY] for t in run(make_sampler(seed=3), n_trials=30).trials]
+    b = [t.user_attrs[ITEMS_KEY] for t in run(make_sampler(seed=3), n_trials=30).trials]
+    c = [t.user_attrs[ITEMS_KEY] for t in run(make_sampler(seed=4), n_trials=30).trials]
+    assert a == b and a != c
+
+
+def test_block_wise_variant_keeps_each_group_quota():
+    groups = np.repeat(np.arange(6), 10)  # 6 units x 10 steps, item = 10 * unit + step
+    required = list(range(0, N, 10))
+    s = FixedCardinalityGASampler(n_items=N, k=18, required=required, groups=groups,
+                                  group_quota={g: 3 for g in range(6)}, population_size=6, n_elites=2, seed=0)
+    study = optuna.create_study(direction="maximize", sampler=s)
+    study.optimize(hidden_set_score, n_trials=30)
+    for t in study.trials:
+        items = np.array(t.user_attrs[ITEMS_KEY])
+        assert len(items) == 18 and set(required) <= set(items)
+        assert np.bincount(groups[items], minlength=6).tolist() == [3] * 6
+
+
+def test_enqueued_seed_is_tagged_and_repaired():
+    study = optuna.create_study(direction="maximize", sampler=make_sampler())
+    study.enqueue_trial({}, user_attrs={ITEMS_KEY: [0, 1, 2, 40, 41, 42, 43, 44, 45, 46, 47, 48]})
+    study.enqueue_trial({}, user_attrs={ITEMS_KEY: [0, 40, 40]})  # malformed: repaired to K
+    study.optimize(hidden_set_score, n_trials=4)
+    assert study.trials[0].value == 9
+    assert valid(study.trials[1].user_attrs[ITEMS_KEY])
+    assert "FixedCardinalityGASampler:generation" in study.trials[0].system_attrs
+
+
+def test_parallel_threads_n_jobs_2(tmp_path):
+    storage = f"sqlite:///{tmp_path}/s.db"
+    study = optuna.create_study(direction="maximize", sampler=make_sampler(), storage=storage)
+    study.optimize(hidden_set_score, n_trials=40, n_jobs=2)
+    items = [tuple(t.user_attrs[ITEMS_KEY]) for t in study.trials]
+    assert len(items) == 40 and len(set(items)) == 40 and all(valid(list(i)) for i in items)
+
+
+WORKER = """
+import sys, optuna
+sys.path.insert(0, {root!r})
+from tests.test_samplers import make_sampler, hidden_set_score
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+study = optuna.load_study(study_name="two", storage={storage!r}, sampler=make_sampler(seed=None))
+study.optimize(hidden_set_score, n_trials=25)
+"""
+
+
+def test_two_processes_share_one_storage(tmp_path):
+    import pathlib
+
+    storage = f"sqlite:///{tmp_path}/two.db"
+    optuna.create_study(study_name="two", direction="maximize", storage=storage)  # create once, then workers
+    root = str(pathlib.Path(__file__).resolve().parents[1])
+    code = WORKER.format(root=root, storage=storage)
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(2)]
+    assert [p.wait(timeout=300) for p in procs] == [0, 0]
+    study = optuna.load_study(study_name="two", storage=storage)
+    items = [tuple(t.user_attrs[ITEMS_KEY]) for t in study.trials]
+    assert len(items) == 50 and all(valid(list(i)) for i in items)
+    # each worker avoids every candidate already in storage; only a simultaneous proposal could
+    # collide, which the rollout objective prunes (tests/test_objective.py)
+    assert len(set(items)) >= 48
+    gens = [t.system_attrs["FixedCardinalityGASampler:generation"] for t in study.trials]
+    assert max(gens) >= 3
+
+
+@pytest.mark.parametrize("encoding", [PriorityEncoding, IndexEncoding])
+@pytest.mark.parametrize("sampler", [optuna.samplers.RandomSampler, optuna.samplers.TPESampler, optuna.samplers.NSGAIISampler])
+def test_encodings_always_decode_to_exactly_k(encoding, sampler):
+    enc = encoding(N, K, REQUIRED)
+    study = optuna.create_study(direction="maximize", sampler=sampler(seed=0))
+
+    def objective(trial):
+        items = enc.suggest(trial)
+        assert valid(items)
+        return float(len(GOOD & set(items)))
+
+    study.optimize(objective, n_trials=12)
+    assert len(study.trials) == 12
+
+
+def test_index_encoding_collisions_move_to_next_free():
+    enc = IndexEncoding(10, 5, required=[0])
+    assert enc.decode([3, 3, 3, 8]) == [0, 4, 5, 6, 9]  # free items are 1..9
+    assert enc.decode([8, 8, 8, 8]) == [0, 1, 2, 3, 9]  # wraps around
+    assert PriorityEncoding(10, 3, required=[0]).decode(np.array([0, 0, 0.9, 0, 0, 0, 0, 0.9, 0])) == [0, 3, 8]
