@@ -123,6 +123,19 @@ class Schedule:
         text = f"{self.n_layers}x{self.n_steps}:" + ";".join(f"{b},{t}" for b, t in self.positions)
         return hashlib.sha1(text.encode()).hexdigest()
 
+    def items(self) -> list[int]:
+        """Flat lattice indices ``unit * n_steps + step`` (the k-of-n view the samplers search)."""
+        return [b * self.n_steps + t for b, t in self.positions]
+
+    @classmethod
+    def from_items(cls, items, n_layers: int = 8, n_steps: int = 100, k: int | None = None) -> "Schedule":
+        return cls([divmod(int(i), n_steps) for i in items], n_layers, n_steps, k=k)
+
+    @staticmethod
+    def required_items(n_layers: int = 8, n_steps: int = 100) -> list[int]:
+        """Step 0 of every unit: in every valid schedule."""
+        return [b * n_steps for b in range(3 * n_layers)]
+
     def is_full(self) -> bool:
         return self.k == self.n_units * self.n_steps
 

@@ -31,10 +31,10 @@ from evo_opt.demos import load_demos
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 
 # Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
-# half width, which trains about 3x faster on 2 cores (see docs/pusht.md).
+# quarter width (0.57M parameters), which trains in about an hour on one core (docs/pusht.md).
 PRESETS = {
     "paper": dict(n_layer=8, n_head=4, n_emb=256),
-    "cpu": dict(n_layer=8, n_head=4, n_emb=128),
+    "cpu": dict(n_layer=8, n_head=4, n_emb=64),
     "tiny": dict(n_layer=2, n_head=2, n_emb=32),
 }
 

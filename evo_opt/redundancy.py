@@ -1,0 +1,147 @@
+"""Redundancy prior: how dissimilar each unit's residual at step t is to its other steps.
+
+Residual-branch outputs are collected with forward hooks (no model edits) while the *uncached*
+policy runs closed-loop rollouts; for every recorded action query r, unit b and step t the
+score (paper Eq. 7, ``metric="cosine"``) is the mean over the other steps t' of
+``1 - cos(a[r,b,t], a[r,b,t'])``, averaged over queries. ``mse``, ``l1`` and ``wasserstein``
+(1-D Wasserstein-1 between the two activations' value distributions) replace the cosine
+dissimilarity. Scores are min-max normalised to [0, 1] over the lattice (the prior w).
+
+    python -m evo_opt.redundancy --checkpoint checkpoints/pusht --out runs/redundancy.json --html runs/redundancy.html
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+import torch
+
+METRICS = ("cosine", "mse", "l1", "wasserstein")
+
+
+class ResidualRecorder:
+    """Hooks on every layer's ``self_attn``, ``multihead_attn`` and ``linear2`` (the three residuals)."""
+
+    def __init__(self, policy, max_queries: int = 16):
+        self.model, self.max_queries = policy.model, max_queries
+        self.steps = policy.config.num_inference_steps
+        self.queries: list[np.ndarray] = []  # each (B units, T steps, features)
+        self._current: list[list[torch.Tensor]] = []
+        self._handles = []
+
+    def __enter__(self):
+        n_units = 3 * len(self.model.decoder.layers)
+        self._current = [[] for _ in range(n_units)]
+        for layer_idx, layer in enumerate(self.model.decoder.layers):
+            for kind, module in enumerate((layer.self_attn, layer.multihead_attn, layer.linear2)):
+                self._handles.append(module.register_forward_hook(self._hook(3 * layer_idx + kind)))
+        return self
+
+    def _hook(self, unit: int):
+        def record(module, args, output):
+            out = output[0] if isinstance(output, tuple) else output
+            self._current[unit].append(out[0].detach().flatten().clone())  # first batch element
+            if unit == len(self._current) - 1 and len(self._current[unit]) == self.steps:
+                if len(self.queries) < self.max_queries:
+                    self.queries.append(torch.stack([torch.stack(u) for u in self._current]).numpy())
+                for u in self._current:
+                    u.clear()
+        return record
+
+    def __exit__(self, *exc):
+        for h in self._handles:
+            h.remove()
+        self._handles.clear()
+
+
+def dissimilarity(activations: np.ndarray, metric: str = "cosine") -> np.ndarray:
+    """``activations (R, B, T, F) -> d (B, T)``: mean over queries and other steps."""
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; one of {', '.join(METRICS)}")
+    a = activations.astype(np.float64)
+    R, B, T, F = a.shape
+    if metric in ("cosine", "mse"):
+        if metric == "cosine":
+            a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
+        gram = np.einsum("rbtf,rbsf->rbts", a, a)
+        if metric == "cosine":
+            pair = 1.0 - gram
+        else:  # |x - y|^2 = |x|^2 + |y|^2 - 2 x.y, averaged over features
+            sq = np.einsum("rbtt->rbt", gram)
+            pair = np.maximum(sq[..., :, None] + sq[..., None, :] - 2 * gram, 0.0) / F
+        np.einsum("rbtt->rbt", pair)[...] = 0.0
+    else:
+        if metric == "wasserstein":
+            a = np.sort(a, axis=-1)  # W1 between equal-size empirical distributions
+        pair = np.empty((R, B, T, T))
+        for r in range(R):
+            for b in range(B):  # one (T, T, F) block at a time keeps memory bounded
+                pair[r, b] = np.abs(a[r, b][:, None] - a[r, b][None]).mean(-1)
+    return pair.sum(-1).mean(0) / (T - 1)  # the diagonal is 0 for every metric
+
+
+def normalize(d: np.ndarray) -> np.ndarray:
+    span = d.max() - d.min()
+    return (d - d.min()) / span if span > 0 else np.zeros_like(d)
+
+
+def collect(policy, task, n_episodes: int = 2, max_queries: int = 16, seed_start: int = 500000) -> np.ndarray:
+    """Residual activations of the uncached policy over short rollouts: (R, B, T, F)."""
+    from evo_opt.evaluate import LockstepEvaluator
+
+    evaluator = LockstepEvaluator(task, batch_size=1)
+    with ResidualRecorder(policy, max_queries) as rec:
+        for i in range(n_episodes):
+            evaluator.run(policy, [seed_start + i], progress=False)
+            if len(rec.queries) >= max_queries:
+                break
+    return np.stack(rec.queries)
+
+
+def redundancy_prior(policy, task, metrics=METRICS, **kw) -> dict:
+    acts = collect(policy, task, **kw)
+    return {m: normalize(dissimilarity(acts, m)) for m in metrics} | {"n_queries": len(acts)}
+
+
+def heatmap(weights: np.ndarray, title: str):
+    import plotly.graph_objects as go
+
+    from evo_opt.schedule import unit_name
+
+    fig = go.Figure(go.Heatmap(z=weights, x=list(range(weights.shape[1])),
+                               y=[unit_name(b) for b in range(weights.shape[0])], colorscale="Viridis",
+                               colorbar=dict(title="w")))
+    fig.update_layout(title=title, xaxis_title="denoising step", yaxis_title="unit", height=600)
+    return fig
+
+
+def main(argv=None) -> int:
+    from evo_opt.checkpoint import CheckpointError, load_policy
+
+    parser = argparse.ArgumentParser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--task", default="pusht")
+    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--max-queries", type=int, default=16)
+    parser.add_argument("--out", required=True, help="JSON with the normalised prior per metric")
+    parser.add_argument("--html", help="write the cosine heatmap here")
+    args = parser.parse_args(argv)
+    try:
+        policy = load_policy(args.checkpoint)
+    except CheckpointError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    prior = redundancy_prior(policy, args.task, n_episodes=args.episodes, max_queries=args.max_queries)
+    with open(args.out, "w") as f:
+        json.dump({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in prior.items()}, f)
+    if args.html:
+        heatmap(prior["cosine"], "Redundancy prior (normalised cosine dissimilarity)").write_html(args.html)
+    print(f"prior from {prior['n_queries']} action queries written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""``python -m evo_opt.run study=<preset> sampler=<evo|random|tpe|nsga2>``: one EVO search.
+
+Creates (or resumes) an Optuna study in an RDB, computes q_base and the redundancy prior once per
+study, searches until a schedule is accepted by formal verification or the evaluation cap is
+reached, then writes the best schedule, a summary and the final 3 × 50 evaluation into the run
+folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import hydra
+import numpy as np
+import optuna
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+import samplers as samplers_pkg
+import studies as studies_pkg
+
+
+def _register_groups() -> None:
+    """``studies/*.yaml`` become the ``study`` group, ``samplers/*.yaml`` the ``sampler`` group."""
+    store = ConfigStore.instance()
+    for group, package in (("study", studies_pkg), ("sampler", samplers_pkg)):
+        for path in sorted(Path(package.__path__[0]).glob("*.yaml")):
+            store.store(group=group, name=path.stem, node=OmegaConf.load(path))
+
+
+_register_groups()
+
+
+def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np.ndarray | None):
+    from evo_opt.schedule import Schedule
+    from samplers.encodings import ENCODINGS
+    from samplers.fixed_cardinality import FixedCardinalityGASampler
+
+    s = cfg.sampler
+    n_units = 3 * n_layers
+    required = Schedule.required_items(n_layers, n_steps)
+    if s.name.startswith("evo"):
+        groups = quota = None
+        if s.block_wise:
+            groups = np.repeat(np.arange(n_units), n_steps)
+            quota = {b: cfg.study.refreshes_per_unit for b in range(n_units)}
+        sampler = FixedCardinalityGASampler(
+            n_items=n_units * n_steps, k=k, required=required, groups=groups, group_quota=quota,
+            population_size=s.population_size, n_elites=s.n_elites, tournament_size=s.tournament_size,
+            crossover_prob=s.crossover_prob, mutation_prob=s.mutation_prob, random_fraction=s.random_fraction,
+            prior=prior.ravel() if (prior is not None and s.use_prior) else None,
+            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed,
+        )
+        return sampler, None
+    encoding = ENCODINGS[s.encoding](n_units * n_steps, k, required)
+    if s.name == "random":
+        return optuna.samplers.RandomSampler(seed=cfg.seed), encoding
+    if s.name == "tpe":
+        return optuna.samplers.TPESampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials), encoding
+    if s.name == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=cfg.seed, population_size=s.population_size), encoding
+    raise ValueError(f"unknown sampler {s.name!r}")
+
+
+class ProgressPrinter:
+    """One line per finished trial: number, generation, score, best so far, triggers."""
+
+    def __init__(self, log):
+        self.log, self.start = log, time.perf_counter()
+
+    def __call__(self, study: optuna.Study, trial) -> None:
+        from objectives.early_stopping import Q_BASE, VERIFICATIONS
+
+        gen = next((v for k, v in trial.system_attrs.items() if k.endswith(":generation")), "-")
+        value = "pruned (duplicate)" if trial.value is None else f"{trial.value:.3f}"
+        try:
+            best = f"{study.best_value:.3f}"
+        except ValueError:
+            best = "-"
+        n_ver = len(study.user_attrs.get(VERIFICATIONS, []))
+        self.log(f"trial {trial.number:4d}  gen {gen}  quick {value}  best {best}  q_base {study.user_attrs.get(Q_BASE, float('nan')):.3f}"
+                 f"  formal checks {n_ver}  [{time.perf_counter() - self.start:.0f} s]")
+
+
+def search(cfg: DictConfig, log=print) -> dict:
+    from evo_opt.checkpoint import load_policy
+    from evo_opt.redundancy import redundancy_prior
+    from evo_opt.report import write_study_report
+    from objectives.early_stopping import TargetEarlyStopping, stop_record
+    from objectives.rollout import Protocol, RolloutObjective
+
+    run_dir = Path(cfg.runs_dir) / cfg.study_name
+    policy = load_policy(cfg.study.checkpoint)
+    pc = policy.config
+    n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps
+    k = int(cfg.study.refreshes_per_unit) * n_units
+    storage_url = cfg.storage or f"sqlite:///{run_dir / 'study.db'}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    # a worker that dies mid-trial stops its heartbeat; its trial is then re-queued once
+    storage = optuna.storages.RDBStorage(
+        storage_url, heartbeat_interval=60, grace_period=180,
+        heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
+    study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
+    settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
+                "seed": cfg.seed, "k": k}
+    if "settings" not in study.user_attrs:
+        study.set_user_attr("settings", settings)
+    elif study.user_attrs["settings"] != settings:
+        raise ValueError(f"study {cfg.study_name!r} in {storage_url} was created with other settings; "
+                         "use another study_name or the original options")
+
+    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    prior = None
+    if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:
+        if "prior" not in study.user_attrs:
+            log("computing the redundancy prior from uncached rollouts ...")
+            p = cfg.study.prior
+            weights = redundancy_prior(policy, cfg.study.task, metrics=(p.metric,), n_episodes=p.episodes, max_queries=p.max_queries)
+            study.set_user_attr("prior", np.round(weights[p.metric], 5).tolist())
+            study.set_user_attr("prior_metric", p.metric)
+        prior = np.asarray(study.user_attrs["prior"])
+    sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
+    study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler)
+    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
+    stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
+    log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
+    log(f"q_base = {stopper.q_base(study):.3f}")
+    stopper.verify_pending(study)
+    if stop_record(study) is None:
+        callbacks = [ProgressPrinter(log), stopper] if cfg.progress else [stopper]
+        study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
+    log(f"search stopped: {stop_record(study)}")
+    return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log)
+
+
+@hydra.main(version_base=None, config_path="conf", config_name="config")
+def main(cfg: DictConfig) -> None:
+    from evo_opt.checkpoint import CheckpointError
+    from evo_opt.schedule import ScheduleError
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    if cfg.progress:
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # ProgressPrinter reports each trial
+    try:
+        search(cfg)
+    except (CheckpointError, ScheduleError, ValueError, optuna.exceptions.StorageInternalError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+"""Target-conditioned early stopping (paper Eqs. 8-9) as an Optuna study callback.
+
+``q_base`` is the formal score of the uncached policy, computed once per study and stored in
+it. When a completed trial's quick score reaches ``q_base``, its schedule gets a formal
+evaluation on independent seeds; it is accepted when ``formal >= q_base - delta_acc``. Every
+verification is recorded in the study's user attributes (not as a trial, so the GA population
+is untouched) and only once it has finished, so a crash mid-verification never counts as an
+acceptance; :meth:`TargetEarlyStopping.verify_pending` redoes unfinished ones on resume. A stop
+is a flag in storage that every worker checks, not only ``study.stop()`` of one process.
+"""
+
+from __future__ import annotations
+
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+from evo_opt.schedule import Schedule
+from samplers.fixed_cardinality import ITEMS_KEY
+
+Q_BASE = "q_base"
+VERIFICATIONS = "verifications"
+STOP = "stop"
+
+
+def stop_record(study: optuna.Study) -> dict | None:
+    return study.user_attrs.get(STOP)
+
+
+class TargetEarlyStopping:
+    def __init__(self, objective, delta_acc: float = 0.02, max_evaluations: int | None = None, log=print):
+        self.objective, self.delta_acc, self.max_evaluations, self.log = objective, delta_acc, max_evaluations, log
+
+    def q_base(self, study: optuna.Study) -> float:
+        if Q_BASE not in study.user_attrs:
+            self.log("computing q_base: formal evaluation of the uncached policy ...")
+            result = self.objective.formal(None)
+            study.set_user_attr(Q_BASE, result["mean_score"])
+            study.set_user_attr("q_base_eval", {k: result[k] for k in ("mean_score", "success_rate", "n_episodes", "seed_start")})
+        return study.user_attrs[Q_BASE]
+
+    def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        if stop_record(study) is not None:
+            study.stop()
+            return
+        if trial.state == TrialState.COMPLETE and trial.value >= self.q_base(study):
+            self._verify(study, trial)
+        if stop_record(study) is None and self.max_evaluations is not None:
+            evaluated = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+            if evaluated >= self.max_evaluations:
+                self._stop(study, {"reason": "cap", "evaluations": evaluated})
+        if stop_record(study) is not None:
+            study.stop()
+
+    def verify_pending(self, study: optuna.Study) -> None:
+        """Verify completed triggers that have no finished verification (e.g. after a crash)."""
+        q_base = self.q_base(study)
+        done = {v["trial"] for v in study.user_attrs.get(VERIFICATIONS, [])}
+        for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+            if stop_record(study) is not None:
+                return
+            if trial.value >= q_base and trial.number not in done:
+                self._verify(study, trial)
+
+    def _verify(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        q_base = study.user_attrs[Q_BASE]
+        verified = study.user_attrs.get(VERIFICATIONS, [])
+        if any(v["signature"] == trial.user_attrs.get("signature") for v in verified):
+            return
+        self.log(f"trial {trial.number}: quick {trial.value:.3f} >= q_base {q_base:.3f} -> formal evaluation")
+        schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], self.objective.n_layers, self.objective.n_steps)
+        result = self.objective.formal(schedule)
+        accepted = result["mean_score"] >= q_base - self.delta_acc
+        record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
+                  "formal": result["mean_score"], "q_base": q_base, "delta_acc": self.delta_acc, "accepted": accepted,
+                  "evaluations_before": len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))}
+        # re-read just before writing: another worker may have appended meanwhile
+        study.set_user_attr(VERIFICATIONS, study.user_attrs.get(VERIFICATIONS, []) + [record])
+        self.log(f"trial {trial.number}: formal {result['mean_score']:.3f} vs target {q_base - self.delta_acc:.3f} -> "
+                 f"{'ACCEPTED' if accepted else 'rejected'}")
+        if accepted:
+            self._stop(study, {"reason": "accepted", "trial": trial.number, "formal": result["mean_score"]})
+
+    @staticmethod
+    def _stop(study: optuna.Study, record: dict) -> None:
+        if stop_record(study) is None:
+            study.set_user_attr(STOP, record)
+        study.stop()

@@ -1,0 +1,93 @@
+"""Rollout objective: a trial's schedule, applied to a frozen policy, scored by closed-loop rollouts.
+
+The schedule comes from the sampler (``items`` user attribute, written by the GA sampler or an
+enqueued seed) or, for stock Optuna samplers, from an encoding's parameters. Every trial
+records its canonical schedule (``items``, ``signature``), K, GFLOPs, per-unit counts and the
+per-episode quick scores. A schedule whose signature another trial already evaluated (or is
+evaluating) is pruned without rollouts, so no schedule is evaluated twice in a study.
+
+The evaluation protocol (paper): quick = 20 episodes on fixed seeds, used as fitness; formal =
+50 episodes on independent seeds (early-stopping verification and q_base); final = 3 seed
+groups × 50 episodes on the task's test seeds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import optuna
+from optuna.trial import TrialState
+
+from evo_opt.evaluate import LockstepEvaluator, evaluate
+from evo_opt.flops import flops_report
+from evo_opt.schedule import Schedule
+from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
+
+
+@dataclass(frozen=True)
+class Protocol:
+    quick_episodes: int = 20
+    quick_seed_start: int = 300000
+    formal_episodes: int = 50
+    formal_seed_start: int = 200000
+    final_groups: int = 3
+    final_episodes: int = 50
+    noise_seed: int = 0
+
+
+class RolloutObjective:
+    def __init__(self, policy, task: str, k: int, protocol: Protocol = Protocol(), encoding=None):
+        self.policy, self.task, self.k, self.protocol = policy, task, k, protocol
+        cfg = policy.config
+        self.n_layers, self.n_steps = cfg.n_layer, cfg.num_inference_steps
+        self.encoding = encoding
+        self.evaluator = LockstepEvaluator(task, protocol.quick_episodes)
+
+    def schedule_of(self, trial: optuna.Trial) -> Schedule:
+        items = proposed_items(trial)
+        if items is None:
+            if self.encoding is None:
+                raise RuntimeError("the sampler proposed no schedule and no encoding is configured")
+            items = self.encoding.suggest(trial)
+        return Schedule.from_items(items, self.n_layers, self.n_steps, k=self.k)
+
+    def __call__(self, trial: optuna.Trial) -> float:
+        schedule = self.schedule_of(trial)
+        signature = schedule.signature()
+        trial.set_user_attr(ITEMS_KEY, schedule.items())
+        trial.set_user_attr("signature", signature)
+        duplicate = self._earlier_with(trial, signature)
+        if duplicate is not None:
+            trial.set_user_attr("duplicate_of", duplicate)
+            raise optuna.TrialPruned(f"schedule already evaluated by trial {duplicate}")
+        report = flops_report(self.policy.config, schedule)
+        trial.set_user_attr("k", schedule.k)
+        trial.set_user_attr("gflops", report["gflops_cached"])
+        trial.set_user_attr("unit_counts", list(schedule.unit_counts().values()))
+        result = self.quick(schedule)
+        trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
+        trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
+        return result["mean_score"]
+
+    def _earlier_with(self, trial: optuna.Trial, signature: str) -> int | None:
+        for other in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING)):
+            if other.number != trial.number and other.user_attrs.get("signature") == signature:
+                if other.state == TrialState.COMPLETE or other.number < trial.number:
+                    return other.number
+        return None
+
+    def _run(self, schedule, episodes: int, seed_start: int, groups: int = 1, evaluator=None) -> dict:
+        return evaluate(self.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
+                        schedule=schedule, noise_seed=self.protocol.noise_seed, progress=False, evaluator=evaluator)
+
+    def quick(self, schedule) -> dict:
+        p = self.protocol
+        return self._run(schedule, p.quick_episodes, p.quick_seed_start, evaluator=self.evaluator)
+
+    def formal(self, schedule) -> dict:
+        p = self.protocol
+        return self._run(schedule, p.formal_episodes, p.formal_seed_start)
+
+    def final(self, schedule) -> dict:
+        p = self.protocol
+        return self._run(schedule, p.final_episodes, None, groups=p.final_groups)

@@ -1,0 +1,20 @@
+# Push-T, M = 10 (K = 240).
+name: pusht_m10
+task: pusht
+checkpoint: checkpoints/pusht
+refreshes_per_unit: 10
+delta_acc: 0.02
+# hard cap on evaluated schedules (10 generations of 30)
+max_evaluations: 300
+protocol:
+  quick_episodes: 20
+  quick_seed_start: 300000
+  formal_episodes: 50
+  formal_seed_start: 200000
+  final_groups: 3
+  final_episodes: 50
+  noise_seed: 0
+prior:
+  metric: cosine
+  episodes: 2
+  max_queries: 16
