@@ -40,7 +40,7 @@ class TargetEarlyStopping:
 
     def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
         if stop_record(study) is not None:
-            study.stop()
+            _stop_this_worker(study)
             return
         if trial.state == TrialState.COMPLETE and trial.value >= self.q_base(study):
             self._verify(study, trial)
@@ -49,7 +49,7 @@ class TargetEarlyStopping:
             if evaluated >= self.max_evaluations:
                 self._stop(study, {"reason": "cap", "evaluations": evaluated})
         if stop_record(study) is not None:
-            study.stop()
+            _stop_this_worker(study)
 
     def verify_pending(self, study: optuna.Study) -> None:
         """Verify completed triggers that have no finished verification (e.g. after a crash)."""
@@ -83,5 +83,11 @@ class TargetEarlyStopping:
     @staticmethod
     def _stop(study: optuna.Study, record: dict) -> None:
         if stop_record(study) is None:
-            study.set_user_attr(STOP, record)
+            study.set_user_attr(STOP, record)  # __call__ then stops this worker; the others at their next trial
+
+
+def _stop_this_worker(study: optuna.Study) -> None:
+    try:
         study.stop()
+    except RuntimeError:  # called outside optimize() (e.g. directly): nothing to stop
+        pass

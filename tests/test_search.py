@@ -1,0 +1,185 @@
+"""The search pieces around the sampler: rollout objective, early stopping, the run CLI, the dashboard."""
+
+import json
+import pathlib
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import numpy as np
+import optuna
+import pytest
+
+from evo_opt.checkpoint import save_policy
+from evo_opt.schedule import Schedule
+from objectives.early_stopping import Q_BASE, STOP, VERIFICATIONS, TargetEarlyStopping, stop_record
+from objectives.rollout import Protocol, RolloutObjective
+from samplers.fixed_cardinality import ITEMS_KEY
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2)
+
+
+def test_objective_records_schedule_and_prunes_duplicates(tiny_policy):
+    objective = RolloutObjective(tiny_policy, "pusht", k=12, protocol=TINY_PROTOCOL)
+    items = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2).items()
+    study = optuna.create_study(direction="maximize")
+    study.enqueue_trial({}, user_attrs={ITEMS_KEY: items})
+    study.enqueue_trial({}, user_attrs={ITEMS_KEY: items})
+    study.optimize(objective, n_trials=2)
+    first, second = study.trials
+    assert first.state == optuna.trial.TrialState.COMPLETE and 0 <= first.value <= 1
+    assert first.user_attrs["k"] == 12 and len(first.user_attrs["episode_scores"]) == 2
+    assert first.user_attrs["unit_counts"] == [2] * 6 and first.user_attrs["gflops"] > 0
+    assert second.state == optuna.trial.TrialState.PRUNED and second.user_attrs["duplicate_of"] == 0
+
+
+class StandInObjective:
+    """Stands in for RolloutObjective: quick score = trial value given by the test, formal = table lookup."""
+
+    n_layers, n_steps = 2, 10
+
+    def __init__(self, formal_by_signature):
+        self.formal_by_signature = formal_by_signature
+        self.formal_calls = []
+
+    def formal(self, schedule):
+        key = None if schedule is None else schedule.signature()
+        self.formal_calls.append(key)
+        return {"mean_score": self.formal_by_signature[key], "success_rate": 0.0, "n_episodes": 50, "seed_start": 0}
+
+
+def add_trial(study, value, seed):
+    s = Schedule.random(12, np.random.default_rng(seed), n_layers=2, n_steps=10)
+    study.add_trial(optuna.trial.create_trial(value=value, user_attrs={ITEMS_KEY: s.items(), "signature": s.signature()}))
+    return s.signature(), study.trials[-1]
+
+
+def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
+    storage = f"sqlite:///{tmp_path}/es.db"
+    study = optuna.create_study(study_name="es", storage=storage, direction="maximize")
+    sig_low, t_low = add_trial(study, 0.5, 0)
+    sig_hit, t_hit = add_trial(study, 0.85, 1)
+    sig_ok, t_ok = add_trial(study, 0.9, 2)
+    objective = StandInObjective({None: 0.8, sig_hit: 0.7, sig_ok: 0.79})
+    stopper = TargetEarlyStopping(objective, delta_acc=0.02)
+    stopper(study, t_low)  # below q_base: no formal evaluation
+    assert study.user_attrs[Q_BASE] == 0.8 and objective.formal_calls == [None]
+    stopper(study, t_hit)  # triggers, formal 0.70 < 0.78: rejected, search goes on
+    assert [v["accepted"] for v in study.user_attrs[VERIFICATIONS]] == [False] and stop_record(study) is None
+    stopper(study, t_hit)  # never verified twice
+    assert objective.formal_calls.count(sig_hit) == 1
+    stopper(study, t_ok)  # formal 0.79 >= 0.78: accepted
+    assert stop_record(study) == {"reason": "accepted", "trial": 2, "formal": 0.79}
+    # another worker on the same storage stops at its next trial, without evaluating anything
+    other = optuna.load_study(study_name="es", storage=storage)
+    calls = []
+    other.optimize(lambda t: calls.append(t.number) or 0.0, n_trials=5,
+                   callbacks=[TargetEarlyStopping(StandInObjective({}), 0.02)])
+    assert len(calls) == 1  # the one trial already running when the flag was seen
+    assert len(study.user_attrs[VERIFICATIONS]) == 2
+
+
+def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
+    study = optuna.create_study(direction="maximize")
+    sig, trial = add_trial(study, 0.9, 0)
+
+    class Crashing(StandInObjective):
+        def formal(self, schedule):
+            if schedule is not None:
+                raise KeyboardInterrupt  # the worker dies mid-verification
+            return super().formal(schedule)
+
+    with pytest.raises(KeyboardInterrupt):
+        TargetEarlyStopping(Crashing({None: 0.8}), 0.02)(study, trial)
+    assert stop_record(study) is None and VERIFICATIONS not in study.user_attrs  # not counted as accepted
+    TargetEarlyStopping(StandInObjective({None: 0.8, sig: 0.81}), 0.02).verify_pending(study)
+    assert stop_record(study)["reason"] == "accepted"
+    capped = optuna.create_study(direction="maximize")
+    for i in range(3):
+        _, last = add_trial(capped, 0.1, 10 + i)
+    TargetEarlyStopping(StandInObjective({None: 0.8}), 0.02, max_evaluations=3)(capped, last)
+    assert stop_record(capped) == {"reason": "cap", "evaluations": 3}
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    import torch
+
+    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+
+    torch.manual_seed(0)
+    policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10))
+    folder = tmp_path_factory.mktemp("ckpt") / "tiny"
+    save_policy(policy.eval(), folder, metadata={"task": "pusht"})
+    return folder
+
+
+def run_cli(runs, ckpt, *overrides):
+    args = [sys.executable, "-m", "evo_opt.run", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
+            "study.refreshes_per_unit=2", "study.max_evaluations=6", "study.protocol.quick_episodes=2",
+            "study.protocol.formal_episodes=2", "study.protocol.final_groups=2", "study.protocol.final_episodes=2",
+            "study.prior.episodes=1", "study.prior.max_queries=2",
+            "study.delta_acc=-1", *overrides]  # delta_acc < 0: formal checks never accept, the cap stops the run
+    return subprocess.run(args, capture_output=True, text=True, timeout=600)
+
+
+EVO_SMALL = ("sampler.population_size=3", "sampler.n_elites=1")
+
+
+def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
+    proc = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run_dir = tmp_path / "pusht_m8-evo"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["stop"] == {"reason": "cap", "evaluations": 6} and summary["k"] == 12
+    assert Schedule.load(run_dir / "best_schedule.json").k == 12
+    assert {"schedule.html", "trajectory.html", "redundancy.html"} <= {p.name for p in run_dir.iterdir()}
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
+    signatures = [t.user_attrs["signature"] for t in study.trials]
+    assert len(signatures) == 6 and len(set(signatures)) == 6
+    assert np.asarray(study.user_attrs["prior"]).shape == (6, 10)
+    # the same command again: resumes the finished study, evaluates nothing new
+    again = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert len(optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db").trials) == 6
+    # a stock sampler searches the same space through the encoding
+    tpe = run_cli(tmp_path, tiny_checkpoint, "sampler=tpe", "sampler.n_startup_trials=2", "final_eval=false")
+    assert tpe.returncode == 0, tpe.stderr[-2000:]
+    t = optuna.load_study(study_name="pusht_m8-tpe", storage=f"sqlite:///{tmp_path}/pusht_m8-tpe/study.db").trials
+    assert len(t) == 6 and all(len(x.user_attrs[ITEMS_KEY]) == 12 for x in t)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_dashboard_serves_the_study(tmp_path):
+    storage = f"sqlite:///{tmp_path}/dash.db"
+    study = optuna.create_study(study_name="dash", storage=storage, direction="maximize")
+    for seed in range(3):
+        add_trial(study, 0.1 * seed, seed)
+    port = free_port()
+    dashboard = str(pathlib.Path(sys.executable).parent / "optuna-dashboard")
+    proc = subprocess.Popen([dashboard, storage, "--host", "127.0.0.1", "--port", str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        while True:
+            try:
+                studies = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=2))
+                break
+            except OSError:
+                if time.time() > deadline or proc.poll() is not None:
+                    raise
+                time.sleep(0.5)
+        study_id = studies["study_summaries"][0]["study_id"]
+        detail = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies/{study_id}", timeout=10))
+        assert len(detail["trials"]) == 3
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
