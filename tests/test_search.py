@@ -183,3 +183,36 @@ def test_dashboard_serves_the_study(tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint):
+    import signal
+
+    args = [sys.executable, "-m", "evo_opt.run", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+            "study.refreshes_per_unit=2", "study.max_evaluations=8", "study.protocol.quick_episodes=2",
+            "study.protocol.formal_episodes=2", "study.delta_acc=-1", "study.prior.episodes=1",
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
+    storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    completed = []
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+            completed = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+        except Exception:  # study not created yet
+            completed = []
+        if len(completed) >= 3:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)  # mid-search: a trial may be running
+    proc.wait()
+    before = {t.number: (t.user_attrs["signature"], t.value) for t in completed}
+    assert len(before) >= 3
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+    done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    after = {t.number: (t.user_attrs["signature"], t.value) for t in done}
+    assert all(after[n] == v for n, v in before.items())  # nothing completed was lost or redone
+    assert len(done) == 8 and len({sig for sig, _ in after.values()}) == 8  # no schedule evaluated twice
