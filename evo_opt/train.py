@@ -56,7 +56,8 @@ def train(args) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     demos = load_demos(args.demos)
     task = args.task or demos["meta"].get("task")
-    config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1], **PRESETS[args.preset])
+    config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1],
+                          p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
     windows = EpisodeWindows(demos, config.horizon, config.n_obs_steps - 1, config.n_action_steps - 1)
 
     torch.manual_seed(args.seed)
@@ -143,6 +144,7 @@ def main(argv=None) -> int:
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--weight-decay", type=float, default=1e-3)
+    parser.add_argument("--p-drop-attn", type=float, default=0.3, help="decoder dropout (Diffusion Policy: 0.3)")
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0)
