@@ -13,6 +13,8 @@ groups × 50 episodes on the task's test seeds.
 
 from __future__ import annotations
 
+import copy
+import threading
 from dataclasses import dataclass
 
 import optuna
@@ -41,7 +43,14 @@ class RolloutObjective:
         cfg = policy.config
         self.n_layers, self.n_steps = cfg.n_layer, cfg.num_inference_steps
         self.encoding = encoding
-        self.evaluator = LockstepEvaluator(task, protocol.quick_episodes)
+        self._local = threading.local()  # n_jobs > 1: each thread rolls out its own policy copy and envs
+
+    @property
+    def _worker(self):
+        if not hasattr(self._local, "policy"):
+            self._local.policy = copy.deepcopy(self.policy)
+            self._local.evaluator = LockstepEvaluator(self.task, self.protocol.quick_episodes)
+        return self._local
 
     def schedule_of(self, trial: optuna.Trial) -> Schedule:
         items = proposed_items(trial)
@@ -77,12 +86,12 @@ class RolloutObjective:
         return None
 
     def _run(self, schedule, episodes: int, seed_start: int, groups: int = 1, evaluator=None) -> dict:
-        return evaluate(self.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
+        return evaluate(self._worker.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
                         schedule=schedule, noise_seed=self.protocol.noise_seed, progress=False, evaluator=evaluator)
 
     def quick(self, schedule) -> dict:
         p = self.protocol
-        return self._run(schedule, p.quick_episodes, p.quick_seed_start, evaluator=self.evaluator)
+        return self._run(schedule, p.quick_episodes, p.quick_seed_start, evaluator=self._worker.evaluator)
 
     def formal(self, schedule) -> dict:
         p = self.protocol

@@ -216,3 +216,17 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint):
     after = {t.number: (t.user_attrs["signature"], t.value) for t in done}
     assert all(after[n] == v for n, v in before.items())  # nothing completed was lost or redone
     assert len(done) == 8 and len({sig for sig, _ in after.values()}) == 8  # no schedule evaluated twice
+
+
+def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
+    schedules = [Schedule.random(12, np.random.default_rng(s), n_layers=2, n_steps=10) for s in range(4)]
+
+    def scores(n_jobs):
+        objective = RolloutObjective(tiny_policy, "pusht", k=12, protocol=TINY_PROTOCOL)
+        study = optuna.create_study(direction="maximize")
+        for s in schedules:
+            study.enqueue_trial({}, user_attrs={ITEMS_KEY: s.items()})
+        study.optimize(objective, n_trials=4, n_jobs=n_jobs)
+        return {t.user_attrs["signature"]: t.value for t in study.trials}
+
+    assert scores(2) == scores(1)  # each schedule scores the same whichever thread rolls it out
