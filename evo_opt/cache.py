@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import torch
 from torch.nn import functional as F
 
-from evo_opt.schedule import Schedule, ScheduleError
+from evo_opt.schedule import Schedule
 
 SA, CA, FFN = 0, 1, 2
 
@@ -83,11 +83,7 @@ class CachedDenoiser:
     def __init__(self, policy, schedule: Schedule):
         model = policy.model
         c = model.config
-        if (schedule.n_layers, schedule.n_steps) != (c.n_layer, policy.config.num_inference_steps):
-            raise ScheduleError(
-                f"schedule lattice {schedule.n_layers} layers x {schedule.n_steps} steps does not match the policy "
-                f"({c.n_layer} layers x {policy.config.num_inference_steps} steps)"
-            )
+        schedule.require_lattice(c.n_layer, policy.config.num_inference_steps)
         if model.training:
             raise RuntimeError("apply_schedule needs the policy in eval mode (call policy.eval())")
         self.model, self.schedule = model, schedule

@@ -61,6 +61,14 @@ def load_policy(folder: str | Path) -> DiffusionPolicy:
     return policy.eval()
 
 
+def load_any_policy(path: str | Path, *, trust_pickle: bool = False) -> DiffusionPolicy:
+    """A ``save_policy`` folder, or a Diffusion Policy ``.ckpt`` file (needs ``trust_pickle``)."""
+    path = Path(path)
+    if path.suffix == ".ckpt" or path.is_file():
+        return load_diffusion_policy_ckpt(path, trust_pickle=trust_pickle)
+    return load_policy(path)
+
+
 def load_state_strict(module: torch.nn.Module, state: dict, source: str) -> None:
     """``load_state_dict`` with one clear error naming missing, unexpected or mis-shaped keys."""
     expected = module.state_dict()
@@ -70,19 +78,21 @@ def load_state_strict(module: torch.nn.Module, state: dict, source: str) -> None
               if k in state and state[k].shape != v.shape]
     problems = []
     if missing:
-        problems.append(f"{len(missing)} missing (e.g. {missing[0]})")
+        problems.append(f"{len(missing)} keys missing (e.g. {missing[0]})")
     if unexpected:
-        problems.append(f"{len(unexpected)} unexpected (e.g. {unexpected[0]})")
+        problems.append(f"{len(unexpected)} unexpected keys (e.g. {unexpected[0]})")
     if shapes:
-        problems.append(f"{len(shapes)} with wrong shape (e.g. {shapes[0]})")
+        problems.append(f"{len(shapes)} keys with wrong shape (e.g. {shapes[0]})")
     if problems:
-        raise CheckpointError(f"{source} does not match its config: " + "; ".join(problems) + " keys")
+        raise CheckpointError(f"{source} does not match its config: " + "; ".join(problems))
     module.load_state_dict(state, strict=True)
 
 
 def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) -> DiffusionPolicy:
     """Load the EMA policy of a Diffusion Policy low-dim transformer workspace checkpoint."""
     path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
     if not trust_pickle:
         raise CheckpointError(
             f"{path} is a pickle and would run code from the file when loaded; "

@@ -143,11 +143,12 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
 
 
 def main(argv=None) -> int:
-    from evo_opt.checkpoint import CheckpointError, load_policy
+    from evo_opt.checkpoint import CheckpointError, load_any_policy
     from evo_opt.schedule import Schedule, ScheduleError
 
     parser = argparse.ArgumentParser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
-    parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json)")
+    parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json) or a Diffusion Policy .ckpt")
+    parser.add_argument("--trust-pickle", action="store_true", help="allow loading a pickled .ckpt (runs code from the file)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
     parser.add_argument("--schedule", help="schedule file; 'uniform:M' or 'random:K[:seed]' for generated ones")
     parser.add_argument("--episodes", type=int, default=50, help="episodes per seed group")
@@ -158,9 +159,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", help="write the JSON result here")
     args = parser.parse_args(argv)
     try:
-        policy = load_policy(args.checkpoint)
+        policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
         schedule = parse_schedule_arg(args.schedule, policy.config) if args.schedule else None
-        task = args.task or json.load(open(f"{args.checkpoint}/config.json"))["metadata"].get("task")
+        if schedule is not None:
+            schedule.require_lattice(policy.config.n_layer, policy.config.num_inference_steps)
+        task = args.task or _checkpoint_task(args.checkpoint)
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
@@ -177,6 +180,13 @@ def main(argv=None) -> int:
     return 0
 
 
+def _checkpoint_task(folder: str) -> str | None:
+    try:
+        return json.load(open(f"{folder}/config.json"))["metadata"].get("task")
+    except (OSError, KeyError, ValueError):
+        return None
+
+
 def parse_schedule_arg(text: str, policy_cfg):
     """A schedule file, or ``uniform:M`` / ``random:K[:seed]`` / ``full`` generated for the policy."""
     from evo_opt.schedule import Schedule
@@ -190,7 +200,7 @@ def parse_schedule_arg(text: str, policy_cfg):
     if kind == "random" and rest:
         k, _, seed = rest.partition(":")
         return Schedule.random(int(k), np.random.default_rng(int(seed or 0)), L, T)
-    return Schedule.load(text)
+    return Schedule.load(text, n_layers=L, n_steps=T)
 
 
 if __name__ == "__main__":

@@ -65,6 +65,19 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     raise ValueError(f"unknown sampler {s.name!r}")
 
 
+def open_storage(url: str) -> optuna.storages.RDBStorage:
+    """An RDB storage with heartbeats: a worker that dies mid-trial has its trial re-queued once."""
+    import sqlalchemy.exc
+
+    try:
+        return optuna.storages.RDBStorage(
+            url, heartbeat_interval=60, grace_period=180,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
+    except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
+        detail = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+        raise ValueError(f"cannot open storage {url!r}: {detail}") from None
+
+
 class ProgressPrinter:
     """One line per finished trial: number, generation, score, best so far, triggers."""
 
@@ -86,23 +99,25 @@ class ProgressPrinter:
 
 
 def search(cfg: DictConfig, log=print) -> dict:
-    from evo_opt.checkpoint import load_policy
+    from evo_opt.checkpoint import load_any_policy
     from evo_opt.redundancy import redundancy_prior
     from evo_opt.report import write_study_report
     from objectives.early_stopping import TargetEarlyStopping, stop_record
     from objectives.rollout import Protocol, RolloutObjective
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
-    policy = load_policy(cfg.study.checkpoint)
+    policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     pc = policy.config
     n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps
-    k = int(cfg.study.refreshes_per_unit) * n_units
-    storage_url = cfg.storage or f"sqlite:///{run_dir / 'study.db'}"
+    m = cfg.study.refreshes_per_unit
+    if not isinstance(m, int) or not 1 <= m <= n_steps:
+        raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
+    k = m * n_units
+    if cfg.storage is None:
+        run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
+    storage = open_storage(cfg.storage or f"sqlite:///{run_dir / 'study.db'}")
+    storage_url = storage.url
     run_dir.mkdir(parents=True, exist_ok=True)
-    # a worker that dies mid-trial stops its heartbeat; its trial is then re-queued once
-    storage = optuna.storages.RDBStorage(
-        storage_url, heartbeat_interval=60, grace_period=180,
-        heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
                 "seed": cfg.seed, "k": k}
@@ -128,12 +143,26 @@ def search(cfg: DictConfig, log=print) -> dict:
     stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
     log(f"q_base = {stopper.q_base(study):.3f}")
+    if cfg.init_only:  # create the study once, then start the workers (docs/search.md)
+        log(f"study {cfg.study_name} initialised; start workers with the same command and init_only=false")
+        return {}
     stopper.verify_pending(study)
     if stop_record(study) is None:
         callbacks = [ProgressPrinter(log), stopper] if cfg.progress else [stopper]
         study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
     log(f"search stopped: {stop_record(study)}")
     return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log)
+
+
+def _check_groups(argv: list[str]) -> None:
+    """One-line errors for unknown presets or samplers, before Hydra's multi-line ones."""
+    known = {"study": studies_pkg, "sampler": samplers_pkg}
+    for arg in argv:
+        group, _, name = arg.partition("=")
+        if group in known and name:
+            names = sorted(p.stem for p in Path(known[group].__path__[0]).glob("*.yaml"))
+            if name not in names:
+                sys.exit(f"error: unknown {group} {name!r}; choose one of: {', '.join(names)}")
 
 
 @hydra.main(version_base=None, config_path="conf", config_name="config")
@@ -152,4 +181,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    _check_groups(sys.argv[1:])
     main()

@@ -136,6 +136,15 @@ class Schedule:
         """Step 0 of every unit: in every valid schedule."""
         return [b * n_steps for b in range(3 * n_layers)]
 
+    def require_lattice(self, n_layers: int, n_steps: int) -> "Schedule":
+        """Raise unless this schedule is for a policy of ``n_layers`` layers and ``n_steps`` steps."""
+        if (self.n_layers, self.n_steps) != (n_layers, n_steps):
+            raise ScheduleError(
+                f"schedule lattice {self.n_layers} layers x {self.n_steps} steps does not match the policy "
+                f"({n_layers} layers x {n_steps} steps)"
+            )
+        return self
+
     def is_full(self) -> bool:
         return self.k == self.n_units * self.n_steps
 
@@ -227,14 +236,15 @@ class Schedule:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
-    def load(cls, path: str | Path) -> "Schedule":
+    def load(cls, path: str | Path, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        """JSON (lattice size inside) or a per-unit table (``.txt``, lattice given here)."""
         path = Path(path)
         try:
             text = path.read_text()
         except OSError as exc:
             raise ScheduleError(f"cannot read schedule {path}: {exc.strerror}") from None
         if path.suffix in (".txt", ".table"):
-            return cls.from_table(text)
+            return cls.from_table(text, n_layers, n_steps)
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:

@@ -93,11 +93,11 @@ def test_diffusion_policy_workspace_checkpoint_needs_trust(tmp_path):
 def test_mismatched_diffusion_policy_state_is_one_clear_error():
     state = dp_ema_state()
     del state["model.decoder.layers.1.linear2.bias"]
-    with pytest.raises(CheckpointError, match=r"1 missing \(e.g. decoder.layers.1.linear2.bias\)"):
+    with pytest.raises(CheckpointError, match=r"1 keys missing \(e.g. decoder.layers.1.linear2.bias\)"):
         policy_from_diffusion_policy(DP_POLICY_CFG, state)
     state = dp_ema_state()
     state["model.head.weight"] = torch.zeros(3, 32)
-    with pytest.raises(CheckpointError, match=r"wrong shape \(e.g. head.weight \(3, 32\) != \(2, 32\)\)"):
+    with pytest.raises(CheckpointError, match=r"keys with wrong shape \(e.g. head.weight \(3, 32\) != \(2, 32\)\)"):
         policy_from_diffusion_policy(DP_POLICY_CFG, state)
 
 

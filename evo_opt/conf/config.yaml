@@ -2,6 +2,7 @@
 defaults:
   - study: pusht_m8
   - sampler: evo
+  - override hydra/job_logging: stdout
   - _self_
 
 runs_dir: runs
@@ -13,10 +14,14 @@ n_jobs: 1
 # final 3 x 50 evaluation of the best schedule (and of the uncached policy) at the end
 final_eval: true
 progress: true
+# allow a Diffusion Policy .ckpt (a pickle: loading it runs code from the file)
+trust_pickle: false
+# only create the study, q_base and the prior, then exit (run once before parallel workers)
+init_only: false
 
 hydra:
   run:
-    dir: ${runs_dir}/${study_name}/hydra
+    dir: .  # Hydra writes nothing: the study's own files go to runs/<study>
   output_subdir: null
   job:
     chdir: false

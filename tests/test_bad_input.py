@@ -1,0 +1,119 @@
+"""Bad input gets a one-line error naming the problem, a non-zero exit, and changes nothing.
+
+Each case runs a real CLI in a subprocess (the table in docs/bad_input.md lists them)."""
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from evo_opt.checkpoint import save_policy
+from evo_opt.policy import DiffusionPolicy, PolicyConfig
+from evo_opt.schedule import Schedule
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+    torch.manual_seed(0)
+    policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10))
+    save_policy(policy.eval(), root / "ckpt", metadata={"task": "pusht"})
+    save_policy(policy.eval(), root / "mismatch", metadata={"task": "pusht"})
+    cfg = json.loads((root / "mismatch" / "config.json").read_text())
+    cfg["policy"]["n_emb"] = 64
+    (root / "mismatch" / "config.json").write_text(json.dumps(cfg))
+    good = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
+    good.save(root / "good.json")
+    text = (root / "good.json").read_text()
+    (root / "truncated.json").write_text(text[: len(text) // 2])
+    (root / "malformed.json").write_text("{'units': nope}")
+    data = good.to_dict()
+    data["units"]["layers.0.SA"].append(10)
+    data.pop("signature")
+    (root / "step_range.json").write_text(json.dumps(data))
+    data = good.to_dict()
+    data["units"]["layers.0.SA"] = [0, 5, 5]
+    data.pop("signature")
+    (root / "duplicate.json").write_text(json.dumps(data))
+    data = good.to_dict()
+    data["units"]["layers.1.FFN"] = [3]
+    data.pop("signature")
+    (root / "no_step0.json").write_text(json.dumps(data))
+    data = good.to_dict()
+    data["units"]["layers.0.SA"].append(7)
+    data["k"] += 1
+    (root / "edited.json").write_text(json.dumps(data))
+    (root / "unit.txt").write_text("layers.0.MLP: 0, 3\n")
+    (root / "wrong_k.json").write_text(json.dumps(good.to_dict() | {"k": 99}))
+    Schedule.uniform(n_layers=8, n_steps=100).save(root / "paper_lattice.json")
+    torch.save({"cfg": {}, "state_dicts": {}}, root / "dp.ckpt")
+    (root / "runs").mkdir()
+    return root
+
+
+def snapshot(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha1(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()}
+
+
+def evaluate_cli(ws, schedule=None, checkpoint="ckpt", *extra):
+    args = ["-m", "evo_opt.evaluate", "--checkpoint", str(ws / checkpoint), "--episodes", "1", "--groups", "1", *extra]
+    return args + (["--schedule", str(ws / schedule) if schedule.endswith((".json", ".txt")) else schedule] if schedule else [])
+
+
+def run_cli(ws, *overrides):
+    return ["-m", "evo_opt.run", f"runs_dir={ws / 'runs'}", f"study.checkpoint={ws / 'ckpt'}", *overrides]
+
+
+CASES = [
+    ("malformed schedule JSON", lambda ws: evaluate_cli(ws, "malformed.json"), "malformed JSON"),
+    ("truncated schedule file", lambda ws: evaluate_cli(ws, "truncated.json"), "malformed JSON"),
+    ("K outside its valid range", lambda ws: evaluate_cli(ws, "random:3"), "K=3 outside its valid range [6, 60]"),
+    ("schedule K differs from its 'k' field", lambda ws: evaluate_cli(ws, "wrong_k.json"), "expected K=99"),
+    ("unknown unit name", lambda ws: evaluate_cli(ws, "unit.txt"), "unknown unit name 'layers.0.MLP'"),
+    ("step out of range", lambda ws: evaluate_cli(ws, "step_range.json"), "step 10 of unit layers.0.SA out of range [0, 10)"),
+    ("duplicate position", lambda ws: evaluate_cli(ws, "duplicate.json"), "duplicate position layers.0.SA step 5"),
+    ("unit without step 0", lambda ws: evaluate_cli(ws, "no_step0.json"), "step 0 missing for 1 unit(s), e.g. layers.1.FFN"),
+    ("edited schedule (signature mismatch)", lambda ws: evaluate_cli(ws, "edited.json"), "signature does not match"),
+    ("schedule for another lattice", lambda ws: evaluate_cli(ws, "paper_lattice.json"), "does not match the policy (2 layers x 10 steps)"),
+    ("missing schedule file", lambda ws: evaluate_cli(ws, "absent.json"), "cannot read schedule"),
+    ("checkpoint not matching its config", lambda ws: evaluate_cli(ws, None, "mismatch"), "does not match its config"),
+    ("missing checkpoint", lambda ws: evaluate_cli(ws, None, "nowhere"), "no config.json"),
+    ("untrusted pickle checkpoint", lambda ws: evaluate_cli(ws, None, "dp.ckpt"), "pass trust_pickle=True (CLI: --trust-pickle)"),
+    ("pickle that is not a DP workspace", lambda ws: evaluate_cli(ws, None, "dp.ckpt", "--trust-pickle"), "not a Diffusion Policy workspace checkpoint"),
+    ("unknown study preset", lambda ws: run_cli(ws, "study=pusht_m99"), "unknown study 'pusht_m99'; choose one of"),
+    ("unknown sampler", lambda ws: run_cli(ws, "sampler=cmaes"), "unknown sampler 'cmaes'; choose one of"),
+    ("unreachable storage URL", lambda ws: run_cli(ws, "storage=postgresql://postgres@127.0.0.1:1/test"), "cannot open storage 'postgresql://postgres@127.0.0.1:1/test': connection failed"),
+    ("unknown storage scheme", lambda ws: run_cli(ws, "storage=nosuchdb://x"), "cannot open storage 'nosuchdb://x'"),
+    ("refreshes per unit out of range", lambda ws: run_cli(ws, "study.refreshes_per_unit=11"), "study.refreshes_per_unit=11 is outside its valid range [1, 10]"),
+    ("run checkpoint missing", lambda ws: run_cli(ws, f"study.checkpoint={ws / 'nowhere'}"), "no config.json"),
+]
+
+
+@pytest.mark.parametrize("name, argv, message", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_one_line_error(workspace, name, argv, message):
+    before = snapshot(workspace)
+    proc = subprocess.run([sys.executable, *argv(workspace)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
+    assert len(lines) == 1, proc.stderr  # one line, no traceback
+    assert lines[0].startswith("error: ") and message in lines[0], lines[0]
+    assert snapshot(workspace) == before  # nothing written, changed or lost
+
+
+def test_changed_settings_under_the_same_study_name_are_refused(workspace, tmp_path):
+    import optuna
+
+    storage = f"sqlite:///{tmp_path}/s.db"
+    study = optuna.create_study(study_name="pusht_m8-evo", storage=storage, direction="maximize")
+    study.set_user_attr("settings", {"study": {"name": "other"}})
+    before = snapshot(tmp_path)
+    proc = subprocess.run([sys.executable, *run_cli(workspace, f"storage={storage}", "study.refreshes_per_unit=2")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"error: study 'pusht_m8-evo' in {storage} was created with other settings; use another study_name or the original options"]
+    assert snapshot(tmp_path) == before
