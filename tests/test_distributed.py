@@ -1,0 +1,89 @@
+"""Several worker processes on one study in the real PostgreSQL server (127.0.0.1:5432, database test).
+
+Skipped with a reason where no server answers, unless EVO_REQUIRE_POSTGRES=1 (set by .ci/run),
+which turns the skip into a failure. The objective is a declared stand-in (tests/distributed_worker.py).
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from samplers.fixed_cardinality import ITEMS_KEY
+
+PG_URL = os.environ.get("EVO_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test")
+WORKER = str(Path(__file__).with_name("distributed_worker.py"))
+GEN_KEY = "FixedCardinalityGASampler:generation"
+
+
+@pytest.fixture(scope="module")
+def pg_url():
+    import sqlalchemy
+
+    try:
+        with sqlalchemy.create_engine(PG_URL, connect_args={"connect_timeout": 3}).connect():
+            pass
+    except Exception as exc:  # any failure to connect means no usable server
+        reason = f"PostgreSQL not reachable at {PG_URL}: {str(exc).splitlines()[0]}"
+        if os.environ.get("EVO_REQUIRE_POSTGRES") == "1":
+            pytest.fail(reason + " (EVO_REQUIRE_POSTGRES=1)")
+        pytest.skip(reason)
+    return PG_URL
+
+
+@pytest.fixture
+def study_name(pg_url):
+    name = f"test-{uuid.uuid4().hex[:10]}"
+    optuna.create_study(study_name=name, storage=pg_url, direction="maximize")  # created once, before workers
+    yield name
+    optuna.delete_study(study_name=name, storage=pg_url)
+
+
+def test_three_workers_share_one_study(pg_url, study_name):
+    procs = [subprocess.Popen([sys.executable, WORKER, pg_url, study_name, "search"]) for _ in range(3)]
+    assert [p.wait(timeout=600) for p in procs] == [0, 0, 0]  # every worker stopped by the storage flag
+    study = optuna.load_study(study_name=study_name, storage=pg_url)
+    assert study.user_attrs["stop"]["reason"] == "cap"
+    done = study.get_trials(states=(TrialState.COMPLETE,))
+    assert 30 <= len(done) <= 30 + 2  # at most the other workers' in-flight trials finish after the cap
+    signatures = [t.user_attrs["signature"] for t in done]
+    assert len(set(signatures)) == len(signatures)  # no schedule evaluated twice
+    assert all(len(t.user_attrs[ITEMS_KEY]) == 12 for t in done)
+    generations = [t.system_attrs[GEN_KEY] for t in done]
+    last = max(generations)
+    assert last >= 3
+    assert all(generations.count(g) >= 6 for g in range(last))  # every finished generation has its population
+
+
+def test_killed_worker_trial_is_retried(pg_url, study_name):
+    hung = subprocess.Popen([sys.executable, WORKER, pg_url, study_name, "hang"])
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        running = optuna.load_study(study_name=study_name, storage=pg_url).get_trials(states=(TrialState.RUNNING,))
+        if running and ITEMS_KEY in running[0].user_attrs:  # the sampler has written its schedule
+            break
+        time.sleep(0.2)
+    assert running, "the worker never started its trial"
+    victim = running[0]
+    time.sleep(1.5)  # let it beat at least once
+    hung.send_signal(signal.SIGKILL)
+    hung.wait()
+    time.sleep(3)  # past the grace period: the trial is now stale
+    survivor = subprocess.run([sys.executable, WORKER, pg_url, study_name, "fast-heartbeat"], timeout=600)
+    assert survivor.returncode == 0
+    study = optuna.load_study(study_name=study_name, storage=pg_url)
+    trials = study.get_trials()
+    victim = trials[victim.number]
+    assert victim.state == TrialState.FAIL
+    retried = [t for t in trials if t.system_attrs.get("failed_trial") == victim.number]
+    assert len(retried) == 1 and retried[0].state == TrialState.COMPLETE
+    assert retried[0].user_attrs[ITEMS_KEY] == victim.user_attrs[ITEMS_KEY]  # the same schedule, evaluated once
+    done = study.get_trials(states=(TrialState.COMPLETE,))
+    assert len(done) >= 30 and len({t.user_attrs["signature"] for t in done}) == len(done)
