@@ -65,10 +65,18 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     raise ValueError(f"unknown sampler {s.name!r}")
 
 
-def open_storage(url: str) -> optuna.storages.RDBStorage:
-    """An RDB storage with heartbeats: a worker that dies mid-trial has its trial re-queued once."""
+def open_storage(url: str) -> optuna.storages.BaseStorage:
+    """An RDB storage with heartbeats (a worker that dies mid-trial has its trial re-queued once),
+    or ``journal:<file>``: Optuna's journal file, for many processes on one machine (no heartbeat)."""
     import sqlalchemy.exc
 
+    if url.startswith("journal:"):
+        from optuna.storages.journal import JournalFileBackend
+
+        try:
+            return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
+        except OSError as exc:
+            raise ValueError(f"cannot open storage {url!r}: {exc.strerror}") from None
     try:
         return optuna.storages.RDBStorage(
             url, heartbeat_interval=60, grace_period=180,
@@ -115,8 +123,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     k = m * n_units
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
-    storage = open_storage(cfg.storage or f"sqlite:///{run_dir / 'study.db'}")
-    storage_url = storage.url
+    storage_url = cfg.storage or f"sqlite:///{run_dir / 'study.db'}"
+    storage = open_storage(storage_url)
     run_dir.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
