@@ -59,6 +59,12 @@ class ResidualRecorder:
 
 def dissimilarity(activations: np.ndarray, metric: str = "cosine") -> np.ndarray:
     """``activations (R, B, T, F) -> d (B, T)``: mean over queries and other steps."""
+    T = activations.shape[2]
+    return pairwise(activations, metric).sum(-1).mean(0) / (T - 1)  # the diagonal is 0 for every metric
+
+
+def pairwise(activations: np.ndarray, metric: str = "cosine") -> np.ndarray:
+    """``activations (R, B, T, F) -> (R, B, T, T)`` dissimilarity of every pair of steps of a unit."""
     if metric not in METRICS:
         raise ValueError(f"unknown metric {metric!r}; one of {', '.join(METRICS)}")
     a = activations.astype(np.float64)
@@ -80,7 +86,7 @@ def dissimilarity(activations: np.ndarray, metric: str = "cosine") -> np.ndarray
         for r in range(R):
             for b in range(B):  # one (T, T, F) block at a time keeps memory bounded
                 pair[r, b] = np.abs(a[r, b][:, None] - a[r, b][None]).mean(-1)
-    return pair.sum(-1).mean(0) / (T - 1)  # the diagonal is 0 for every metric
+    return pair
 
 
 def normalize(d: np.ndarray) -> np.ndarray:

@@ -1,0 +1,51 @@
+import numpy as np
+import pytest
+
+from evo_opt.baselines import bac, bac_segments, efficientvla, unit_similarity
+from evo_opt.redundancy import dissimilarity
+
+
+def brute_force_segments(sim, m):
+    from itertools import combinations
+
+    T = sim.shape[0]
+    best, arg = -np.inf, None
+    for cuts in combinations(range(1, T), m - 1):
+        starts = [0, *cuts]
+        ends = [*cuts, T]
+        value = sum(sim[s, s:e].sum() for s, e in zip(starts, ends))
+        if value > best:
+            best, arg = value, starts
+    return arg
+
+
+def test_bac_segmentation_is_optimal_on_known_matrices():
+    sim = np.zeros((12, 12))
+    for lo, hi in ((0, 3), (3, 8), (8, 12)):  # three regimes of mutually similar steps
+        sim[lo:hi, lo:hi] = 1.0
+    assert bac_segments(sim, 3) == [0, 3, 8]
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.normal(size=(9, 4))
+        s = a @ a.T
+        for m in (1, 2, 4):
+            assert bac_segments(s, m) == brute_force_segments(s, m)
+
+
+def test_bac_schedule_budget_and_bubbling():
+    rng = np.random.default_rng(1)
+    acts = rng.normal(size=(2, 6, 10, 8)).cumsum(axis=2)  # 2 queries, 6 units (2 layers), 10 steps
+    sim = unit_similarity(acts)
+    assert sim.shape == (6, 10, 10) and np.allclose(np.diagonal(sim, axis1=1, axis2=2), 1.0)
+    plain = bac(sim, refreshes_per_unit=3)
+    assert plain.k == 18 and set(plain.unit_counts().values()) == {3}
+    bubbled = bac(sim, refreshes_per_unit=3, bubble_units=2)
+    assert bubbled.k > plain.k and set(plain.positions) <= set(bubbled.positions)
+    assert np.allclose(1.0 - sim.mean(-1) * 10 / 9 + 1 / 9, dissimilarity(acts, "cosine"))  # same measure as the prior
+
+
+def test_efficientvla_is_uniform_interval():
+    s = efficientvla(8, 100, 8)
+    assert s.k == 192 and s.steps_of(5) == s.steps_of(17) == [0, 12, 25, 37, 50, 62, 75, 87]
+    with pytest.raises(ValueError):
+        bac_segments(np.ones((4, 4)), 5)
