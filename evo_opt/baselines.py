@@ -7,6 +7,8 @@
   refreshed), plus the "bubbling union" repair: for the ``bubble_units`` most volatile units
   (lowest mean similarity), the FFN downstream in the same layer also refreshes at their steps.
   Its effective K therefore exceeds M·B.
+* ``ddim_steps_matching`` — the number of DDIM steps (``DiffusionPolicy.with_ddim``) whose
+  uncached cost matches a schedule's FLOPs, for the "fewer denoising steps" comparison.
 
 Example:
     >>> import numpy as np
@@ -60,6 +62,17 @@ def bac(similarity: np.ndarray, refreshes_per_unit: int, bubble_units: int = 0) 
         ffn = 3 * (int(b) // 3) + 2
         positions |= {(ffn, t) for t in steps[int(b)]}
     return Schedule(sorted(positions), n_layers=B // 3, n_steps=T)
+
+
+def ddim_steps_matching(policy_cfg, schedule: Schedule) -> int:
+    """DDIM steps whose uncached FLOPs are closest to ``schedule``'s (the matched "fewer steps" peer)."""
+    from dataclasses import replace
+
+    from evo_opt.flops import reference_flops, schedule_flops
+
+    target = schedule_flops(policy_cfg, schedule)
+    per_step = reference_flops(replace(policy_cfg, num_inference_steps=1))
+    return max(1, round(target / per_step))
 
 
 def unit_similarity(activations: np.ndarray) -> np.ndarray:

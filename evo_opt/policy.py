@@ -15,10 +15,10 @@ Example:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import torch
-from diffusers import DDPMScheduler
+from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 from torch.nn import functional as F
 
@@ -120,6 +120,13 @@ class DiffusionPolicy(nn.Module):
     @classmethod
     def build(cls, config: PolicyConfig) -> "DiffusionPolicy":
         return cls(config, TransformerForDiffusion(config.model))
+
+    def with_ddim(self, num_inference_steps: int) -> "DiffusionPolicy":
+        """The same weights sampled with diffusers' DDIM (eta 0) in fewer steps: the "fewer steps" peer."""
+        peer = DiffusionPolicy(replace(self.config, num_inference_steps=num_inference_steps), self.model)
+        peer.obs_normalizer, peer.action_normalizer = self.obs_normalizer, self.action_normalizer
+        peer.noise_scheduler = DDIMScheduler.from_config(self.noise_scheduler.config)
+        return peer.train(self.training)
 
     # ---- inference ---------------------------------------------------------------------
     @torch.no_grad()

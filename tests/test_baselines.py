@@ -49,3 +49,25 @@ def test_efficientvla_is_uniform_interval():
     assert s.k == 192 and s.steps_of(5) == s.steps_of(17) == [0, 12, 25, 37, 50, 62, 75, 87]
     with pytest.raises(ValueError):
         bac_segments(np.ones((4, 4)), 5)
+
+
+def test_ddim_peer_matches_flops_and_shares_weights(tiny_policy):
+    import torch
+    from torch.nn.attention import SDPBackend, sdpa_kernel
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from evo_opt.baselines import ddim_steps_matching
+    from evo_opt.flops import reference_flops
+    from evo_opt.policy import PolicyConfig
+    from evo_opt.schedule import Schedule
+
+    paper = PolicyConfig(obs_dim=18, action_dim=2)
+    assert ddim_steps_matching(paper, Schedule.uniform(refreshes_per_unit=8)) == 8  # 1.91 GFLOP ~ 8 full steps
+    peer = tiny_policy.with_ddim(3)
+    assert peer.model is tiny_policy.model and peer.config.num_inference_steps == 3
+    obs = {"obs": torch.randn(2, 2, 18)}
+    with sdpa_kernel(SDPBackend.MATH), FlopCounterMode(display=False) as counter:
+        out = peer.predict_action(obs, generator=torch.Generator().manual_seed(0))
+    assert counter.get_total_flops() == reference_flops(peer.config, 2)
+    assert out["action"].shape == (2, 8, 2) and torch.isfinite(out["action"]).all()
+    assert tiny_policy.noise_scheduler.__class__.__name__ == "DDPMScheduler"  # the original is untouched
