@@ -55,11 +55,10 @@ class LockstepEvaluator:
         with tqdm(total=len(seeds), desc=desc, disable=not progress, leave=False) as bar:
             for start in range(0, len(seeds), self.batch_size):
                 chunk = seeds[start : start + self.batch_size]
-                results += self._run_batch(policy, chunk, generator)
-                bar.update(len(chunk))
+                results += self._run_batch(policy, chunk, generator, bar)
         return results
 
-    def _run_batch(self, policy, seeds: list[int], generator) -> list[Episode]:
+    def _run_batch(self, policy, seeds: list[int], generator, bar) -> list[Episode]:
         task, cfg = self.task, policy.config
         envs = self.envs[: len(seeds)]
         first = np.stack([task.observe(env.reset(seed=s)[0]) for env, s in zip(envs, seeds)])
@@ -81,6 +80,7 @@ class LockstepEvaluator:
                     history[i, -1] = task.observe(obs)
                     if terminated or truncated or steps[i] >= task.max_steps:
                         live[i] = False
+                        bar.update(1)
                         break
         out = []
         for i, seed in enumerate(seeds):
