@@ -49,6 +49,8 @@ def make_env(**kwargs) -> gym.Env:
     """Push-T with keypoint + agent-position observations and a 300-step limit."""
     kwargs.setdefault("obs_type", "environment_state_agent_pos")
     kwargs.setdefault("max_episode_steps", MAX_EPISODE_STEPS)
+    # gym-pusht's float64 keypoints trip the passive checker's float32 space check on every reset
+    kwargs.setdefault("disable_env_checker", True)
     return gym.make(ENV_ID, **kwargs)
 
 
