@@ -65,13 +65,18 @@ def reference_flops(cfg, batch: int = 1) -> int:
     return cfg.num_inference_steps * per_step
 
 
+def _layers_with_cross_attention(schedule: Schedule) -> int:
+    """Layers whose CA unit runs at least once: only they need the memory's keys/values."""
+    return int(schedule.mask()[1::3].any(axis=1).sum())
+
+
 def schedule_flops(cfg, schedule: Schedule, batch: int = 1) -> int:
     """Cached loop: executed branches, plus per-query observation memory and its keys/values."""
     m = cfg.model
     u = unit_flops(cfg, batch)
     counts = schedule.mask().sum(axis=1)
     branches = sum(int(n) * u.of(b) for b, n in enumerate(counts))
-    ca_layers = sum(1 for layer in range(m.n_layer) if counts[3 * layer + 1] > 0)
+    ca_layers = _layers_with_cross_attention(schedule)
     obs_kv = ca_layers * 2 * batch * m.n_obs_steps * m.n_emb * 2 * m.n_emb
     return branches + _obs_memory(cfg, batch) + obs_kv + schedule.n_steps * _io_per_step(cfg, batch)
 
@@ -79,8 +84,7 @@ def schedule_flops(cfg, schedule: Schedule, batch: int = 1) -> int:
 def schedule_setup_flops(cfg, schedule: Schedule) -> int:
     """One-off work when a schedule is attached: time-token memory and keys/values for all steps."""
     m = cfg.model
-    counts = schedule.mask().sum(axis=1)
-    ca_layers = sum(1 for layer in range(m.n_layer) if counts[3 * layer + 1] > 0)
+    ca_layers = _layers_with_cross_attention(schedule)
     steps = schedule.n_steps
     encoder = 2 * 2 * steps * m.n_emb * 4 * m.n_emb
     return encoder + ca_layers * 2 * steps * m.n_emb * 2 * m.n_emb

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import optuna
 import plotly.graph_objects as go
-from optuna.artifacts import FileSystemArtifactStore, upload_artifact
+from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 from optuna.trial import TrialState
 
 from evo_opt.flops import flops_report
@@ -90,9 +90,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
     if "prior" in study.user_attrs:
         prior = np.asarray(study.user_attrs["prior"]).reshape(3 * objective.n_layers, objective.n_steps)
         figures["redundancy.html"] = heatmap(prior, f"Redundancy prior ({study.user_attrs.get('prior_metric')})")
+    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
     for name, fig in figures.items():
         fig.write_html(run_dir / name, include_plotlyjs="cdn")
-        upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
+        if name not in uploaded:  # a rerun of a finished study rewrites the files, not the artifacts
+            upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
     log(f"wrote {run_dir / 'summary.md'}")
     log(_markdown(summary))
     return summary
