@@ -19,14 +19,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import sys
 import time
+from contextlib import nullcontext
 
 import numpy as np
 from tqdm import tqdm
 
 SEED_STRIDE = 100000
+NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second
 
 
 def episode_seed(seed: int, i: int) -> int:
@@ -63,8 +66,16 @@ def load_demos(path) -> dict:
     return out
 
 
-def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra_steps: int = 0):
-    """Roll out the expert once. Returns a dict with obs/action arrays and stats."""
+def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra_steps: int = 0,
+                       action_noise: float = 0.0, noise_rng: np.random.Generator | None = None):
+    """Roll out the expert once. Returns a dict with obs/action arrays and stats.
+
+    ``action_noise`` > 0 injects noise in the DART manner (Laskey et al. 2017): the env executes
+    the expert's target plus a slowly varying offset (an AR(1) process with std
+    ``action_noise`` px and correlation ``NOISE_CORRELATION`` per step), while the dataset
+    records the expert's clean action. The policy thus sees states off the expert's own path,
+    labelled with how the expert recovers from them.
+    """
     from evo_opt.tasks.pusht import SUCCESS_COVERAGE, flatten_obs
 
     obs, _ = env.reset(seed=int(reset_seed))
@@ -72,10 +83,15 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
     obs_l, act_l, rewards = [], [], []
     max_cov = 0.0
     success_step = None
+    offset = np.zeros(2)
+    rho = NOISE_CORRELATION
     for t in range(max_steps):
         a = expert.act(env)
         obs_l.append(flatten_obs(obs))
         act_l.append(np.asarray(a, dtype=np.float32))
+        if action_noise > 0:
+            offset = rho * offset + np.sqrt(1 - rho**2) * action_noise * noise_rng.standard_normal(2)
+            a = np.clip(a + offset, 0.0, 512.0).astype(np.float32)
         obs, r, terminated, truncated, info = env.step(a)
         rewards.append(float(r))
         max_cov = max(max_cov, float(info.get("coverage", 0.0)))
@@ -105,6 +121,24 @@ def _make_task(task: str):
     return make_env, PushTExpert
 
 
+_worker_env = None
+
+
+def _episode_job(job):
+    """One expert episode ``i`` of a ``main`` run; its randomness depends only on (seed, i)."""
+    global _worker_env
+    args, i = job
+    make_env, Expert = _make_task(args.task)
+    if _worker_env is None:
+        _worker_env = make_env()
+    noise_rng = np.random.default_rng([args.seed, i, 1])
+    noisy = args.action_noise > 0 and noise_rng.random() < args.noisy_fraction
+    expert = Expert(np.random.default_rng([args.seed, i]), noise=args.noise)
+    ep = run_expert_episode(_worker_env, expert, episode_seed(args.seed, i), args.max_steps, args.extra_steps,
+                            action_noise=args.action_noise if noisy else 0.0, noise_rng=noise_rng)
+    return ep | {"noisy": bool(noisy)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", default="pusht", choices=["pusht"])
@@ -116,24 +150,25 @@ def main(argv=None) -> int:
     ap.add_argument("--max-steps", type=int, default=300)
     ap.add_argument("--extra-steps", type=int, default=0,
                     help="steps recorded after the first success (0 = stop at success)")
+    ap.add_argument("--action-noise", type=float, default=0.0,
+                    help="std (px) of the DART offset added to executed actions; labels stay clean")
+    ap.add_argument("--noisy-fraction", type=float, default=1.0,
+                    help="fraction of episodes driven with --action-noise (the rest clean)")
+    ap.add_argument("--workers", type=int, default=1, help="expert processes (the output does not depend on it)")
     args = ap.parse_args(argv)
 
-    make_env, Expert = _make_task(args.task)
-    env = make_env()
     t0 = time.time()
     kept, stats = [], []
-    bar = tqdm(range(args.episodes), desc=f"{args.task} expert", dynamic_ncols=True)
-    for i in bar:
-        rs = episode_seed(args.seed, i)
-        expert = Expert(np.random.default_rng([args.seed, i]), noise=args.noise)
-        ep = run_expert_episode(env, expert, rs, args.max_steps, args.extra_steps)
-        stats.append({"seed": rs, "success": ep["success"], "steps": ep["steps"],
-                      "max_coverage": round(ep["max_coverage"], 4)})
-        if ep["success"] and not args.eval_only:
-            kept.append(ep)
-        n_succ = sum(s["success"] for s in stats)
-        bar.set_postfix(succ=f"{n_succ}/{len(stats)}")
-    env.close()
+    jobs = [(args, i) for i in range(args.episodes)]
+    with multiprocessing.get_context("spawn").Pool(args.workers) if args.workers > 1 else nullcontext() as pool:
+        results = pool.imap(_episode_job, jobs) if pool else map(_episode_job, jobs)
+        bar = tqdm(results, total=args.episodes, desc=f"{args.task} expert", dynamic_ncols=True)
+        for ep in bar:  # in episode order whatever the number of workers: the file is reproducible
+            stats.append({"seed": ep["seed"], "success": ep["success"], "steps": ep["steps"],
+                          "max_coverage": round(ep["max_coverage"], 4), "noisy": ep["noisy"]})
+            if ep["success"] and not args.eval_only:
+                kept.append(ep)
+            bar.set_postfix(succ=f"{sum(s['success'] for s in stats)}/{len(stats)}")
     wall = time.time() - t0
     n_att = len(stats)
     n_succ = sum(s["success"] for s in stats)

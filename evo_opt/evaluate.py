@@ -40,13 +40,119 @@ class Episode:
     steps: int
 
 
-class LockstepEvaluator:
-    """Keeps ``batch_size`` environments of ``task`` and runs episodes on them in lockstep."""
+class EnvGroup:
+    """Environments of one task, stepped in this process.
 
-    def __init__(self, task, batch_size: int = 50):
+    ``reset(seeds)`` starts one episode per env and returns the first observations;
+    ``run_chunk(chunks)`` executes, for each env index in ``chunks``, its action chunk until the
+    episode ends, and returns per env ``(observations, rewards, infos, done)``.
+    """
+
+    def __init__(self, task, n_envs: int):
+        self.task = get_task(task) if isinstance(task, str) else task
+        self.envs = [self.task.make_env() for _ in range(n_envs)]
+        self.steps = [0] * n_envs
+        self._result = None
+
+    def reset(self, seeds: list[int]) -> np.ndarray:
+        self.steps = [0] * len(self.envs)
+        return np.stack([self.task.observe(env.reset(seed=int(s))[0]) for env, s in zip(self.envs, seeds)])
+
+    def run_chunk(self, chunks: dict[int, np.ndarray]) -> dict[int, tuple]:
+        out = {}
+        for i, actions in chunks.items():
+            observations, rewards, infos, done = [], [], [], False
+            for action in actions:
+                obs, reward, terminated, truncated, info = self.envs[i].step(action)
+                self.steps[i] += 1
+                observations.append(self.task.observe(obs))
+                rewards.append(float(reward))
+                infos.append(info)
+                done = terminated or truncated or self.steps[i] >= self.task.max_steps
+                if done:
+                    break
+            out[i] = (observations, rewards, infos, done)
+        return out
+
+    # the same calls split in two, so that a worker process can step while the policy runs
+    def send(self, chunks):
+        self._result = self.run_chunk(chunks)
+
+    def receive(self):
+        result, self._result = self._result, None
+        return result
+
+    def close(self):
+        for env in self.envs:
+            env.close()
+
+
+def _env_worker(conn, task_name: str, n_envs: int) -> None:
+    group = EnvGroup(task_name, n_envs)
+    while True:
+        command, payload = conn.recv()
+        if command == "close":
+            group.close()
+            return
+        conn.send(getattr(group, command)(payload))
+
+
+class WorkerEnvGroup:
+    """An :class:`EnvGroup` living in a worker process (requests and replies over a pipe)."""
+
+    def __init__(self, task_name: str, n_envs: int, context):
+        self.conn, child = context.Pipe()
+        self.process = context.Process(target=_env_worker, args=(child, task_name, n_envs), daemon=True)
+        self.process.start()
+        child.close()
+
+    def reset(self, seeds):
+        self.conn.send(("reset", list(seeds)))
+        return self.conn.recv()
+
+    def send(self, chunks):
+        self.conn.send(("run_chunk", chunks))
+
+    def receive(self):
+        return self.conn.recv()
+
+    def close(self):
+        if self.process.is_alive():
+            self.conn.send(("close", None))
+            self.process.join(timeout=10)
+
+
+class LockstepEvaluator:
+    """Keeps ``batch_size`` environments of ``task`` and runs episodes on them in lockstep.
+
+    With ``workers`` > 0 the environments are split over that many worker processes and the
+    evaluator pipelines: while one worker steps its environments through their action chunks,
+    the policy predicts the next chunks of another worker's episodes. Memory stays bounded at
+    ``batch_size`` environments whatever the number of episodes.
+    """
+
+    def __init__(self, task, batch_size: int = 50, workers: int = 0):
         self.task = get_task(task) if isinstance(task, str) else task
         self.batch_size = batch_size
-        self.envs = [self.task.make_env() for _ in range(batch_size)]
+        self.workers = min(workers, batch_size)
+        if self.workers:
+            import multiprocessing
+
+            context = multiprocessing.get_context("spawn")  # no forked copy of torch's thread pools
+            sizes = [len(part) for part in np.array_split(np.arange(batch_size), self.workers)]
+            self.groups = [WorkerEnvGroup(self.task.name, n, context) for n in sizes]
+        else:
+            self.groups = [EnvGroup(self.task, batch_size)]
+
+    def close(self) -> None:
+        for group in self.groups:
+            group.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
 
     def run(self, policy, seeds, noise_seed: int = 0, progress: bool = True, desc: str = "episodes") -> list[Episode]:
         seeds = [int(s) for s in seeds]
@@ -59,34 +165,61 @@ class LockstepEvaluator:
         return results
 
     def _run_batch(self, policy, seeds: list[int], generator, bar) -> list[Episode]:
-        task, cfg = self.task, policy.config
-        envs = self.envs[: len(seeds)]
-        first = np.stack([task.observe(env.reset(seed=s)[0]) for env, s in zip(envs, seeds)])
-        history = np.repeat(first[:, None], cfg.n_obs_steps, axis=1)  # (N, To, Do)
-        rewards = [[] for _ in seeds]
-        infos = [[] for _ in seeds]
-        steps = np.zeros(len(seeds), dtype=int)
-        live = np.ones(len(seeds), dtype=bool)
-        while live.any():
-            idx = np.flatnonzero(live)
-            actions = policy.predict_action({"obs": torch.from_numpy(history[idx])}, generator=generator)["action"].numpy()
-            for row, i in enumerate(idx):
-                for action in actions[row]:
-                    obs, reward, terminated, truncated, info = envs[i].step(action)
-                    rewards[i].append(float(reward))
-                    infos[i].append(info)
-                    steps[i] += 1
-                    history[i] = np.roll(history[i], -1, axis=0)
-                    history[i, -1] = task.observe(obs)
-                    if terminated or truncated or steps[i] >= task.max_steps:
-                        live[i] = False
-                        bar.update(1)
-                        break
+        cfg = policy.config
+        parts = [part for part in np.array_split(np.arange(len(seeds)), len(self.groups))]
+        runs = [_GroupRun(group, [seeds[i] for i in part], cfg.n_obs_steps)
+                for group, part in zip(self.groups, parts) if len(part)]
+        for run in runs:
+            run.send(policy, generator)
+        while any(run.pending for run in runs):
+            for run in runs:  # each group's envs step while the policy serves the next group
+                if run.pending:
+                    bar.update(run.receive())
+                    run.send(policy, generator)
         out = []
-        for i, seed in enumerate(seeds):
-            score, success = task.episode_metrics(rewards[i], infos[i])
-            out.append(Episode(seed=seed, score=float(score), success=bool(success), steps=int(steps[i])))
+        for run in runs:
+            for i, seed in enumerate(run.seeds):
+                score, success = self.task.episode_metrics(run.rewards[i], run.infos[i])
+                out.append(Episode(seed=seed, score=float(score), success=bool(success), steps=int(run.steps[i])))
         return out
+
+
+class _GroupRun:
+    """The episodes of one batch that run on one env group: histories and records."""
+
+    def __init__(self, group, seeds: list[int], n_obs_steps: int):
+        self.group, self.seeds = group, seeds
+        first = group.reset(seeds)
+        self.history = np.repeat(first[:, None], n_obs_steps, axis=1)  # (N, To, Do)
+        self.rewards = [[] for _ in seeds]
+        self.infos = [[] for _ in seeds]
+        self.steps = np.zeros(len(seeds), dtype=int)
+        self.live = np.ones(len(seeds), dtype=bool)
+        self.pending = False
+
+    def send(self, policy, generator) -> None:
+        idx = np.flatnonzero(self.live)
+        if not len(idx):
+            return
+        actions = policy.predict_action({"obs": torch.from_numpy(self.history[idx])}, generator=generator)["action"].numpy()
+        self.group.send({int(i): actions[row] for row, i in enumerate(idx)})
+        self.pending = True
+
+    def receive(self) -> int:
+        """Record the executed chunks; returns how many episodes ended."""
+        self.pending = False
+        ended = 0
+        for i, (observations, rewards, infos, done) in self.group.receive().items():
+            for obs in observations:
+                self.history[i] = np.roll(self.history[i], -1, axis=0)
+                self.history[i, -1] = obs
+            self.rewards[i] += rewards
+            self.infos[i] += infos
+            self.steps[i] += len(rewards)
+            if done:
+                self.live[i] = False
+                ended += 1
+        return ended
 
 
 def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
@@ -112,13 +245,14 @@ def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
 
 def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: int | None = None,
              schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool = True,
-             evaluator: LockstepEvaluator | None = None) -> dict:
+             evaluator: LockstepEvaluator | None = None, workers: int = 0) -> dict:
     """Evaluate ``policy`` (under ``schedule`` if given) on ``n_groups`` × ``n_episodes`` seeds.
 
     Group g uses reset seeds ``seed_start + g * n_episodes + i`` (default start: the task's test
     seeds) and noise seed ``noise_seed + g``.
     """
-    evaluator = evaluator or LockstepEvaluator(task, batch_size or n_episodes)
+    own_evaluator = evaluator is None
+    evaluator = evaluator or LockstepEvaluator(task, batch_size or n_episodes, workers)
     seed_start = evaluator.task.test_seed_start if seed_start is None else seed_start
     if schedule is not None:
         apply_schedule(policy, schedule)
@@ -132,11 +266,13 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     finally:
         if schedule is not None:
             remove_schedule(policy)
+        if own_evaluator:
+            evaluator.close()
     result = summarize(groups, time.perf_counter() - start)
     result.update(
         task=evaluator.task.name, schedule_k=None if schedule is None else schedule.k,
         schedule_signature=None if schedule is None else schedule.signature(),
-        seed_start=seed_start, noise_seed=noise_seed, batch_size=evaluator.batch_size,
+        seed_start=seed_start, noise_seed=noise_seed, batch_size=evaluator.batch_size, workers=evaluator.workers,
         per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],
     )
     return result
@@ -156,6 +292,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed-start", type=int, default=None, help="first reset seed (default: task's test seeds)")
     parser.add_argument("--noise-seed", type=int, default=0)
     parser.add_argument("--batch-size", type=int, default=None, help="episodes in lockstep (default: --episodes)")
+    parser.add_argument("--workers", type=int, default=0,
+                        help="env worker processes (0: step the envs in this process); changes the noise batches")
     parser.add_argument("--out", help="write the JSON result here")
     args = parser.parse_args(argv)
     try:
@@ -167,7 +305,7 @@ def main(argv=None) -> int:
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
-                          args.batch_size, args.noise_seed)
+                          args.batch_size, args.noise_seed, workers=args.workers)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

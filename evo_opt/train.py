@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import shutil
 import sys
@@ -25,7 +26,7 @@ from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
-from evo_opt.checkpoint import save_policy
+from evo_opt.checkpoint import load_policy, save_policy
 from evo_opt.data import EpisodeWindows
 from evo_opt.demos import load_demos
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
@@ -35,6 +36,7 @@ from evo_opt.policy import DiffusionPolicy, PolicyConfig
 PRESETS = {
     "paper": dict(n_layer=8, n_head=4, n_emb=256),
     "cpu": dict(n_layer=8, n_head=4, n_emb=64),
+    "cpu-wide": dict(n_layer=8, n_head=4, n_emb=128),
     "tiny": dict(n_layer=2, n_head=2, n_emb=32),
 }
 
@@ -58,12 +60,22 @@ def train(args) -> Path:
     task = args.task or demos["meta"].get("task")
     config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
-    windows = EpisodeWindows(demos, config.horizon, config.n_obs_steps - 1, config.n_action_steps - 1)
 
     torch.manual_seed(args.seed)
-    policy = DiffusionPolicy.build(config)
-    policy.obs_normalizer.fit(torch.from_numpy(demos["obs"]))
-    policy.action_normalizer.fit(torch.from_numpy(demos["action"]))
+    if args.init_from:
+        # fine-tuning: the weights and the normalizers of a trained policy (the normalizers are
+        # kept, since the weights were learned in their coordinates)
+        trained = load_policy(args.init_from)
+        if (trained.config.obs_dim, trained.config.action_dim) != (config.obs_dim, config.action_dim):
+            raise ValueError(f"--init-from {args.init_from}: its obs/action dims do not match the demos")
+        config = dataclasses.replace(trained.config, p_drop_attn=args.p_drop_attn)
+        policy = DiffusionPolicy.build(config)
+        policy.load_state_dict(trained.state_dict())
+    else:
+        policy = DiffusionPolicy.build(config)
+        policy.obs_normalizer.fit(torch.from_numpy(demos["obs"]))
+        policy.action_normalizer.fit(torch.from_numpy(demos["action"]))
+    windows = EpisodeWindows(demos, config.horizon, config.n_obs_steps - 1, config.n_action_steps - 1)
     optimizer = torch.optim.AdamW(optim_groups(policy.model, args.weight_decay), lr=args.lr, betas=(0.9, 0.95))
     lr_schedule = get_cosine_schedule_with_warmup(optimizer, args.warmup, args.steps)
     ema = EMAModel(policy.model.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0, power=0.75)
@@ -151,6 +163,7 @@ def main(argv=None) -> int:
     parser.add_argument("--log-every", type=int, default=50)
     parser.add_argument("--eval-every", type=int, default=2000)
     parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--init-from", help="policy folder to fine-tune from (its size and normalizers; --preset is ignored)")
     parser.add_argument("--export", help="copy the final EMA policy folder here")
     args = parser.parse_args(argv)
     try:

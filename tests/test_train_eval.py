@@ -59,6 +59,24 @@ def test_evaluation_is_deterministic(tiny_policy, evaluator):
     assert [e["score"] for e in c["per_episode"]] != [e["score"] for e in a["per_episode"]]
 
 
+def test_env_workers_match_in_process_stepping(tiny_policy, evaluator):
+    kwargs = dict(n_episodes=4, n_groups=1, seed_start=100000, progress=False, batch_size=4)
+    in_process = evaluate(tiny_policy, "pusht", **kwargs | {"evaluator": LockstepEvaluator("pusht", 4)})
+    # one worker process holding all envs: the same batches, so the same episodes exactly
+    one = evaluate(tiny_policy, "pusht", workers=1, **kwargs)
+    assert one["per_episode"] == in_process["per_episode"] and one["workers"] == 1
+    # two pipelined workers: other noise batches, but deterministic and with the same protocol
+    two = LockstepEvaluator("pusht", batch_size=4, workers=2)
+    try:
+        a, b = (evaluate(tiny_policy, "pusht", evaluator=two, **kwargs) for _ in range(2))
+    finally:
+        two.close()
+    assert a["per_episode"] == b["per_episode"]
+    assert [e["seed"] for e in a["per_episode"]] == [e["seed"] for e in in_process["per_episode"]]
+    assert all(1 <= e["steps"] <= 300 for e in a["per_episode"])
+    assert not any(g.process.is_alive() for g in two.groups)
+
+
 def test_evaluation_under_schedule_and_json_fields(tiny_policy, evaluator):
     schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
     res = evaluate(tiny_policy, "pusht", n_episodes=3, n_groups=2, schedule=schedule, progress=False, evaluator=evaluator)
