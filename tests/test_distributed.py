@@ -1,7 +1,9 @@
-"""Several worker processes on one study in the real PostgreSQL server (127.0.0.1:5432, database test).
+"""Several worker processes on one study in a real database server: PostgreSQL (127.0.0.1:5432)
+and MySQL/MariaDB (127.0.0.1:3306), database ``test`` on each.
 
-Skipped with a reason where no server answers, unless EVO_REQUIRE_POSTGRES=1 (set by .ci/run),
-which turns the skip into a failure. The objective is a declared stand-in (tests/distributed_worker.py).
+Each server's tests skip with a reason where it does not answer, unless EVO_REQUIRE_POSTGRES=1 /
+EVO_REQUIRE_MYSQL=1 (both set by .ci/run), which turn the skip into a failure. The objective is a
+declared stand-in (tests/distributed_worker.py).
 """
 
 import os
@@ -18,38 +20,42 @@ from optuna.trial import TrialState
 
 from samplers.fixed_cardinality import ITEMS_KEY
 
-PG_URL = os.environ.get("EVO_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test")
+SERVERS = {
+    "postgresql": (os.environ.get("EVO_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test"), "EVO_REQUIRE_POSTGRES"),
+    "mysql": (os.environ.get("EVO_TEST_MYSQL_URL", "mysql+pymysql://root@127.0.0.1:3306/test"), "EVO_REQUIRE_MYSQL"),
+}
 WORKER = str(Path(__file__).with_name("distributed_worker.py"))
 GEN_KEY = "FixedCardinalityGASampler:generation"
 
 
-@pytest.fixture(scope="module")
-def pg_url():
+@pytest.fixture(scope="module", params=sorted(SERVERS))
+def db_url(request):
     import sqlalchemy
 
+    url, require = SERVERS[request.param]
     try:
-        with sqlalchemy.create_engine(PG_URL, connect_args={"connect_timeout": 3}).connect():
+        with sqlalchemy.create_engine(url, connect_args={"connect_timeout": 3}).connect():
             pass
     except Exception as exc:  # any failure to connect means no usable server
-        reason = f"PostgreSQL not reachable at {PG_URL}: {str(exc).splitlines()[0]}"
-        if os.environ.get("EVO_REQUIRE_POSTGRES") == "1":
-            pytest.fail(reason + " (EVO_REQUIRE_POSTGRES=1)")
+        reason = f"{request.param} not reachable at {url}: {str(exc).splitlines()[0]}"
+        if os.environ.get(require) == "1":
+            pytest.fail(f"{reason} ({require}=1)")
         pytest.skip(reason)
-    return PG_URL
+    return url
 
 
 @pytest.fixture
-def study_name(pg_url):
+def study_name(db_url):
     name = f"test-{uuid.uuid4().hex[:10]}"
-    optuna.create_study(study_name=name, storage=pg_url, direction="maximize")  # created once, before workers
+    optuna.create_study(study_name=name, storage=db_url, direction="maximize")  # created once, before workers
     yield name
-    optuna.delete_study(study_name=name, storage=pg_url)
+    optuna.delete_study(study_name=name, storage=db_url)
 
 
-def test_three_workers_share_one_study(pg_url, study_name):
-    procs = [subprocess.Popen([sys.executable, WORKER, pg_url, study_name, "search"]) for _ in range(3)]
+def test_three_workers_share_one_study(db_url, study_name):
+    procs = [subprocess.Popen([sys.executable, WORKER, db_url, study_name, "search"]) for _ in range(3)]
     assert [p.wait(timeout=600) for p in procs] == [0, 0, 0]  # every worker stopped by the storage flag
-    study = optuna.load_study(study_name=study_name, storage=pg_url)
+    study = optuna.load_study(study_name=study_name, storage=db_url)
     assert study.user_attrs["stop"]["reason"] == "cap"
     done = study.get_trials(states=(TrialState.COMPLETE,))
     assert 30 <= len(done) <= 30 + 2  # at most the other workers' in-flight trials finish after the cap
@@ -62,11 +68,11 @@ def test_three_workers_share_one_study(pg_url, study_name):
     assert all(generations.count(g) >= 6 for g in range(last))  # every finished generation has its population
 
 
-def test_killed_worker_trial_is_retried(pg_url, study_name):
-    hung = subprocess.Popen([sys.executable, WORKER, pg_url, study_name, "hang"])
+def test_killed_worker_trial_is_retried(db_url, study_name):
+    hung = subprocess.Popen([sys.executable, WORKER, db_url, study_name, "hang"])
     deadline = time.time() + 120
     while time.time() < deadline:
-        running = optuna.load_study(study_name=study_name, storage=pg_url).get_trials(states=(TrialState.RUNNING,))
+        running = optuna.load_study(study_name=study_name, storage=db_url).get_trials(states=(TrialState.RUNNING,))
         if running and ITEMS_KEY in running[0].user_attrs:  # the sampler has written its schedule
             break
         time.sleep(0.2)
@@ -76,9 +82,9 @@ def test_killed_worker_trial_is_retried(pg_url, study_name):
     hung.send_signal(signal.SIGKILL)
     hung.wait()
     time.sleep(3)  # past the grace period: the trial is now stale
-    survivor = subprocess.run([sys.executable, WORKER, pg_url, study_name, "fast-heartbeat"], timeout=600)
+    survivor = subprocess.run([sys.executable, WORKER, db_url, study_name, "fast-heartbeat"], timeout=600)
     assert survivor.returncode == 0
-    study = optuna.load_study(study_name=study_name, storage=pg_url)
+    study = optuna.load_study(study_name=study_name, storage=db_url)
     trials = study.get_trials()
     victim = trials[victim.number]
     assert victim.state == TrialState.FAIL
