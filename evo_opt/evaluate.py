@@ -278,6 +278,41 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     return result
 
 
+def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> int:
+    """Play ``seeds`` one after another (one episode per env, as in evaluation) and write the
+    rendered frames as an animated GIF at the task's control rate. Returns the frame count."""
+    from PIL import Image
+
+    task = get_task(task) if isinstance(task, str) else task
+    generator = torch.Generator().manual_seed(noise_seed)
+    frames = []
+    if schedule is not None:
+        apply_schedule(policy, schedule)
+    try:
+        for seed in seeds:
+            env = task.make_env(render_mode="rgb_array")
+            history = np.repeat(task.observe(env.reset(seed=int(seed))[0])[None], policy.config.n_obs_steps, axis=0)
+            frames.append(env.render())
+            steps, done = 0, False
+            while not done:
+                actions = policy.predict_action({"obs": torch.from_numpy(history[None])}, generator=generator)["action"][0]
+                for action in actions.numpy():
+                    obs, _, terminated, truncated, _ = env.step(action)
+                    steps += 1
+                    history = np.concatenate([history[1:], task.observe(obs)[None]])
+                    frames.append(env.render())
+                    done = terminated or truncated or steps >= task.max_steps
+                    if done:
+                        break
+            env.close()
+    finally:
+        if schedule is not None:
+            remove_schedule(policy)
+    images = [Image.fromarray(f).resize((size, size)) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True)
+    return len(images)
+
+
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, load_any_policy
     from evo_opt.schedule import Schedule, ScheduleError
@@ -295,6 +330,8 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=0,
                         help="env worker processes (0: step the envs in this process); changes the noise batches")
     parser.add_argument("--out", help="write the JSON result here")
+    parser.add_argument("--gif", help="also write an animated GIF of the first --gif-episodes episodes")
+    parser.add_argument("--gif-episodes", type=int, default=3)
     args = parser.parse_args(argv)
     try:
         policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
@@ -315,6 +352,10 @@ def main(argv=None) -> int:
     if args.out:
         with open(args.out, "w") as f:
             json.dump(result, f, indent=1)
+    if args.gif:
+        seeds = [e["seed"] for e in result["per_episode"][: args.gif_episodes]]
+        n = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)
+        print(f"wrote {args.gif} ({n} frames, seeds {seeds})")
     return 0
 
 

@@ -35,6 +35,9 @@ class Protocol:
     final_groups: int = 3
     final_episodes: int = 50
     noise_seed: int = 0
+    # env worker processes per evaluation (0: in process); part of the protocol since the
+    # policy's noise batches, hence the scores, depend on it
+    env_workers: int = 0
 
 
 class RolloutObjective:
@@ -49,7 +52,7 @@ class RolloutObjective:
     def _worker(self):
         if not hasattr(self._local, "policy"):
             self._local.policy = copy.deepcopy(self.policy)
-            self._local.evaluator = LockstepEvaluator(self.task, self.protocol.quick_episodes)
+            self._local.evaluator = LockstepEvaluator(self.task, self.protocol.quick_episodes, self.protocol.env_workers)
         return self._local
 
     def schedule_of(self, trial: optuna.Trial) -> Schedule:
@@ -87,7 +90,8 @@ class RolloutObjective:
 
     def _run(self, schedule, episodes: int, seed_start: int, groups: int = 1, evaluator=None) -> dict:
         return evaluate(self._worker.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
-                        schedule=schedule, noise_seed=self.protocol.noise_seed, progress=False, evaluator=evaluator)
+                        schedule=schedule, noise_seed=self.protocol.noise_seed, progress=False, evaluator=evaluator,
+                        workers=self.protocol.env_workers)
 
     def quick(self, schedule) -> dict:
         p = self.protocol

@@ -91,3 +91,15 @@ def test_schedule_arguments(tiny_policy):
     assert parse_schedule_arg("uniform:2", cfg).k == 12
     assert parse_schedule_arg("random:20:3", cfg) == Schedule.random(20, np.random.default_rng(3), 2, 10)
     assert parse_schedule_arg("full", cfg).is_full()
+
+
+def test_gif_of_an_episode(tiny_policy, tmp_path):
+    from PIL import Image
+
+    from evo_opt.evaluate import record_gif
+
+    schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
+    n = record_gif(tiny_policy, "pusht", [100000], tmp_path / "ep.gif", schedule=schedule, size=64)
+    with Image.open(tmp_path / "ep.gif") as gif:
+        assert 1 < gif.n_frames <= n and gif.size == (64, 64)  # PIL merges identical consecutive frames
+    assert 2 <= n <= 301 and tiny_policy.cache is None  # reset frame + one per step; schedule removed

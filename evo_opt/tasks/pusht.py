@@ -85,8 +85,8 @@ class PushTTask:
     max_steps = MAX_EPISODE_STEPS
     test_seed_start = TEST_SEED_START
 
-    def make_env(self) -> gym.Env:
-        return make_env()
+    def make_env(self, **kwargs) -> gym.Env:
+        return make_env(**kwargs)
 
     def observe(self, obs: dict) -> np.ndarray:
         return flatten_obs(obs)
