@@ -120,3 +120,209 @@ def _markdown(s: dict) -> str:
         lines.append(f"- final {len(f['group_mean_scores'])}x{f['n_episodes'] // len(f['group_mean_scores'])}: schedule {f['mean_score']:.3f} ± {f['std_across_groups']:.3f}, "
                      f"uncached {u['mean_score']:.3f} ± {u['std_across_groups']:.3f} (retained {100 * s['retained']:.1f}%)")
     return "\n".join(lines) + "\n"
+
+
+# ---- comparison of methods at one budget (issue: baselines and the paper's tables) ------------
+
+def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict[str, str], bubble_units: int = 3,
+                     similarity_episodes: int = 2, max_queries: int = 16):
+    """The methods compared at budget M: name -> (schedule or None, DDIM steps or None).
+
+    Full precision, EfficientVLA (uniform interval), BAC (DP over each unit's step similarity of
+    recorded activations, bubbling union on the ``bubble_units`` most volatile units), every
+    schedule file given (EVO and other searches), and DDIM with the step count whose FLOPs match
+    the uniform schedule's (= M * B units' worth).
+    """
+    from evo_opt.baselines import bac, ddim_steps_matching, efficientvla, unit_similarity
+    from evo_opt.redundancy import collect
+
+    cfg = policy.config
+    L, T = cfg.n_layer, cfg.num_inference_steps
+    uniform = efficientvla(L, T, refreshes_per_unit)
+    similarity = unit_similarity(collect(policy, task, n_episodes=similarity_episodes, max_queries=max_queries))
+    methods = {"Full precision": (None, None), f"EfficientVLA (M={refreshes_per_unit})": (uniform, None),
+               f"BAC (M={refreshes_per_unit}, bubbling {bubble_units})": (bac(similarity, refreshes_per_unit, bubble_units), None)}
+    for name, path in schedules.items():
+        methods[name] = (Schedule.load(path, n_layers=L, n_steps=T).require_lattice(L, T), None)
+    methods[f"DDIM ({ddim_steps_matching(cfg, uniform)} steps)"] = (None, ddim_steps_matching(cfg, uniform))
+    return methods, similarity
+
+
+def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups: int = 3, workers: int = 0, log=print) -> list[dict]:
+    """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds) of every method."""
+    from dataclasses import replace
+
+    from evo_opt.evaluate import evaluate
+    from evo_opt.flops import reference_flops
+
+    rows = []
+    full_gflops = reference_flops(policy.config) / 1e9
+    for name, (schedule, ddim_steps) in methods.items():
+        peer = policy.with_ddim(ddim_steps) if ddim_steps else policy
+        result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
+        if schedule is not None:
+            gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
+        else:
+            gflops = reference_flops(replace(policy.config, num_inference_steps=ddim_steps or policy.config.num_inference_steps)) / 1e9
+            k = None
+        row = {"method": name, "k": k, "ddim_steps": ddim_steps, "gflops": gflops, "flops_speedup": full_gflops / gflops,
+               "schedule_signature": None if schedule is None else schedule.signature(), **_brief(result)}
+        rows.append(row)
+        log(f"{name}: {row['mean_score']:.3f} ± {row['std_across_groups']:.3f}, success {row['success_rate']:.2f}, "
+            f"{gflops:.3f} GFLOP ({row['flops_speedup']:.2f}x), {result['wall_time_s']:.0f} s")
+    return rows
+
+
+def methods_markdown(rows: list[dict], task: str) -> str:
+    full = rows[0]["mean_score"]
+    lines = [f"| method ({task}) | K | GFLOP / query | FLOPs speed-up | score (mean ± std, {rows[0]['n_episodes'] // len(rows[0]['group_mean_scores'])} × {len(rows[0]['group_mean_scores'])}) | % of full | success |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['method']} | {r['k'] or '-'} | {r['gflops']:.3f} | {r['flops_speedup']:.2f}× | "
+                     f"{r['mean_score']:.3f} ± {r['std_across_groups']:.3f} | {100 * r['mean_score'] / max(full, 1e-9):.1f}% | "
+                     f"{r['success_rate']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def schedule_table(schedules: dict[str, Schedule]) -> str:
+    """Per unit, the steps each method refreshes (paper's schedule table)."""
+    from evo_opt.schedule import unit_name
+
+    names = list(schedules)
+    any_schedule = next(iter(schedules.values()))
+    lines = ["| unit | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for b in range(any_schedule.n_units):
+        lines.append(f"| {unit_name(b)} | " + " | ".join(" ".join(map(str, s.steps_of(b))) for s in schedules.values()) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def stress_test(policy, task: str, refreshes_per_unit: int, similarity: np.ndarray, episodes: int = 20,
+                seed_start: int = 300000, workers: int = 0, log=print) -> dict:
+    """Single-unit stress test (paper Fig. 3a): the uniform M pattern on one unit at a time, every
+    other unit computed at every step; the score drop per unit, and its correlation with the
+    unit's mean step similarity (Fig. 3b)."""
+    from evo_opt.evaluate import evaluate
+    from evo_opt.schedule import unit_name
+
+    cfg = policy.config
+    L, T = cfg.n_layer, cfg.num_inference_steps
+    sparse = Schedule.uniform(L, T, refreshes_per_unit).steps_of(0)
+    base = evaluate(policy, task, episodes, 1, seed_start=seed_start, progress=False, workers=workers)["mean_score"]
+    drops = []
+    for b in range(3 * L):
+        positions = [(u, t) for u in range(3 * L) for t in (sparse if u == b else range(T))]
+        score = evaluate(policy, task, episodes, 1, seed_start=seed_start, progress=False, workers=workers,
+                         schedule=Schedule(positions, L, T))["mean_score"]
+        drops.append(base - score)
+        log(f"stress {unit_name(b)}: score {score:.3f} (drop {base - score:+.3f})")
+    mean_similarity = similarity.mean(axis=(1, 2))
+    return {"base": base, "episodes": episodes, "refreshes_per_unit": refreshes_per_unit, "drops": drops,
+            "mean_similarity": mean_similarity.tolist(), "units": [unit_name(b) for b in range(3 * L)],
+            "pearson": _pearson(mean_similarity, drops), "spearman": _pearson(_ranks(mean_similarity), _ranks(drops))}
+
+
+def _pearson(x, y) -> float | None:
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if x.std() == 0 or y.std() == 0:  # undefined (e.g. no unit's caching changed the score)
+        return None
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def _ranks(x) -> np.ndarray:
+    """Average ranks (ties share their mean rank), for Spearman's correlation."""
+    x = np.asarray(x, float)
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(len(x))
+    ranks[order] = np.arange(len(x))
+    for value in np.unique(x):
+        ranks[x == value] = ranks[x == value].mean()
+    return ranks
+
+
+def stress_figures(stress: dict) -> dict[str, go.Figure]:
+    bar = go.Figure(go.Bar(x=stress["units"], y=stress["drops"]))
+    bar.update_layout(title=f"Single-unit stress test (uniform M={stress['refreshes_per_unit']} on one unit; "
+                            f"{stress['episodes']} episodes)", xaxis_title="unit", yaxis_title="score drop")
+    scatter = go.Figure(go.Scatter(x=stress["mean_similarity"], y=stress["drops"], mode="markers+text",
+                                   text=stress["units"], textposition="top center"))
+    scatter.update_layout(title=f"Feature similarity vs task sensitivity (Pearson {_fmt(stress['pearson'])}, "
+                                f"Spearman {_fmt(stress['spearman'])})",
+                          xaxis_title="mean step similarity of the unit", yaxis_title="score drop when cached")
+    return {"stress_test": bar, "similarity_vs_sensitivity": scatter}
+
+
+def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
+    """HTML always; PNG too where plotly's image export (kaleido) works on this machine."""
+    written = [str(path_stem.with_suffix(".html"))]
+    fig.write_html(written[0], include_plotlyjs="cdn")
+    try:
+        fig.write_image(str(path_stem.with_suffix(".png")))
+        written.append(str(path_stem.with_suffix(".png")))
+    except Exception:  # kaleido or its browser missing: HTML only
+        pass
+    return written
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    import torch
+
+    from evo_opt.checkpoint import CheckpointError, load_policy
+    from evo_opt.schedule import ScheduleError
+
+    parser = argparse.ArgumentParser(description="Compare cache-schedule methods at one budget: tables and figures.")
+    parser.add_argument("--checkpoint", default="checkpoints/pusht")
+    parser.add_argument("--task", default="pusht")
+    parser.add_argument("--m", type=int, default=8, help="refreshes per unit (K = M x 24)")
+    parser.add_argument("--schedule", action="append", default=[], metavar="NAME=FILE",
+                        help="a searched schedule to compare (e.g. 'EVO=runs/pusht_m8-evo/best_schedule.json'); repeatable")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--groups", type=int, default=3)
+    parser.add_argument("--bubble-units", type=int, default=3)
+    parser.add_argument("--stress-episodes", type=int, default=0, help="run the single-unit stress test with this many episodes")
+    parser.add_argument("--workers", type=int, default=0, help="env worker processes per evaluation")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        named = dict(item.split("=", 1) for item in args.schedule)
+        policy = load_policy(args.checkpoint)
+        methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
+    except ValueError as exc:  # includes ScheduleError, CheckpointError and a NAME=FILE without '='
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = compare_methods(policy, args.task, methods, args.episodes, args.groups, args.workers)
+    schedules = {name: s for name, (s, _) in methods.items() if s is not None}
+    result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": "python -m evo_opt.report " + " ".join(argv or sys.argv[1:]),
+              "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}
+    markdown = methods_markdown(rows, args.task) + "\n" + schedule_table(schedules)
+    for name, schedule in schedules.items():
+        write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), out / f"schedule_{_slug(name)}")
+    if args.stress_episodes:
+        result["stress"] = stress_test(policy, args.task, args.m, similarity, args.stress_episodes, workers=args.workers)
+        for name, fig in stress_figures(result["stress"]).items():
+            write_figure(fig, out / name)
+        s = result["stress"]
+        markdown += (f"\nSingle-unit stress test ({s['episodes']} episodes, base {s['base']:.3f}): correlation of a unit's "
+                     f"mean step similarity with its score drop: Pearson {_fmt(s['pearson'])}, Spearman {_fmt(s['spearman'])}\n")
+    (out / "methods.json").write_text(json.dumps(result, indent=1) + "\n")
+    (out / "methods.md").write_text(markdown)
+    print(markdown)
+    return 0
+
+
+def _fmt(value) -> str:
+    return "undefined" if value is None else f"{value:.2f}"
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name.split(" (")[0]).lower()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

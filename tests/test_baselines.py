@@ -3,6 +3,7 @@ import pytest
 
 from evo_opt.baselines import bac, bac_segments, efficientvla, unit_similarity
 from evo_opt.redundancy import dissimilarity
+from evo_opt.schedule import Schedule
 
 
 def brute_force_segments(sim, m):
@@ -71,3 +72,48 @@ def test_ddim_peer_matches_flops_and_shares_weights(tiny_policy):
     assert counter.get_total_flops() == reference_flops(peer.config, 2)
     assert out["action"].shape == (2, 8, 2) and torch.isfinite(out["action"]).all()
     assert tiny_policy.noise_scheduler.__class__.__name__ == "DDPMScheduler"  # the original is untouched
+
+
+def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
+    import json
+
+    from evo_opt.checkpoint import save_policy
+    from evo_opt.report import main as report_main
+
+    save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
+    searched = Schedule.random(12, np.random.default_rng(1), 2, 10)
+    searched.save(tmp_path / "evo.json")
+    out = tmp_path / "report"
+    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--schedule", f"EVO={tmp_path / 'evo.json'}",
+            "--episodes", "2", "--groups", "2", "--bubble-units", "1", "--stress-episodes", "1", "--out", str(out)]
+    assert report_main(argv) == 0
+    result = json.loads((out / "methods.json").read_text())
+    names = [r["method"] for r in result["rows"]]
+    assert names[0] == "Full precision" and "EVO" in names and any(n.startswith("DDIM") for n in names)
+    by_name = {r["method"]: r for r in result["rows"]}
+    assert by_name["EVO"]["k"] == 12 and by_name["EfficientVLA (M=2)"]["k"] == 12
+    assert by_name["BAC (M=2, bubbling 1)"]["k"] > 12  # the bubbling union adds FFN refreshes
+    assert by_name["Full precision"]["flops_speedup"] == 1.0
+    assert len(result["stress"]["drops"]) == 6 and (result["stress"]["spearman"] is None or -1 <= result["stress"]["spearman"] <= 1)
+    assert (out / "stress_test.html").exists() and (out / "schedule_evo.html").exists()
+    md = (out / "methods.md").read_text()
+    assert "| EVO | 12 |" in md and "layers.1.FFN" in md
+
+
+def test_report_rejects_bad_schedule_argument(tiny_policy, tmp_path, capsys):
+    from evo_opt.checkpoint import save_policy
+    from evo_opt.report import main as report_main
+
+    save_policy(tiny_policy, tmp_path / "policy")
+    assert report_main(["--checkpoint", str(tmp_path / "policy"), "--schedule", "no-equals-sign", "--out", str(tmp_path / "r")]) == 2
+    assert capsys.readouterr().err.startswith("error:")
+    assert not (tmp_path / "r").exists()
+
+
+def test_rank_correlation_helpers():
+    from evo_opt.report import _pearson, _ranks
+
+    assert _ranks([3.0, 1.0, 3.0, 2.0]).tolist() == [2.5, 0.0, 2.5, 1.0]
+    assert _pearson([1, 2, 3], [2, 4, 7]) == pytest.approx(np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
+    assert _pearson(_ranks([1, 5, 9]), _ranks([0.1, 0.2, 30])) == pytest.approx(1.0)
+    assert _pearson([1, 1, 1], [1, 2, 3]) is None
