@@ -98,3 +98,19 @@ def test_expert_solves_fixed_seed(env):
     assert acts.min() >= 0 and acts.max() <= 512
     assert np.linalg.norm(np.diff(acts, axis=0), axis=1).max() <= expert.max_step + 1e-3
     assert ep["obs"].shape == (len(acts), 18)
+
+
+def test_demos_do_not_depend_on_workers_and_noise_keeps_clean_labels(tmp_path):
+    from evo_opt.demos import main as demos_main
+
+    common = ["--episodes", "2", "--seed", "3", "--action-noise", "8", "--noisy-fraction", "1.0"]
+    assert demos_main(common + ["--out", str(tmp_path / "a.npz")]) == 0
+    assert demos_main(common + ["--workers", "2", "--out", str(tmp_path / "b.npz")]) == 0
+    a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
+    for key in ("obs", "action", "episode_ends", "seeds"):
+        np.testing.assert_array_equal(a[key], b[key])
+    assert all(e["noisy"] for e in a["meta"]["episodes"])
+    # labels are the expert's own targets: they move at most max_step px per step, the noise does not
+    ends = np.concatenate([[0], a["episode_ends"]])
+    for s, e in zip(ends[:-1], ends[1:]):
+        assert np.linalg.norm(np.diff(a["action"][s:e], axis=0), axis=1).max() <= PushTExpert().max_step + 1e-3
