@@ -114,6 +114,10 @@ def search(cfg: DictConfig, log=print) -> dict:
     from objectives.rollout import Protocol, RolloutObjective
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
+    if cfg.threads:
+        import torch
+
+        torch.set_num_threads(cfg.threads)
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     pc = policy.config
     n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps

@@ -11,6 +11,8 @@ storage: null
 study_name: ${study.name}-${sampler.name}
 seed: 0
 n_jobs: 1
+# torch threads per process (0: torch's default); use 1 when several workers share the cores
+threads: 0
 # final 3 x 50 evaluation of the best schedule (and of the uncached policy) at the end
 final_eval: true
 progress: true

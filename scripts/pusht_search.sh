@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The search results of docs/search.md: the Push-T M=8 preset searched by EVO and, with the same
+# budget (the preset's max_evaluations), by Optuna's RandomSampler and TPESampler. Two searches
+# run at a time, one torch thread each, on the 2-core machine; logs and wall times in runs/.
+#   bash scripts/pusht_search.sh [extra hydra overrides]
+set -euo pipefail
+mkdir -p runs
+search() {
+    local sampler=$1; shift
+    /usr/bin/time -f "%e" -o "runs/pusht_m8-$sampler.wall_s" \
+        python -m evo_opt.run sampler="$sampler" threads=1 "$@" > "runs/pusht_m8-$sampler.log" 2>&1
+}
+search evo "$@" &
+search random "$@" &
+wait
+search tpe "$@"
