@@ -66,6 +66,17 @@ def load_demos(path) -> dict:
     return out
 
 
+def load_many(paths) -> dict:
+    """Several demo files as one dataset (episodes in file order); ``meta`` from the first file."""
+    parts = [load_demos(p) for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths)]
+    if len(parts) == 1:
+        return parts[0]
+    offsets = np.cumsum([0] + [len(p["obs"]) for p in parts[:-1]])
+    return {"obs": np.concatenate([p["obs"] for p in parts]), "action": np.concatenate([p["action"] for p in parts]),
+            "episode_ends": np.concatenate([p["episode_ends"] + o for p, o in zip(parts, offsets)]),
+            "seeds": np.concatenate([p["seeds"] for p in parts]), "meta": parts[0]["meta"]}
+
+
 def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra_steps: int = 0,
                        action_noise: float = 0.0, noise_rng: np.random.Generator | None = None):
     """Roll out the expert once. Returns a dict with obs/action arrays and stats.

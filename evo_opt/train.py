@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 
 from evo_opt.checkpoint import load_policy, save_policy
 from evo_opt.data import EpisodeWindows
-from evo_opt.demos import load_demos
+from evo_opt.demos import load_many
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 
 # Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
@@ -56,7 +56,7 @@ def train(args) -> Path:
     torch.set_num_threads(args.threads or torch.get_num_threads())
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    demos = load_demos(args.demos)
+    demos = load_many(args.demos)
     task = args.task or demos["meta"].get("task")
     config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
@@ -148,7 +148,7 @@ def train(args) -> Path:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--demos", required=True, help="npz written by python -m evo_opt.demos")
+    parser.add_argument("--demos", required=True, nargs="+", help="npz file(s) written by python -m evo_opt.demos")
     parser.add_argument("--out", required=True, help="run folder (resumes if it holds state.pt)")
     parser.add_argument("--task", default=None, help="task name if the demos do not record it")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")

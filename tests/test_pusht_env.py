@@ -88,6 +88,20 @@ def test_demo_roundtrip(tmp_path):
     np.testing.assert_array_equal(d["action"][8:], eps[2]["action"])
 
 
+def test_several_demo_files_load_as_one(tmp_path):
+    from evo_opt.demos import load_many
+
+    rng = np.random.default_rng(1)
+    for name, lengths in (("a", (2, 3)), ("b", (4,))):
+        eps = [{"obs": rng.random((n, 18), dtype=np.float32), "action": rng.random((n, 2), dtype=np.float32), "seed": n}
+               for n in lengths]
+        save_demos(tmp_path / f"{name}.npz", eps, {"task": "pusht", "file": name})
+    d = load_many([tmp_path / "a.npz", tmp_path / "b.npz"])
+    assert d["episode_ends"].tolist() == [2, 5, 9] and d["obs"].shape == (9, 18) and d["seeds"].tolist() == [2, 3, 4]
+    np.testing.assert_array_equal(d["action"][5:], load_demos(tmp_path / "b.npz")["action"])
+    assert d["meta"]["file"] == "a"
+
+
 def test_expert_solves_fixed_seed(env):
     expert = PushTExpert(np.random.default_rng([0, EXPERT_SEED]))
     ep = run_expert_episode(env, expert, EXPERT_SEED, max_steps=300)
