@@ -7,6 +7,7 @@ and median ms, Hz, and the speedup of the cached policy vs the uncached one.
 
     python -m evo_opt.latency --random-k 192            # paper-size DP-T, random K=192 schedule
     python -m evo_opt.latency --checkpoint checkpoints/pusht --schedule best.json --json out.json
+    python -m evo_opt.latency --checkpoint checkpoints/pusht --ddim-steps 8   # the "fewer steps" peer instead
 """
 
 from __future__ import annotations
@@ -50,6 +51,8 @@ def _load(args):
         torch.manual_seed(0)  # weights do not change the cost; fixed for repeatability
         policy = DiffusionPolicy.build(PolicyConfig(obs_dim=args.obs_dim, action_dim=args.action_dim)).eval()
     c = policy.config
+    if args.ddim_steps:
+        return policy, None
     if args.schedule:
         schedule = Schedule.load(args.schedule)
     else:
@@ -66,15 +69,27 @@ def worker(args) -> dict:
     runs = {}
     order = ["uncached", "cached"] if args.process_index % 2 == 0 else ["cached", "uncached"]
     for name in order:
-        if name == "cached":
+        fast = policy
+        if name == "cached" and schedule is None:  # the DDIM peer with fewer steps
+            fast = policy.with_ddim(args.ddim_steps)
+        elif name == "cached":
             apply_schedule(policy, schedule)
-        runs[name] = time_calls(policy, obs, args.warmup, args.iters, args.device)
+        runs[name] = time_calls(fast, obs, args.warmup, args.iters, args.device)
         remove_schedule(policy)
     return {"threads": torch.get_num_threads(), **runs}
 
 
-def summarize(results: list[dict], policy_cfg, schedule) -> dict:
-    out = {"processes": len(results), "threads": results[0]["threads"], **flops_report(policy_cfg, schedule)}
+def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None = None) -> dict:
+    if schedule is None:
+        from dataclasses import replace
+
+        from evo_opt.flops import reference_flops
+
+        full, fast = reference_flops(policy_cfg), reference_flops(replace(policy_cfg, num_inference_steps=ddim_steps))
+        costs = {"ddim_steps": ddim_steps, "gflops_uncached": full / 1e9, "gflops_cached": fast / 1e9, "flops_ratio": full / fast}
+    else:
+        costs = flops_report(policy_cfg, schedule)
+    out = {"processes": len(results), "threads": results[0]["threads"], **costs}
     for name in ("uncached", "cached"):
         per_process = [statistics.mean(r[name]) for r in results]
         all_calls = [t for r in results for t in r[name]]
@@ -96,6 +111,7 @@ def main(argv=None) -> int:
     parser.add_argument("--schedule", help="schedule file (JSON or per-unit table)")
     parser.add_argument("--random-k", type=int, default=192, help="K of a random valid schedule (if no --schedule)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random schedule")
+    parser.add_argument("--ddim-steps", type=int, default=0, help="time DDIM with this many steps (uncached) instead of a schedule")
     parser.add_argument("--obs-dim", type=int, default=18)
     parser.add_argument("--action-dim", type=int, default=2)
     parser.add_argument("--processes", type=int, default=3)
@@ -126,14 +142,16 @@ def main(argv=None) -> int:
         results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
         print(f"process {i + 1}/{args.processes}: uncached {statistics.mean(results[-1]['uncached']):.1f} ms, "
               f"cached {statistics.mean(results[-1]['cached']):.1f} ms", flush=True)
-    summary = summarize(results, policy.config, schedule)
-    summary.update(device=args.device, batch=1, warmup=args.warmup, iters=args.iters, schedule_signature=schedule.signature())
+    summary = summarize(results, policy.config, schedule, args.ddim_steps)
+    summary.update(device=args.device, batch=1, warmup=args.warmup, iters=args.iters,
+                   schedule_signature=None if schedule is None else schedule.signature())
     u, c = summary["uncached"], summary["cached"]
     print(f"device {args.device}, batch 1, {args.processes} processes x ({args.warmup} warm-up + {args.iters} timed), "
           f"torch threads {summary['threads']}")
     print(f"uncached: mean {u['mean_ms']:.1f} ms  median {u['median_ms']:.1f} ms  {u['hz']:.2f} Hz  "
           f"{summary['gflops_uncached']:.2f} GFLOP")
-    print(f"cached K={schedule.k}: mean {c['mean_ms']:.1f} ms  median {c['median_ms']:.1f} ms  {c['hz']:.2f} Hz  "
+    fast_name = f"DDIM {args.ddim_steps} steps" if schedule is None else f"cached K={schedule.k}"
+    print(f"{fast_name}: mean {c['mean_ms']:.1f} ms  median {c['median_ms']:.1f} ms  {c['hz']:.2f} Hz  "
           f"{summary['gflops_cached']:.2f} GFLOP")
     print(f"speedup: {summary['speedup_mean']:.2f}x (mean), {summary['speedup_median']:.2f}x (median); "
           f"FLOPs ratio {summary['flops_ratio']:.2f}x")

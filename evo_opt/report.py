@@ -301,7 +301,8 @@ def main(argv=None) -> int:
     result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": "python -m evo_opt.report " + " ".join(argv or sys.argv[1:]),
               "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}
     markdown = methods_markdown(rows, args.task) + "\n" + schedule_table(schedules)
-    for name, schedule in schedules.items():
+    for name, schedule in schedules.items():  # JSON too, for python -m evo_opt.latency --schedule
+        schedule.save(out / f"schedule_{_slug(name)}.json")
         write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), out / f"schedule_{_slug(name)}")
     if args.stress_episodes:
         result["stress"] = stress_test(policy, args.task, args.m, similarity, args.stress_episodes, workers=args.workers)

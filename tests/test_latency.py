@@ -1,0 +1,19 @@
+"""The latency CLI runs its protocol in fresh processes (here shortened: 1 process, 2 timed calls)."""
+
+import json
+
+from evo_opt.checkpoint import save_policy
+from evo_opt.latency import main as latency_main
+from evo_opt.schedule import Schedule
+
+
+def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
+    save_policy(tiny_policy, tmp_path / "policy")
+    Schedule.uniform(2, 10, 2).save(tmp_path / "s.json")
+    common = ["--checkpoint", str(tmp_path / "policy"), "--processes", "1", "--warmup", "1", "--iters", "2", "--threads", "1"]
+    assert latency_main(common + ["--schedule", str(tmp_path / "s.json"), "--json", str(tmp_path / "a.json")]) == 0
+    a = json.loads((tmp_path / "a.json").read_text())
+    assert a["k"] == 12 and len(a["cached"]["per_process_mean_ms"]) == 1 and a["cached"]["mean_ms"] > 0
+    assert latency_main(common + ["--ddim-steps", "3", "--json", str(tmp_path / "b.json")]) == 0
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert b["ddim_steps"] == 3 and b["flops_ratio"] > 3 and b["schedule_signature"] is None
