@@ -14,6 +14,8 @@ protocol:
   final_groups: 3
   final_episodes: 50
   noise_seed: 0
+  # env worker processes per evaluation (0: in process); changes the noise batches, so it is part of the protocol
+  env_workers: 0
 prior:
   metric: cosine
   episodes: 2
