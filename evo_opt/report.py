@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import optuna
 import plotly.graph_objects as go
+import torch
 from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 from optuna.trial import TrialState
 
@@ -71,6 +72,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         "q_base": study.user_attrs.get(Q_BASE), "verifications": study.user_attrs.get(VERIFICATIONS, []),
         "evaluated_schedules": len(evaluated), "best_trial": trial.number, "best_quick": trial.value,
         "search_wall_time_s": sum((t.duration.total_seconds() for t in evaluated if t.duration), 0.0),
+        "threads": torch.get_num_threads(),
         **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
     }
     if final_eval:
@@ -263,11 +265,68 @@ def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
     return written
 
 
+# ---- ablations: finished searches side by side -------------------------------------------------
+
+def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
+    """One row per finished search (its run folder's ``summary.json``): evaluations to target (or
+    best quick score at the cap), hours of its rollout evaluations (summed trial wall time x torch
+    threads: CPU-hours when the search had its cores to itself) and its final 3 x 50 score."""
+    rows = []
+    for name, run_dir in run_dirs.items():
+        path = Path(run_dir) / "summary.json"
+        if not path.is_file():
+            raise ValueError(f"no finished search in {run_dir} (missing {path})")
+        s = json.loads(path.read_text())
+        stop = s.get("stop") or {}
+        accepted = stop.get("reason") == "accepted"
+        final, uncached = s.get("final"), s.get("final_uncached")
+        threads = (s.get("threads") or 1)
+        rows.append({"name": name, "study": s["study"], "run_dir": str(run_dir), "accepted": accepted,
+                     "evaluations": s["evaluated_schedules"],
+                     "steps_to_target": next((v["evaluations_before"] for v in s["verifications"] if v["accepted"]), None),
+                     "formal_checks": len(s["verifications"]), "best_quick": s["best_quick"], "q_base": s["q_base"],
+                     "eval_hours": s["search_wall_time_s"] * threads / 3600, "gflops": s["gflops_cached"],
+                     "final": final and final["mean_score"], "final_std": final and final["std_across_groups"],
+                     "retained": s.get("retained"), "final_uncached": uncached and uncached["mean_score"]})
+    return rows
+
+
+def ablation_markdown(rows: list[dict]) -> str:
+    lines = ["| search | search steps to target | evaluated schedules | formal checks | best quick | CPU-hours | "
+             "final score (3 × 50) | % of full |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        target = r["steps_to_target"] if r["accepted"] else f"not reached (cap {r['evaluations']})"
+        final = "-" if r["final"] is None else f"{r['final']:.3f} ± {r['final_std']:.3f}"
+        kept = "-" if r["retained"] is None else f"{100 * r['retained']:.1f}%"
+        lines.append(f"| {r['name']} | {target} | {r['evaluations']} | {r['formal_checks']} | {r['best_quick']:.3f} | "
+                     f"{r['eval_hours']:.2f} | {final} | {kept} |")
+    return "\n".join(lines) + "\n"
+
+
+def trajectories_figure(run_dirs: dict[str, str]) -> go.Figure:
+    """Best quick score against evaluated schedules for several searches, with their acceptances."""
+    fig = go.Figure()
+    for name, run_dir in run_dirs.items():
+        db = Path(run_dir) / "study.db"
+        summary = json.loads((Path(run_dir) / "summary.json").read_text())
+        study = optuna.load_study(study_name=summary["study"], storage=f"sqlite:///{db}")
+        done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
+        fig.add_scatter(x=list(range(1, len(done) + 1)), y=list(np.maximum.accumulate([t.value for t in done])),
+                        mode="lines", name=name)
+        for v in summary["verifications"]:
+            if v["accepted"]:
+                fig.add_scatter(x=[v["evaluations_before"]], y=[v["quick"]], mode="markers", showlegend=False,
+                                marker=dict(symbol="star", size=12), name=f"{name}: accepted")
+        q_base = summary["q_base"]
+    fig.add_hline(y=q_base, line_dash="dash", annotation_text="q_base")
+    fig.update_layout(title="Search trajectories (best quick score; star: accepted by formal evaluation)",
+                      xaxis_title="evaluated schedules", yaxis_title="best quick score")
+    return fig
+
+
 def main(argv=None) -> int:
     import argparse
     import sys
-
-    import torch
 
     from evo_opt.checkpoint import CheckpointError, load_policy
     from evo_opt.schedule import ScheduleError
@@ -284,9 +343,30 @@ def main(argv=None) -> int:
     parser.add_argument("--stress-episodes", type=int, default=0, help="run the single-unit stress test with this many episodes")
     parser.add_argument("--workers", type=int, default=0, help="env worker processes per evaluation")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--study", action="append", default=[], metavar="NAME=RUN_DIR",
+                        help="a finished search's run folder for the ablation table and trajectories; repeatable")
+    parser.add_argument("--skip-methods", action="store_true", help="only the ablation table of the --study searches")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    try:
+        for item in args.schedule + args.study:
+            if "=" not in item:
+                raise ValueError(f"expected NAME=PATH, got {item!r}")
+        studies = dict(item.split("=", 1) for item in args.study)
+        ablation = ablation_rows(studies) if studies else None
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if ablation:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "ablation.json").write_text(json.dumps(ablation, indent=1) + "\n")
+        (out / "ablation.md").write_text(ablation_markdown(ablation))
+        write_figure(trajectories_figure(studies), out / "trajectories")
+        print(ablation_markdown(ablation))
+    if args.skip_methods:
+        return 0
     try:
         named = dict(item.split("=", 1) for item in args.schedule)
         policy = load_policy(args.checkpoint)
@@ -294,7 +374,6 @@ def main(argv=None) -> int:
     except ValueError as exc:  # includes ScheduleError, CheckpointError and a NAME=FILE without '='
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = compare_methods(policy, args.task, methods, args.episodes, args.groups, args.workers)
     schedules = {name: s for name, (s, _) in methods.items() if s is not None}

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The search results of docs/search.md: the Push-T M=8 preset searched by EVO and, with the same
-# budget (the preset's max_evaluations), by Optuna's RandomSampler and TPESampler. Two searches
-# run at a time, one torch thread each, on the 2-core machine; logs and wall times in runs/.
+# budget (the preset's max_evaluations), by Optuna's RandomSampler and TPESampler. The three
+# searches run at once, one torch thread each, on the 2-core machine; logs and wall times in runs/.
 #   bash scripts/pusht_search.sh [extra hydra overrides]
 set -euo pipefail
 mkdir -p runs
@@ -12,5 +12,5 @@ search() {
 }
 search evo "$@" &
 search random "$@" &
+search tpe "$@" &
 wait
-search tpe "$@"

@@ -150,6 +150,18 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert tpe.returncode == 0, tpe.stderr[-2000:]
     t = optuna.load_study(study_name="pusht_m8-tpe", storage=f"sqlite:///{tmp_path}/pusht_m8-tpe/study.db").trials
     assert len(t) == 6 and all(len(x.user_attrs[ITEMS_KEY]) == 12 for x in t)
+    # the ablation table of the report reads both finished searches
+    from evo_opt.report import main as report_main
+
+    out = tmp_path / "ablation"
+    assert report_main(["--study", f"EVO={run_dir}", "--study", f"TPE={tmp_path / 'pusht_m8-tpe'}",
+                        "--skip-methods", "--out", str(out)]) == 0
+    rows = json.loads((out / "ablation.json").read_text())
+    assert [(r["name"], r["evaluations"], r["accepted"]) for r in rows] == [("EVO", 6, False), ("TPE", 6, False)]
+    assert rows[0]["final"] == summary["final"]["mean_score"] and rows[1]["final"] is None
+    assert "| TPE | not reached (cap 6) | 6 |" in (out / "ablation.md").read_text()
+    assert (out / "trajectories.html").exists()
+    assert report_main(["--study", f"X={tmp_path / 'missing'}", "--skip-methods", "--out", str(tmp_path / "r")]) == 2
 
 
 def free_port() -> int:
