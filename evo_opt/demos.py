@@ -78,35 +78,38 @@ def load_many(paths) -> dict:
 
 
 def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra_steps: int = 0,
-                       action_noise: float = 0.0, noise_rng: np.random.Generator | None = None):
+                       action_noise: float = 0.0, noise_rng: np.random.Generator | None = None, task=None):
     """Roll out the expert once. Returns a dict with obs/action arrays and stats.
 
     ``action_noise`` > 0 injects noise in the DART manner (Laskey et al. 2017): the env executes
-    the expert's target plus a slowly varying offset (an AR(1) process with std
-    ``action_noise`` px and correlation ``NOISE_CORRELATION`` per step), while the dataset
-    records the expert's clean action. The policy thus sees states off the expert's own path,
-    labelled with how the expert recovers from them.
+    the expert's action plus a slowly varying offset (an AR(1) process with std
+    ``action_noise``, in action units, e.g. px for Push-T, and correlation ``NOISE_CORRELATION``
+    per step), while the dataset records the expert's clean action. The policy thus sees states
+    off the expert's own path, labelled with how the expert recovers from them.
     """
-    from evo_opt.tasks.pusht import SUCCESS_COVERAGE, flatten_obs
+    from evo_opt.tasks import get_task
 
+    task = task or get_task("pusht")
     obs, _ = env.reset(seed=int(reset_seed))
     expert.reset(env)
     obs_l, act_l, rewards = [], [], []
-    max_cov = 0.0
+    max_progress = 0.0
     success_step = None
-    offset = np.zeros(2)
+    offset = None
     rho = NOISE_CORRELATION
+    low, high = env.action_space.low, env.action_space.high
     for t in range(max_steps):
         a = expert.act(env)
-        obs_l.append(flatten_obs(obs))
+        obs_l.append(task.observe(obs))
         act_l.append(np.asarray(a, dtype=np.float32))
         if action_noise > 0:
-            offset = rho * offset + np.sqrt(1 - rho**2) * action_noise * noise_rng.standard_normal(2)
-            a = np.clip(a + offset, 0.0, 512.0).astype(np.float32)
+            noise = action_noise * noise_rng.standard_normal(np.shape(a))
+            offset = noise * np.sqrt(1 - rho**2) if offset is None else rho * offset + np.sqrt(1 - rho**2) * noise
+            a = np.clip(a + offset, low, high).astype(np.float32)
         obs, r, terminated, truncated, info = env.step(a)
         rewards.append(float(r))
-        max_cov = max(max_cov, float(info.get("coverage", 0.0)))
-        if success_step is None and max_cov >= SUCCESS_COVERAGE:
+        max_progress = max(max_progress, task.progress(info))
+        if success_step is None and max_progress >= task.success_progress:
             success_step = t + 1
         if success_step is not None and t + 1 >= success_step + extra_steps:
             break
@@ -118,18 +121,24 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
         "seed": int(reset_seed),
         "success": success_step is not None,
         "steps": success_step if success_step is not None else len(act_l),
-        "max_coverage": max_cov,
+        "max_progress": max_progress,
         "score": max(rewards) if rewards else 0.0,
     }
 
 
-def _make_task(task: str):
-    if task != "pusht":
-        raise ValueError(f"unknown task {task!r}")
-    from evo_opt.tasks.pusht import make_env
-    from evo_opt.tasks.pusht_expert import PushTExpert
+def _make_task(name: str):
+    """(task, expert class) for a task that has a scripted expert."""
+    from evo_opt.tasks import get_task
 
-    return make_env, PushTExpert
+    if name == "pusht":
+        from evo_opt.tasks.pusht_expert import PushTExpert
+
+        return get_task(name), PushTExpert
+    from evo_opt.tasks.robosuite_experts import EXPERTS
+
+    if name not in EXPERTS:
+        raise ValueError(f"no scripted expert for task {name!r}")
+    return get_task(name), EXPERTS[name]
 
 
 _worker_env = None
@@ -139,30 +148,31 @@ def _episode_job(job):
     """One expert episode ``i`` of a ``main`` run; its randomness depends only on (seed, i)."""
     global _worker_env
     args, i = job
-    make_env, Expert = _make_task(args.task)
+    task, Expert = _make_task(args.task)
     if _worker_env is None:
-        _worker_env = make_env()
+        _worker_env = task.make_env()
     noise_rng = np.random.default_rng([args.seed, i, 1])
     noisy = args.action_noise > 0 and noise_rng.random() < args.noisy_fraction
     expert = Expert(np.random.default_rng([args.seed, i]), noise=args.noise)
-    ep = run_expert_episode(_worker_env, expert, episode_seed(args.seed, i), args.max_steps, args.extra_steps,
-                            action_noise=args.action_noise if noisy else 0.0, noise_rng=noise_rng)
+    ep = run_expert_episode(_worker_env, expert, episode_seed(args.seed, i), args.max_steps or task.max_steps,
+                            args.extra_steps, action_noise=args.action_noise if noisy else 0.0, noise_rng=noise_rng,
+                            task=task)
     return ep | {"noisy": bool(noisy)}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--task", default="pusht", choices=["pusht"])
+    ap.add_argument("--task", default="pusht", choices=["pusht", "lift"])
     ap.add_argument("--episodes", type=int, default=150, help="episodes to attempt")
     ap.add_argument("--seed", type=int, default=0, help="master seed")
     ap.add_argument("--out", default="data/pusht_demos.npz")
     ap.add_argument("--eval-only", action="store_true", help="only report the expert success rate")
     ap.add_argument("--noise", type=float, default=1.0, help="expert randomization scale")
-    ap.add_argument("--max-steps", type=int, default=300)
+    ap.add_argument("--max-steps", type=int, default=0, help="episode limit (0: the task's, 300 Push-T, 400 robosuite)")
     ap.add_argument("--extra-steps", type=int, default=0,
                     help="steps recorded after the first success (0 = stop at success)")
     ap.add_argument("--action-noise", type=float, default=0.0,
-                    help="std (px) of the DART offset added to executed actions; labels stay clean")
+                    help="std of the DART offset added to executed actions (action units: px for Push-T); labels stay clean")
     ap.add_argument("--noisy-fraction", type=float, default=1.0,
                     help="fraction of episodes driven with --action-noise (the rest clean)")
     ap.add_argument("--workers", type=int, default=1, help="expert processes (the output does not depend on it)")
@@ -176,7 +186,7 @@ def main(argv=None) -> int:
         bar = tqdm(results, total=args.episodes, desc=f"{args.task} expert", dynamic_ncols=True)
         for ep in bar:  # in episode order whatever the number of workers: the file is reproducible
             stats.append({"seed": ep["seed"], "success": ep["success"], "steps": ep["steps"],
-                          "max_coverage": round(ep["max_coverage"], 4), "noisy": ep["noisy"]})
+                          "max_progress": round(ep["max_progress"], 4), "noisy": ep["noisy"]})
             if ep["success"] and not args.eval_only:
                 kept.append(ep)
             bar.set_postfix(succ=f"{sum(s['success'] for s in stats)}/{len(stats)}")

@@ -65,6 +65,32 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     raise ValueError(f"unknown sampler {s.name!r}")
 
 
+def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple[str, "Schedule"]]:
+    """The preset's seed schedules: ``uniform`` is the EfficientVLA schedule at the study's M;
+    ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``.
+    Each must have the study's K."""
+    from evo_opt.evaluate import parse_schedule_arg
+
+    schedules = []
+    for spec in specs:
+        schedule = parse_schedule_arg(f"uniform:{m}" if spec == "uniform" else str(spec), policy_cfg)
+        if schedule.k != k:
+            raise ValueError(f"seed schedule {spec!r} has K={schedule.k}, the study has K={k}")
+        schedules.append((str(spec), schedule))
+    return schedules
+
+
+def enqueue_seeds(study: optuna.Study, seeds: list) -> None:
+    """Enqueue the seed schedules once per study, as its first trials, whatever the sampler."""
+    from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+
+    if not seeds or "seed_schedules" in study.user_attrs:
+        return
+    for spec, schedule in seeds:
+        study.enqueue_trial({}, user_attrs={ITEMS_KEY: schedule.items(), ORIGIN_KEY: f"seed {spec}"})
+    study.set_user_attr("seed_schedules", [spec for spec, _ in seeds])
+
+
 def open_storage(url: str) -> optuna.storages.BaseStorage:
     """An RDB storage with heartbeats (a worker that dies mid-trial has its trial re-queued once),
     or ``journal:<file>``: Optuna's journal file, for many processes on one machine (no heartbeat)."""
@@ -125,6 +151,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     if not isinstance(m, int) or not 1 <= m <= n_steps:
         raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
     k = m * n_units
+    seeds = seed_schedules(cfg.study.get("seed_schedules") or [], pc, m, k)  # errors before anything is written
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
     storage_url = cfg.storage or f"sqlite:///{run_dir / 'study.db'}"
@@ -139,6 +166,7 @@ def search(cfg: DictConfig, log=print) -> dict:
         raise ValueError(f"study {cfg.study_name!r} in {storage_url} was created with other settings; "
                          "use another study_name or the original options")
 
+    enqueue_seeds(study, seeds)
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     prior = None
     if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:

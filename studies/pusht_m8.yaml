@@ -6,6 +6,9 @@ refreshes_per_unit: 8
 delta_acc: 0.02
 # hard cap on evaluated schedules (10 generations of 30)
 max_evaluations: 300
+# enqueued as the first trials, whatever the sampler: "uniform" is the EfficientVLA schedule at
+# this M (refreshes of all units together, every T/M steps), the best fixed-interval start
+seed_schedules: [uniform]
 protocol:
   quick_episodes: 20
   quick_seed_start: 300000

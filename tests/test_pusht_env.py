@@ -105,7 +105,7 @@ def test_several_demo_files_load_as_one(tmp_path):
 def test_expert_solves_fixed_seed(env):
     expert = PushTExpert(np.random.default_rng([0, EXPERT_SEED]))
     ep = run_expert_episode(env, expert, EXPERT_SEED, max_steps=300)
-    assert ep["success"] and ep["max_coverage"] >= SUCCESS_COVERAGE
+    assert ep["success"] and ep["max_progress"] >= SUCCESS_COVERAGE
     assert ep["steps"] <= 300
     acts = ep["action"]
     assert acts.dtype == np.float32 and acts.shape[1] == 2

@@ -141,6 +141,9 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     signatures = [t.user_attrs["signature"] for t in study.trials]
     assert len(signatures) == 6 and len(set(signatures)) == 6
     assert np.asarray(study.user_attrs["prior"]).shape == (6, 10)
+    # the preset's seed schedule (EfficientVLA at the study's M) is the first trial
+    assert study.trials[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()
+    assert study.trials[0].user_attrs["origin"] == "seed uniform" and study.user_attrs["seed_schedules"] == ["uniform"]
     # the same command again: resumes the finished study, evaluates nothing new
     again = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL)
     assert again.returncode == 0, again.stderr[-2000:]
@@ -150,6 +153,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert tpe.returncode == 0, tpe.stderr[-2000:]
     t = optuna.load_study(study_name="pusht_m8-tpe", storage=f"sqlite:///{tmp_path}/pusht_m8-tpe/study.db").trials
     assert len(t) == 6 and all(len(x.user_attrs[ITEMS_KEY]) == 12 for x in t)
+    assert t[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()  # seeded whatever the sampler
     # the ablation table of the report reads both finished searches
     from evo_opt.report import main as report_main
 

@@ -2,14 +2,16 @@
 
 A task object has ``name``, ``obs_dim``, ``action_dim``, ``max_steps``, ``test_seed_start``,
 ``make_env()`` (a gymnasium env), ``observe(obs) -> np.ndarray`` (the flat low-dim vector the
-policy sees) and ``episode_metrics(rewards, infos) -> (score, success)``.
+policy sees), ``episode_metrics(rewards, infos) -> (score, success)``, and for scripted experts
+``progress(info)`` with ``success_progress`` (an expert episode succeeds once progress reaches it).
 """
 
 from __future__ import annotations
 
 import importlib
 
-TASKS = {"pusht": "evo_opt.tasks.pusht:PushTTask"}
+TASKS = {"pusht": "evo_opt.tasks.pusht:PushTTask", "lift": "evo_opt.tasks.robosuite_tasks:LiftTask",
+         "can": "evo_opt.tasks.robosuite_tasks:CanTask", "square": "evo_opt.tasks.robosuite_tasks:SquareTask"}
 
 
 def get_task(name: str):

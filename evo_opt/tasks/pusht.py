@@ -91,6 +91,13 @@ class PushTTask:
     def observe(self, obs: dict) -> np.ndarray:
         return flatten_obs(obs)
 
+    # an expert episode succeeds once progress(info) reaches success_progress
+    success_progress = SUCCESS_COVERAGE
+
+    @staticmethod
+    def progress(info: dict) -> float:
+        return float(info.get("coverage", 0.0))
+
     def episode_metrics(self, rewards, infos) -> tuple[float, bool]:
         max_coverage = max((info.get("coverage", 0.0) for info in infos), default=0.0)
         return episode_score(rewards), is_success(max_coverage)

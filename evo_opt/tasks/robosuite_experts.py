@@ -1,0 +1,90 @@
+"""Scripted experts for the robosuite tasks: waypoint controllers over OSC delta actions.
+
+An expert reads the env's raw observation (object and end-effector poses) and emits ordinary
+7-dim actions: a position step towards the current waypoint (at most ``speed`` of the
+controller's 5 cm range per step), a yaw step that aligns the gripper with the object, and the
+gripper command. The rng draws per-episode speeds, heights, grasp offsets and pauses, so
+demonstrations differ between episodes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+POS_RANGE = 0.05  # m per unit action (OSC output_max)
+ROT_RANGE = 0.5  # rad per unit action
+
+
+def quat_xyzw_to_mat(q) -> np.ndarray:
+    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def yaw_of(q) -> float:
+    r = quat_xyzw_to_mat(q)
+    return float(np.arctan2(r[1, 0], r[0, 0]))
+
+
+def wrap(angle: float, period: float) -> float:
+    """angle wrapped into [-period/2, period/2)."""
+    return float((angle + period / 2) % period - period / 2)
+
+
+class WaypointExpert:
+    """Follows a list of phases; each phase gives a target position, a yaw error and a gripper command."""
+
+    def __init__(self, rng: np.random.Generator, noise: float = 1.0):
+        self.rng, self.noise = rng, noise
+
+    def reset(self, env) -> None:
+        self.phase, self.hold = 0, 0
+        r = self.rng
+        self.speed = 0.6 + 0.3 * r.random()
+        self.gain = 8.0 + 4.0 * r.random()
+        self.hover = 0.06 + 0.04 * r.random() * self.noise
+
+    def move(self, eef, target, yaw_err: float, grip: float) -> np.ndarray:
+        step = self.gain * (np.asarray(target) - eef) / POS_RANGE * 0.1
+        norm = np.linalg.norm(step)
+        if norm > self.speed:
+            step *= self.speed / norm
+        action = np.zeros(7)
+        action[:3] = step
+        action[5] = np.clip(-yaw_err / ROT_RANGE * 0.8, -0.5, 0.5)
+        action[6] = grip
+        return np.clip(action, -1.0, 1.0)
+
+
+class LiftExpert(WaypointExpert):
+    """Reach above the cube, align, descend, close, lift."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        self.grasp_dz = -0.005 + 0.01 * self.rng.random() * self.noise
+        self.close_steps = int(self.rng.integers(6, 11))
+
+    def act(self, env) -> np.ndarray:
+        o = env.raw_obs
+        eef, cube = np.asarray(o["robot0_eef_pos"]), np.asarray(o["cube_pos"])
+        yaw_err = wrap(yaw_of(o["robot0_eef_quat"]) - yaw_of(o["cube_quat"]), np.pi / 2)
+        above = cube + [0, 0, self.hover]
+        grasp = cube + [0, 0, self.grasp_dz]
+        if self.phase == 0:  # above the cube, aligned
+            if np.linalg.norm(eef - above) < 0.01 and abs(yaw_err) < 0.05:
+                self.phase = 1
+            return self.move(eef, above, yaw_err, -1.0)
+        if self.phase == 1:  # down to the grasp height
+            if np.linalg.norm(eef - grasp) < 0.006:
+                self.phase = 2
+            return self.move(eef, grasp, yaw_err, -1.0)
+        if self.phase == 2:  # close
+            self.hold += 1
+            if self.hold >= self.close_steps:
+                self.phase = 3
+            return self.move(eef, grasp, 0.0, 1.0)
+        return self.move(eef, grasp + [0, 0, 0.2], 0.0, 1.0)  # lift
+
+
+EXPERTS = {"lift": LiftExpert}

@@ -1,0 +1,126 @@
+"""Low-dim robosuite tasks (robosuite 1.5.1, mujoco 3.9.0) under Diffusion Policy's robomimic protocol.
+
+Panda arm, OSC pose controller with delta input (robosuite's ``BASIC`` composite config), 7-dim
+actions ``[dx, dy, dz, droll, dpitch, dyaw, gripper]`` in [-1, 1], 20 Hz, at most 400 steps.
+The observation is robomimic's low-dim layout, in its order: ``object`` (robosuite's
+``object-state``), ``robot0_eef_pos`` (3), ``robot0_eef_quat`` (4, xyzw) and
+``robot0_gripper_qpos`` (2). Success is the env's own ``_check_success()``; an episode ends at
+its first success (score 1) or after 400 steps (score 0), so the score is the max reward of
+Diffusion Policy's runner.
+
+Object placement in robosuite draws from the global ``np.random`` stream, so ``reset(seed=s)``
+seeds it for the reset only (the caller's global state is restored afterwards): a seed gives the
+same scene every time.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import gymnasium as gym
+import numpy as np
+
+MAX_EPISODE_STEPS = 400
+TEST_SEED_START = 100000
+OBS_KEYS = ("object-state", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+# robosuite env name and the size of its object-state vector
+ENVS = {"lift": ("Lift", 10), "can": ("PickPlaceCan", 14), "square": ("NutAssemblySquare", 14)}
+
+
+def _quiet_robosuite() -> None:
+    """robosuite logs a warning per unused part controller on every make; keep errors only."""
+    logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
+
+
+class RobosuiteEnv(gym.Env):
+    """A robosuite env behind the gymnasium API (reset(seed) -> obs, info; step -> 5-tuple)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, env_name: str, max_episode_steps: int = MAX_EPISODE_STEPS):
+        _quiet_robosuite()
+        import robosuite as suite
+        from robosuite.controllers import load_composite_controller_config
+
+        _quiet_robosuite()
+        self.env = suite.make(
+            env_name, robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC"),
+            has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=True,
+            reward_shaping=False, control_freq=20, horizon=max_episode_steps, ignore_done=True, hard_reset=False)
+        self.max_episode_steps = max_episode_steps
+        low, high = self.env.action_spec
+        self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
+        obs = self.env.reset()
+        dim = sum(np.asarray(obs[k]).size for k in OBS_KEYS)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        self._t = 0
+        self.raw_obs: dict = obs
+
+    def _flat(self, obs: dict) -> np.ndarray:
+        self.raw_obs = obs
+        return np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in OBS_KEYS])
+
+    def reset(self, *, seed: int | None = None, options=None):
+        super().reset(seed=seed)
+        if seed is None:
+            obs = self.env.reset()
+        else:
+            state = np.random.get_state()
+            np.random.seed(int(seed) % 2**32)
+            try:
+                obs = self.env.reset()
+            finally:
+                np.random.set_state(state)
+        self._t = 0
+        return self._flat(obs), {"success": False}
+
+    def step(self, action):
+        obs, _, _, info = self.env.step(np.asarray(action, dtype=np.float64))
+        self._t += 1
+        success = bool(self.env._check_success())
+        info = dict(info, success=success)
+        return self._flat(obs), float(success), success, self._t >= self.max_episode_steps, info
+
+    def close(self):
+        self.env.close()
+
+
+class RobosuiteTask:
+    """A robosuite task under the robomimic protocol (score = success within 400 steps)."""
+
+    max_steps = MAX_EPISODE_STEPS
+    test_seed_start = TEST_SEED_START
+    action_dim = 7
+
+    def __init__(self, name: str):
+        self.name = name
+        self.env_name, object_dim = ENVS[name]
+        self.obs_dim = object_dim + 3 + 4 + 2
+
+    def make_env(self, **kwargs) -> RobosuiteEnv:
+        return RobosuiteEnv(self.env_name, **kwargs)
+
+    def observe(self, obs) -> np.ndarray:
+        return np.asarray(obs, dtype=np.float32)
+
+    success_progress = 1.0
+
+    @staticmethod
+    def progress(info: dict) -> float:
+        return float(info.get("success", False))
+
+    def episode_metrics(self, rewards, infos) -> tuple[float, bool]:
+        success = any(info.get("success", False) for info in infos)
+        return float(success), success
+
+
+def LiftTask() -> RobosuiteTask:
+    return RobosuiteTask("lift")
+
+
+def CanTask() -> RobosuiteTask:
+    return RobosuiteTask("can")
+
+
+def SquareTask() -> RobosuiteTask:
+    return RobosuiteTask("square")

@@ -1,0 +1,49 @@
+"""robosuite tasks (Lift): the gymnasium wrapper, seeded resets, the protocol and the scripted expert."""
+
+import numpy as np
+import pytest
+
+from evo_opt.demos import run_expert_episode
+from evo_opt.tasks import get_task
+from evo_opt.tasks.robosuite_experts import LiftExpert
+
+
+@pytest.fixture(scope="module")
+def lift():
+    task = get_task("lift")
+    env = task.make_env()
+    yield task, env
+    env.close()
+
+
+def test_lift_observation_layout_and_seeded_resets(lift):
+    task, env = lift
+    a, _ = env.reset(seed=7)
+    state = np.random.get_state()[1].copy()
+    b, _ = env.reset(seed=7)
+    c, _ = env.reset(seed=8)
+    assert a.shape == (task.obs_dim,) == (19,) and env.action_space.shape == (7,)
+    assert np.array_equal(a, b) and not np.allclose(a[:3], c[:3])  # the cube is placed from the seed
+    assert np.array_equal(np.random.get_state()[1], state)  # the caller's global RNG is untouched
+    raw = env.raw_obs
+    assert np.allclose(c[:10], raw["object-state"]) and np.allclose(c[10:13], raw["robot0_eef_pos"])
+
+
+def test_lift_protocol_no_success_without_acting(lift):
+    task, env = lift
+    env.reset(seed=3)
+    infos, rewards = [], []
+    for _ in range(5):
+        _, r, terminated, truncated, info = env.step(np.zeros(7))
+        rewards.append(r), infos.append(info)
+    assert not terminated and not truncated
+    assert task.episode_metrics(rewards, infos) == (0.0, False)
+    assert task.episode_metrics([0.0, 1.0], [{"success": False}, {"success": True}]) == (1.0, True)
+
+
+def test_lift_expert_lifts_the_cube(lift):
+    task, env = lift
+    ep = run_expert_episode(env, LiftExpert(np.random.default_rng(0)), reset_seed=11, max_steps=task.max_steps, task=task)
+    assert ep["success"] and ep["steps"] < 150 and ep["score"] == 1.0
+    assert ep["obs"].shape == (ep["steps"], 19) and ep["action"].shape == (ep["steps"], 7)
+    assert np.abs(ep["action"]).max() <= 1.0
