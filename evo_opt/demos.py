@@ -162,7 +162,7 @@ def _episode_job(job):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--task", default="pusht", choices=["pusht", "lift"])
+    ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square"])
     ap.add_argument("--episodes", type=int, default=150, help="episodes to attempt")
     ap.add_argument("--seed", type=int, default=0, help="master seed")
     ap.add_argument("--out", default="data/pusht_demos.npz")

@@ -87,4 +87,125 @@ class LiftExpert(WaypointExpert):
         return self.move(eef, grasp + [0, 0, 0.2], 0.0, 1.0)  # lift
 
 
-EXPERTS = {"lift": LiftExpert}
+EXPERTS = {"lift": LiftExpert}  # the others are added below
+
+
+class CanExpert(WaypointExpert):
+    """Reach above the can, descend, close, lift, carry over its bin, lower, release."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        e = env.env
+        self.bin_xy = np.asarray(e.target_bin_placements[e.object_to_id[e.obj_to_use.lower()]][:2])
+        self.bin_xy = self.bin_xy + self.rng.uniform(-0.03, 0.03, 2) * self.noise
+        self.carry_z = 1.0 + 0.05 * self.rng.random() * self.noise
+        self.grasp_dz = 0.0 + 0.01 * self.rng.random() * self.noise
+        self.close_steps = int(self.rng.integers(6, 11))
+
+    def act(self, env) -> np.ndarray:
+        o = env.raw_obs
+        eef, can = np.asarray(o["robot0_eef_pos"]), np.asarray(o["Can_pos"])
+        above, grasp = can + [0, 0, self.hover], can + [0, 0, self.grasp_dz]
+        if self.phase == 0:
+            if np.linalg.norm(eef - above) < 0.01:
+                self.phase = 1
+            return self.move(eef, above, 0.0, -1.0)
+        if self.phase == 1:
+            if np.linalg.norm(eef - grasp) < 0.006:
+                self.phase = 2
+            return self.move(eef, grasp, 0.0, -1.0)
+        if self.phase == 2:
+            self.hold += 1
+            if self.hold >= self.close_steps:
+                self.phase, self.hold = 3, 0
+            return self.move(eef, grasp, 0.0, 1.0)
+        if self.phase in (3, 4, 5) and np.linalg.norm(eef - can) > 0.05:  # the can slipped: start over
+            self.phase, self.hold = 0, 0
+            return self.move(eef, eef + [0, 0, 0.02], 0.0, -1.0)
+        if self.phase == 3:  # up
+            lifted = np.array([eef[0], eef[1], self.carry_z])
+            if eef[2] > self.carry_z - 0.02:
+                self.phase = 4
+            return self.move(eef, lifted, 0.0, 1.0)
+        over_bin = np.array([*self.bin_xy, self.carry_z])
+        if self.phase == 4:  # carry
+            if np.linalg.norm(eef[:2] - self.bin_xy) < 0.015:
+                self.phase = 5
+            return self.move(eef, over_bin, 0.0, 1.0)
+        if self.phase == 5:  # lower
+            low = np.array([*self.bin_xy, 0.92])
+            if eef[2] < 0.93:
+                self.phase = 6
+            return self.move(eef, low, 0.0, 1.0)
+        return self.move(eef, np.array([*self.bin_xy, 0.95]), 0.0, -1.0)  # release
+
+
+EXPERTS["can"] = CanExpert
+
+
+class SquareExpert(WaypointExpert):
+    """Grasp the nut's handle, lift, turn the nut square to the peg, centre it over the peg,
+    lower it on, release and back off (success needs the gripper away from the nut)."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        e = env.env
+        self.peg = np.array(e.sim.data.body_xpos[e.peg1_body_id])
+        self.handle_site = e.sim.model.site_name2id(e.nuts[0].important_sites["handle"])
+        self.table_z = float(e.table_offset[2])
+        self.carry_z = self.table_z + 0.2 + 0.03 * self.rng.random() * self.noise
+        self.close_steps = int(self.rng.integers(6, 11))
+        self.grasp_dz = 0.003 * self.rng.random() * self.noise
+
+    def act(self, env) -> np.ndarray:
+        o, e = env.raw_obs, env.env
+        eef, nut = np.asarray(o["robot0_eef_pos"]), np.asarray(o["SquareNut_pos"])
+        handle = np.array(e.sim.data.site_xpos[self.handle_site])
+        nut_yaw = yaw_of(o["SquareNut_quat"])
+        grip_yaw = yaw_of(o["robot0_eef_quat"])
+        # fingers close across the handle bar, whose direction is nut_yaw + GRASP_YAW
+        yaw_err = wrap(grip_yaw - nut_yaw - GRASP_YAW, np.pi)
+        above, grasp = handle + [0, 0, self.hover], handle + [0, 0, self.grasp_dz]
+        if self.phase == 0:
+            if np.linalg.norm(eef - above) < 0.01 and abs(yaw_err) < 0.05:
+                self.phase = 1
+            return self.move(eef, above, yaw_err, -1.0)
+        if self.phase == 1:
+            if np.linalg.norm(eef - grasp) < 0.006:
+                self.phase = 2
+            return self.move(eef, grasp, yaw_err, -1.0)
+        if self.phase == 2:
+            self.hold += 1
+            if self.hold >= self.close_steps:
+                self.phase, self.hold = 3, 0
+            return self.move(eef, grasp, 0.0, 1.0)
+        if self.phase in (3, 4, 5) and np.linalg.norm(eef - handle) > 0.04:  # the nut slipped: start over
+            self.phase, self.hold = 0, 0
+            return self.move(eef, eef + [0, 0, 0.02], 0.0, -1.0)
+        # once held, steer the nut: eef moves by the nut's offset from its target
+        turn = wrap(nut_yaw - PEG_YAW, np.pi / 2)
+        if self.phase == 3:  # lift
+            if eef[2] > self.carry_z - 0.02:
+                self.phase = 4
+            return self.move(eef, np.array([eef[0], eef[1], self.carry_z]), 0.0, 1.0)
+        if self.phase == 4:  # carry over the peg, square to it
+            target = eef + np.array([*(self.peg[:2] - nut[:2]), self.carry_z - eef[2]])
+            if np.linalg.norm(self.peg[:2] - nut[:2]) < 0.006 and abs(turn) < 0.04:
+                self.phase = 5
+            return self.move(eef, target, turn, 1.0)
+        if self.phase == 5:  # lower onto the peg
+            target = eef + np.array([*(self.peg[:2] - nut[:2]), -0.05])
+            if nut[2] < self.table_z + 0.03:
+                self.phase = 6
+            return self.move(eef, target, turn, 1.0)
+        if self.phase == 6:  # release
+            self.hold += 1
+            if self.hold >= 5:
+                self.phase = 7
+            return self.move(eef, eef, 0.0, -1.0)
+        return self.move(eef, eef + [0, 0, 0.1], 0.0, -1.0)  # back off
+
+
+GRASP_YAW = 0.0
+PEG_YAW = 0.0
+EXPERTS["square"] = SquareExpert
