@@ -39,11 +39,22 @@ class WaypointExpert:
         self.rng, self.noise = rng, noise
 
     def reset(self, env) -> None:
-        self.phase, self.hold = 0, 0
+        self.phase, self.hold, self.descent, self.last_z = 0, 0, 0, np.inf
         r = self.rng
         self.speed = 0.6 + 0.3 * r.random()
         self.gain = 8.0 + 4.0 * r.random()
         self.hover = 0.06 + 0.04 * r.random() * self.noise
+
+    def arrived(self, eef, grasp) -> bool:
+        """At the grasp point, or stalled short of it (a finger on the object) for 10 steps."""
+        self.descent = getattr(self, "descent", 0) + 1
+        close = np.linalg.norm(eef[:2] - grasp[:2]) < 0.012 and abs(eef[2] - grasp[2]) < 0.012
+        stalled = self.descent > 10 and abs(eef[2] - self.last_z) < 0.0005
+        self.last_z = eef[2]
+        if np.linalg.norm(eef - grasp) < 0.006 or (close and stalled):
+            self.descent = 0
+            return True
+        return False
 
     def move(self, eef, target, yaw_err: float, grip: float) -> np.ndarray:
         step = self.gain * (np.asarray(target) - eef) / POS_RANGE * 0.1
@@ -76,7 +87,7 @@ class LiftExpert(WaypointExpert):
                 self.phase = 1
             return self.move(eef, above, yaw_err, -1.0)
         if self.phase == 1:  # down to the grasp height
-            if np.linalg.norm(eef - grasp) < 0.006:
+            if self.arrived(eef, grasp):
                 self.phase = 2
             return self.move(eef, grasp, yaw_err, -1.0)
         if self.phase == 2:  # close
@@ -111,7 +122,7 @@ class CanExpert(WaypointExpert):
                 self.phase = 1
             return self.move(eef, above, 0.0, -1.0)
         if self.phase == 1:
-            if np.linalg.norm(eef - grasp) < 0.006:
+            if self.arrived(eef, grasp):
                 self.phase = 2
             return self.move(eef, grasp, 0.0, -1.0)
         if self.phase == 2:
@@ -171,7 +182,7 @@ class SquareExpert(WaypointExpert):
                 self.phase = 1
             return self.move(eef, above, yaw_err, -1.0)
         if self.phase == 1:
-            if np.linalg.norm(eef - grasp) < 0.006:
+            if self.arrived(eef, grasp):
                 self.phase = 2
             return self.move(eef, grasp, yaw_err, -1.0)
         if self.phase == 2:
