@@ -14,3 +14,6 @@ search evo "$@" &
 search random "$@" &
 search tpe "$@" &
 wait
+# the sampler comparison table and the search trajectories
+python -m evo_opt.report --study EVO=runs/pusht_m8-evo --study "Random search=runs/pusht_m8-random" \
+    --study "TPE search=runs/pusht_m8-tpe" --skip-methods --out docs/results/pusht_m8_search

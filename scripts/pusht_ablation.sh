@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The ablation searches of docs/RESULTS.md on the Push-T M=8 preset, two at a time, one torch thread
+# each; then the ablation table (search steps to target, evaluation hours, final 3 x 50) beside the
+# EVO, Random and TPE searches of scripts/pusht_search.sh.
+#   bash scripts/pusht_ablation.sh [extra hydra overrides, e.g. study.max_evaluations=100]
+set -euo pipefail
+mkdir -p runs
+search() {
+    local name=$1; shift
+    /usr/bin/time -f "%e" -o "runs/pusht_m8-$name.wall_s" \
+        python -m evo_opt.run study_name="pusht_m8-$name" threads=1 "$@" > "runs/pusht_m8-$name.log" 2>&1
+}
+extra=("$@")
+search evo_blockwise sampler=evo_blockwise "${extra[@]}" &
+search evo_noprior sampler=evo sampler.use_prior=false "${extra[@]}" &
+wait
+search evo_norandom sampler=evo sampler.random_fraction=0 "${extra[@]}" &
+search evo_mse sampler=evo study.prior.metric=mse "${extra[@]}" &
+wait
+search evo_l1 sampler=evo study.prior.metric=l1 "${extra[@]}" &
+search evo_wasserstein sampler=evo study.prior.metric=wasserstein "${extra[@]}" &
+wait
+studies=()
+for pair in "EVO=evo" "Random search=random" "TPE search=tpe" "Block-wise GA=evo_blockwise" \
+            "Block-step GA without prior=evo_noprior" "EVO without random individuals=evo_norandom" \
+            "EVO, MSE prior=evo_mse" "EVO, L1 prior=evo_l1" "EVO, Wasserstein prior=evo_wasserstein"; do
+    dir=runs/pusht_m8-${pair#*=}
+    [ -f "$dir/summary.json" ] && studies+=(--study "${pair%%=*}=$dir")
+done
+python -m evo_opt.report "${studies[@]}" --skip-methods --out docs/results/pusht_m8_ablation
