@@ -324,6 +324,21 @@ def trajectories_figure(run_dirs: dict[str, str]) -> go.Figure:
     return fig
 
 
+def latency_markdown(files: dict[str, str]) -> str:
+    """The paper's wall-clock table from ``python -m evo_opt.latency --json`` files: per method,
+    full vs cached (or DDIM) ms and Hz at batch 1, and the measured speed-up."""
+    lines = ["| method | GFLOP / query | full: mean ms (Hz) | method: mean ms (Hz) | median ms full / method | speed-up (mean) |",
+             "|---|---|---|---|---|---|"]
+    for name, path in files.items():
+        r = json.loads(Path(path).read_text())
+        u, c = r["uncached"], r["cached"]
+        lines.append(f"| {name} | {r['gflops_cached']:.3f} | {u['mean_ms']:.1f} ({u['hz']:.1f}) | {c['mean_ms']:.1f} ({c['hz']:.1f}) | "
+                     f"{u['median_ms']:.1f} / {c['median_ms']:.1f} | {r['speedup_mean']:.2f}× |")
+    first = json.loads(Path(next(iter(files.values()))).read_text())
+    return "\n".join(lines) + (f"\n\nBatch {first['batch']}, {first['warmup']} warm-up + {first['iters']} timed calls × "
+                               f"{first['processes']} fresh processes, {first['threads']} torch thread(s), {first['device']}.\n")
+
+
 def main(argv=None) -> int:
     import argparse
     import sys
@@ -345,18 +360,18 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--study", action="append", default=[], metavar="NAME=RUN_DIR",
                         help="a finished search's run folder for the ablation table and trajectories; repeatable")
+    parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
+                        help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
     parser.add_argument("--skip-methods", action="store_true", help="only the ablation table of the --study searches")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     try:
-        for item in args.schedule + args.study:
-            if "=" not in item:
-                raise ValueError(f"expected NAME=PATH, got {item!r}")
-        studies = dict(item.split("=", 1) for item in args.study)
+        named, studies, latency = _pairs(args.schedule), _pairs(args.study), _pairs(args.latency)
         ablation = ablation_rows(studies) if studies else None
-    except ValueError as exc:
+        latency_table = latency_markdown(latency) if latency else None
+    except (ValueError, KeyError, json.JSONDecodeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if ablation:
@@ -365,13 +380,16 @@ def main(argv=None) -> int:
         (out / "ablation.md").write_text(ablation_markdown(ablation))
         write_figure(trajectories_figure(studies), out / "trajectories")
         print(ablation_markdown(ablation))
+    if latency_table:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "latency.md").write_text(latency_table)
+        print(latency_table)
     if args.skip_methods:
         return 0
     try:
-        named = dict(item.split("=", 1) for item in args.schedule)
         policy = load_policy(args.checkpoint)
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
-    except ValueError as exc:  # includes ScheduleError, CheckpointError and a NAME=FILE without '='
+    except ValueError as exc:  # includes ScheduleError and CheckpointError
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
@@ -394,6 +412,19 @@ def main(argv=None) -> int:
     (out / "methods.md").write_text(markdown)
     print(markdown)
     return 0
+
+
+def _pairs(items: list[str]) -> dict[str, str]:
+    """NAME=PATH arguments (the name may contain '='; the path is after the last one), paths checked."""
+    pairs = {}
+    for item in items:
+        name, sep, path = item.rpartition("=")
+        if not sep or not name:
+            raise ValueError(f"expected NAME=PATH, got {item!r}")
+        if not Path(path).exists():
+            raise ValueError(f"{name}: no such file or folder {path!r}")
+        pairs[name] = path
+    return pairs
 
 
 def _fmt(value) -> str:

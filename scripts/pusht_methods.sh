@@ -18,3 +18,8 @@ for f in "$out"/schedule_*.json; do
 done
 steps=$(python -c "import json; print(next(r['ddim_steps'] for r in json.load(open('$out/methods.json'))['rows'] if r['ddim_steps']))")
 python -m evo_opt.latency --checkpoint checkpoints/pusht --ddim-steps "$steps" --threads 1 --json "$out/ddim_latency.json"
+latency=()
+for f in "$out"/schedule_*_latency.json; do
+    name=$(basename "$f" _latency.json); latency+=(--latency "${name#schedule_}=$f")
+done
+python -m evo_opt.report "${latency[@]}" --latency "ddim=$out/ddim_latency.json" --skip-methods --out "$out"

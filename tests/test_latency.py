@@ -17,3 +17,11 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     assert latency_main(common + ["--ddim-steps", "3", "--json", str(tmp_path / "b.json")]) == 0
     b = json.loads((tmp_path / "b.json").read_text())
     assert b["ddim_steps"] == 3 and b["flops_ratio"] > 3 and b["schedule_signature"] is None
+    # the report's wall-clock table reads both files
+    from evo_opt.report import main as report_main
+
+    assert report_main(["--latency", f"uniform M=2={tmp_path / 'a.json'}", "--latency", f"DDIM 3={tmp_path / 'b.json'}",
+                        "--skip-methods", "--out", str(tmp_path / "r")]) == 0
+    table = (tmp_path / "r" / "latency.md").read_text()
+    assert f"| uniform M=2 | {a['gflops_cached']:.3f} |" in table and f"{b['speedup_mean']:.2f}× |" in table
+    assert "1 fresh processes" in table
