@@ -1,15 +1,17 @@
-"""Deterministic scripted-expert demonstrations for Push-T.
+"""Deterministic scripted-expert demonstrations (Push-T, and the robosuite tasks Lift, Can, Square).
 
     python -m evo_opt.demos --task pusht --episodes 150 --seed 0 --out data/pusht_demos.npz
     python -m evo_opt.demos --task pusht --eval-only --episodes 100 --seed 1
+    python -m evo_opt.demos --task can --eval-only --episodes 100 --seed 1
 
 Episode ``i`` resets the env with seed ``seed * 100000 + i`` and drives the expert with
 ``np.random.default_rng([seed, i])``, so a run is reproducible from ``--seed``. (Note:
-``--seed 1`` lands on Diffusion Policy's test seeds 100000.., ``--seed 0`` does not.)
-Only successful episodes (max coverage >= 0.95) are kept. The npz holds
+``--seed 1`` lands on the test seeds 100000.., ``--seed 0`` does not.) Only successful
+episodes are kept. The npz holds
 
-* ``obs`` float32 (N, 18): ``flatten_obs`` of the observation the action was taken in,
-* ``action`` float32 (N, 2): the expert's absolute agent target,
+* ``obs`` float32 (N, obs_dim): the task's flat observation the action was taken in,
+* ``action`` float32 (N, action_dim): the expert's action (Push-T: absolute agent target;
+  robosuite: OSC delta action),
 * ``episode_ends`` int64 (E,): cumulative end indices (Diffusion Policy replay-buffer style),
 * ``seeds`` int64 (E,): env reset seed of each kept episode,
 * ``meta``: a JSON string (task, args, expert success rate, counts, per-episode stats).
