@@ -292,7 +292,7 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
 
 
 def ablation_markdown(rows: list[dict]) -> str:
-    lines = ["| search | search steps to target | evaluated schedules | formal checks | best quick | CPU-hours | "
+    lines = ["| search | search steps to target | evaluated schedules | formal checks | best quick | evaluation hours | "
              "final score (3 × 50) | % of full |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         target = r["steps_to_target"] if r["accepted"] else f"not reached (cap {r['evaluations']})"
