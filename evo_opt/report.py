@@ -177,7 +177,7 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
 
 def methods_markdown(rows: list[dict], task: str) -> str:
     full = rows[0]["mean_score"]
-    lines = [f"| method ({task}) | K | GFLOP / query | FLOPs speed-up | score (mean ± std, {rows[0]['n_episodes'] // len(rows[0]['group_mean_scores'])} × {len(rows[0]['group_mean_scores'])}) | % of full | success |",
+    lines = [f"| method ({task}) | K | GFLOP / query | FLOPs speed-up | score (mean ± std, {len(rows[0]['group_mean_scores'])} × {rows[0]['n_episodes'] // len(rows[0]['group_mean_scores'])}) | % of full | success |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['method']} | {r['k'] or '-'} | {r['gflops']:.3f} | {r['flops_speedup']:.2f}× | "
