@@ -246,3 +246,29 @@ def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
         return {t.user_attrs["signature"]: t.value for t in study.trials}
 
     assert scores(2) == scores(1)  # each schedule scores the same whichever thread rolls it out
+
+
+def test_journal_storage_keeps_a_ga_study_across_processes(tmp_path):
+    """storage=journal:<file>: the GA study survives its process; a second process continues it.
+    The objective is a cheap stand-in (sum of the chosen items) for the rollout objective."""
+    from evo_opt.run import open_storage
+
+    code = """
+import sys, optuna
+from evo_opt.run import open_storage
+from samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+storage = open_storage(sys.argv[1])
+sampler = FixedCardinalityGASampler(n_items=30, k=5, required=[0], population_size=4, n_elites=2, seed=0)
+study = optuna.create_study(study_name="j", storage=storage, direction="maximize", sampler=sampler, load_if_exists=True)
+study.optimize(lambda t: float(sum(proposed_items(t))), n_trials=6)
+"""
+    url = f"journal:{tmp_path / 'study.journal'}"
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-c", code, url], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    trials = optuna.load_study(study_name="j", storage=open_storage(url)).trials
+    items = [tuple(t.user_attrs[ITEMS_KEY]) for t in trials]
+    assert len(trials) == 12 and len(set(items)) == 12 and all(len(i) == 5 and i[0] == 0 for i in items)
+    with pytest.raises(ValueError, match="cannot open storage"):
+        open_storage(f"journal:{tmp_path / 'no' / 'such' / 'dir' / 'x.journal'}")
