@@ -47,3 +47,17 @@ def test_lift_expert_lifts_the_cube(lift):
     assert ep["success"] and ep["steps"] < 150 and ep["score"] == 1.0
     assert ep["obs"].shape == (ep["steps"], 19) and ep["action"].shape == (ep["steps"], 7)
     assert np.abs(ep["action"]).max() <= 1.0
+
+
+def test_lift_scene_is_the_same_in_every_process(lift):
+    """robosuite draws the model (Lift's cube size) from the global np.random at construction."""
+    import subprocess
+    import sys
+
+    task, env = lift
+    code = ("import numpy as np; from evo_opt.tasks import get_task; "
+            "print(repr(get_task('lift').make_env().reset(seed=7)[0].tolist()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    other = np.array(eval(out.stdout.strip().splitlines()[-1]), dtype=np.float32)
+    assert np.array_equal(other, env.reset(seed=7)[0])

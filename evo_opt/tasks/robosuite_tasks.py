@@ -8,14 +8,16 @@ The observation is robomimic's low-dim layout, in its order: ``object`` (robosui
 its first success (score 1) or after 400 steps (score 0), so the score is the max reward of
 Diffusion Policy's runner.
 
-Object placement in robosuite draws from the global ``np.random`` stream, so ``reset(seed=s)``
-seeds it for the reset only (the caller's global state is restored afterwards): a seed gives the
-same scene every time.
+robosuite draws from the global ``np.random`` stream when it builds the model (e.g. Lift's cube
+size) and when it places objects, so construction runs under a fixed seed (every process builds
+the same model) and ``reset(seed=s)`` seeds the stream for the reset; the caller's global state is
+restored afterwards. A seed gives the same scene in every process.
 """
 
 from __future__ import annotations
 
 import logging
+from contextlib import contextmanager
 
 import gymnasium as gym
 import numpy as np
@@ -25,6 +27,20 @@ TEST_SEED_START = 100000
 OBS_KEYS = ("object-state", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
 # robosuite env name and the size of its object-state vector
 ENVS = {"lift": ("Lift", 10), "can": ("PickPlaceCan", 14), "square": ("NutAssemblySquare", 14)}
+
+
+CONSTRUCTION_SEED = 0
+
+
+@contextmanager
+def _global_np_seed(seed: int):
+    """Run robosuite code that draws from the global ``np.random`` under ``seed``; restore it after."""
+    state = np.random.get_state()
+    np.random.seed(int(seed) % 2**32)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
 
 
 def _quiet_robosuite() -> None:
@@ -38,19 +54,19 @@ class RobosuiteEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, env_name: str, max_episode_steps: int = MAX_EPISODE_STEPS):
-        _quiet_robosuite()
         import robosuite as suite
         from robosuite.controllers import load_composite_controller_config
 
-        _quiet_robosuite()
-        self.env = suite.make(
-            env_name, robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC"),
-            has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=True,
-            reward_shaping=False, control_freq=20, horizon=max_episode_steps, ignore_done=True, hard_reset=False)
+        _quiet_robosuite()  # after the import: importing robosuite sets its logger to INFO
+        with _global_np_seed(CONSTRUCTION_SEED):
+            self.env = suite.make(
+                env_name, robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC"),
+                has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=True,
+                reward_shaping=False, control_freq=20, horizon=max_episode_steps, ignore_done=True, hard_reset=False)
+            obs = self.env.reset()
         self.max_episode_steps = max_episode_steps
         low, high = self.env.action_spec
         self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
-        obs = self.env.reset()
         dim = sum(np.asarray(obs[k]).size for k in OBS_KEYS)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         self._t = 0
@@ -65,12 +81,8 @@ class RobosuiteEnv(gym.Env):
         if seed is None:
             obs = self.env.reset()
         else:
-            state = np.random.get_state()
-            np.random.seed(int(seed) % 2**32)
-            try:
+            with _global_np_seed(seed):
                 obs = self.env.reset()
-            finally:
-                np.random.set_state(state)
         self._t = 0
         return self._flat(obs), {"success": False}
 
