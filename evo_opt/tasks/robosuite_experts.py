@@ -13,6 +13,8 @@ import numpy as np
 
 POS_RANGE = 0.05  # m per unit action (OSC output_max)
 ROT_RANGE = 0.5  # rad per unit action
+GRASP_YAW = 0.0  # Square: the fingers close across the handle when the gripper's yaw is the nut's plus this
+PEG_YAW = 0.0  # Square: the square peg's yaw (the nut fits at this yaw mod 90 degrees)
 
 
 def quat_xyzw_to_mat(q) -> np.ndarray:
@@ -47,7 +49,7 @@ class WaypointExpert:
 
     def arrived(self, eef, grasp) -> bool:
         """At the grasp point, or stalled short of it (a finger on the object) for 10 steps."""
-        self.descent = getattr(self, "descent", 0) + 1
+        self.descent += 1
         close = np.linalg.norm(eef[:2] - grasp[:2]) < 0.012 and abs(eef[2] - grasp[2]) < 0.012
         stalled = self.descent > 10 and abs(eef[2] - self.last_z) < 0.0005
         self.last_z = eef[2]
@@ -55,6 +57,30 @@ class WaypointExpert:
             self.descent = 0
             return True
         return False
+
+    def grasp(self, eef, above, grasp, yaw_err: float) -> np.ndarray | None:
+        """Phases 0-2: above the grasp point (aligned), down to it, close. None once closed."""
+        if self.phase == 0:
+            if np.linalg.norm(eef - above) < 0.01 and abs(yaw_err) < 0.05:
+                self.phase = 1
+            return self.move(eef, above, yaw_err, -1.0)
+        if self.phase == 1:
+            if self.arrived(eef, grasp):
+                self.phase = 2
+            return self.move(eef, grasp, yaw_err, -1.0)
+        if self.phase == 2:
+            self.hold += 1
+            if self.hold >= self.close_steps:
+                self.phase, self.hold = 3, 0
+            return self.move(eef, grasp, 0.0, 1.0)
+        return None
+
+    def restart_if_slipped(self, eef, held_point, tolerance: float) -> np.ndarray | None:
+        """While carrying (phases 3-5): if the gripper is off the held point, open, rise, start over."""
+        if self.phase in (3, 4, 5) and np.linalg.norm(eef - held_point) > tolerance:
+            self.phase, self.hold = 0, 0
+            return self.move(eef, eef + [0, 0, 0.02], 0.0, -1.0)
+        return None
 
     def move(self, eef, target, yaw_err: float, grip: float) -> np.ndarray:
         step = self.gain * (np.asarray(target) - eef) / POS_RANGE * 0.1
@@ -80,25 +106,11 @@ class LiftExpert(WaypointExpert):
         o = env.raw_obs
         eef, cube = np.asarray(o["robot0_eef_pos"]), np.asarray(o["cube_pos"])
         yaw_err = wrap(yaw_of(o["robot0_eef_quat"]) - yaw_of(o["cube_quat"]), np.pi / 2)
-        above = cube + [0, 0, self.hover]
         grasp = cube + [0, 0, self.grasp_dz]
-        if self.phase == 0:  # above the cube, aligned
-            if np.linalg.norm(eef - above) < 0.01 and abs(yaw_err) < 0.05:
-                self.phase = 1
-            return self.move(eef, above, yaw_err, -1.0)
-        if self.phase == 1:  # down to the grasp height
-            if self.arrived(eef, grasp):
-                self.phase = 2
-            return self.move(eef, grasp, yaw_err, -1.0)
-        if self.phase == 2:  # close
-            self.hold += 1
-            if self.hold >= self.close_steps:
-                self.phase = 3
-            return self.move(eef, grasp, 0.0, 1.0)
+        action = self.grasp(eef, cube + [0, 0, self.hover], grasp, yaw_err)
+        if action is not None:
+            return action
         return self.move(eef, grasp + [0, 0, 0.2], 0.0, 1.0)  # lift
-
-
-EXPERTS = {"lift": LiftExpert}  # the others are added below
 
 
 class CanExpert(WaypointExpert):
@@ -116,23 +128,11 @@ class CanExpert(WaypointExpert):
     def act(self, env) -> np.ndarray:
         o = env.raw_obs
         eef, can = np.asarray(o["robot0_eef_pos"]), np.asarray(o["Can_pos"])
-        above, grasp = can + [0, 0, self.hover], can + [0, 0, self.grasp_dz]
-        if self.phase == 0:
-            if np.linalg.norm(eef - above) < 0.01:
-                self.phase = 1
-            return self.move(eef, above, 0.0, -1.0)
-        if self.phase == 1:
-            if self.arrived(eef, grasp):
-                self.phase = 2
-            return self.move(eef, grasp, 0.0, -1.0)
-        if self.phase == 2:
-            self.hold += 1
-            if self.hold >= self.close_steps:
-                self.phase, self.hold = 3, 0
-            return self.move(eef, grasp, 0.0, 1.0)
-        if self.phase in (3, 4, 5) and np.linalg.norm(eef - can) > 0.05:  # the can slipped: start over
-            self.phase, self.hold = 0, 0
-            return self.move(eef, eef + [0, 0, 0.02], 0.0, -1.0)
+        action = self.grasp(eef, can + [0, 0, self.hover], can + [0, 0, self.grasp_dz], 0.0)
+        if action is None:
+            action = self.restart_if_slipped(eef, can, 0.05)
+        if action is not None:
+            return action
         if self.phase == 3:  # up
             lifted = np.array([eef[0], eef[1], self.carry_z])
             if eef[2] > self.carry_z - 0.02:
@@ -149,9 +149,6 @@ class CanExpert(WaypointExpert):
                 self.phase = 6
             return self.move(eef, low, 0.0, 1.0)
         return self.move(eef, np.array([*self.bin_xy, 0.95]), 0.0, -1.0)  # release
-
-
-EXPERTS["can"] = CanExpert
 
 
 class SquareExpert(WaypointExpert):
@@ -176,23 +173,11 @@ class SquareExpert(WaypointExpert):
         grip_yaw = yaw_of(o["robot0_eef_quat"])
         # fingers close across the handle bar, whose direction is nut_yaw + GRASP_YAW
         yaw_err = wrap(grip_yaw - nut_yaw - GRASP_YAW, np.pi)
-        above, grasp = handle + [0, 0, self.hover], handle + [0, 0, self.grasp_dz]
-        if self.phase == 0:
-            if np.linalg.norm(eef - above) < 0.01 and abs(yaw_err) < 0.05:
-                self.phase = 1
-            return self.move(eef, above, yaw_err, -1.0)
-        if self.phase == 1:
-            if self.arrived(eef, grasp):
-                self.phase = 2
-            return self.move(eef, grasp, yaw_err, -1.0)
-        if self.phase == 2:
-            self.hold += 1
-            if self.hold >= self.close_steps:
-                self.phase, self.hold = 3, 0
-            return self.move(eef, grasp, 0.0, 1.0)
-        if self.phase in (3, 4, 5) and np.linalg.norm(eef - handle) > 0.04:  # the nut slipped: start over
-            self.phase, self.hold = 0, 0
-            return self.move(eef, eef + [0, 0, 0.02], 0.0, -1.0)
+        action = self.grasp(eef, handle + [0, 0, self.hover], handle + [0, 0, self.grasp_dz], yaw_err)
+        if action is None:
+            action = self.restart_if_slipped(eef, handle, 0.04)
+        if action is not None:
+            return action
         # once held, steer the nut: eef moves by the nut's offset from its target
         turn = wrap(nut_yaw - PEG_YAW, np.pi / 2)
         if self.phase == 3:  # lift
@@ -217,6 +202,5 @@ class SquareExpert(WaypointExpert):
         return self.move(eef, eef + [0, 0, 0.1], 0.0, -1.0)  # back off
 
 
-GRASP_YAW = 0.0
-PEG_YAW = 0.0
-EXPERTS["square"] = SquareExpert
+
+EXPERTS = {"lift": LiftExpert, "can": CanExpert, "square": SquareExpert}
