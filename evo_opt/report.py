@@ -280,10 +280,12 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
         stop = s.get("stop") or {}
         accepted = stop.get("reason") == "accepted"
         final, uncached = s.get("final"), s.get("final_uncached")
-        threads = (s.get("threads") or 1)
+        threads = s.get("threads") or 1
+        acceptance = next((v for v in s["verifications"] if v["accepted"]), None)
         rows.append({"name": name, "study": s["study"], "run_dir": str(run_dir), "accepted": accepted,
                      "evaluations": s["evaluated_schedules"],
-                     "steps_to_target": next((v["evaluations_before"] for v in s["verifications"] if v["accepted"]), None),
+                     "steps_to_target": acceptance and acceptance["evaluations_before"],
+                     "accepted_quick": acceptance and acceptance["quick"],
                      "formal_checks": len(s["verifications"]), "best_quick": s["best_quick"], "q_base": s["q_base"],
                      "eval_hours": s["search_wall_time_s"] * threads / 3600, "gflops": s["gflops_cached"],
                      "final": final and final["mean_score"], "final_std": final and final["std_across_groups"],
@@ -303,22 +305,18 @@ def ablation_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def trajectories_figure(run_dirs: dict[str, str]) -> go.Figure:
-    """Best quick score against evaluated schedules for several searches, with their acceptances."""
+def trajectories_figure(rows: list[dict]) -> go.Figure:
+    """Best quick score against evaluated schedules for the searches of ``ablation_rows``, with their acceptances."""
     fig = go.Figure()
-    for name, run_dir in run_dirs.items():
-        db = Path(run_dir) / "study.db"
-        summary = json.loads((Path(run_dir) / "summary.json").read_text())
-        study = optuna.load_study(study_name=summary["study"], storage=f"sqlite:///{db}")
+    for r in rows:
+        study = optuna.load_study(study_name=r["study"], storage=f"sqlite:///{Path(r['run_dir']) / 'study.db'}")
         done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
         fig.add_scatter(x=list(range(1, len(done) + 1)), y=list(np.maximum.accumulate([t.value for t in done])),
-                        mode="lines", name=name)
-        for v in summary["verifications"]:
-            if v["accepted"]:
-                fig.add_scatter(x=[v["evaluations_before"]], y=[v["quick"]], mode="markers", showlegend=False,
-                                marker=dict(symbol="star", size=12), name=f"{name}: accepted")
-        q_base = summary["q_base"]
-    fig.add_hline(y=q_base, line_dash="dash", annotation_text="q_base")
+                        mode="lines", name=r["name"])
+        if r["accepted"]:
+            fig.add_scatter(x=[r["steps_to_target"]], y=[r["accepted_quick"]], mode="markers", showlegend=False,
+                            marker=dict(symbol="star", size=12), name=f"{r['name']}: accepted")
+    fig.add_hline(y=rows[-1]["q_base"], line_dash="dash", annotation_text="q_base")
     fig.update_layout(title="Search trajectories (best quick score; star: accepted by formal evaluation)",
                       xaxis_title="evaluated schedules", yaxis_title="best quick score")
     return fig
@@ -329,12 +327,12 @@ def latency_markdown(files: dict[str, str]) -> str:
     full vs cached (or DDIM) ms and Hz at batch 1, and the measured speed-up."""
     lines = ["| method | GFLOP / query | full: mean ms (Hz) | method: mean ms (Hz) | median ms full / method | speed-up (mean) |",
              "|---|---|---|---|---|---|"]
-    for name, path in files.items():
-        r = json.loads(Path(path).read_text())
+    results = {name: json.loads(Path(path).read_text()) for name, path in files.items()}
+    for name, r in results.items():
         u, c = r["uncached"], r["cached"]
         lines.append(f"| {name} | {r['gflops_cached']:.3f} | {u['mean_ms']:.1f} ({u['hz']:.1f}) | {c['mean_ms']:.1f} ({c['hz']:.1f}) | "
                      f"{u['median_ms']:.1f} / {c['median_ms']:.1f} | {r['speedup_mean']:.2f}× |")
-    first = json.loads(Path(next(iter(files.values()))).read_text())
+    first = next(iter(results.values()))
     return "\n".join(lines) + (f"\n\nBatch {first['batch']}, {first['warmup']} warm-up + {first['iters']} timed calls × "
                                f"{first['processes']} fresh processes, {first['threads']} torch thread(s), {first['device']}.\n")
 
@@ -362,7 +360,7 @@ def main(argv=None) -> int:
                         help="a finished search's run folder for the ablation table and trajectories; repeatable")
     parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
                         help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
-    parser.add_argument("--skip-methods", action="store_true", help="only the ablation table of the --study searches")
+    parser.add_argument("--skip-methods", action="store_true", help="only the tables of --study and --latency (no evaluations)")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -378,7 +376,7 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "ablation.json").write_text(json.dumps(ablation, indent=1) + "\n")
         (out / "ablation.md").write_text(ablation_markdown(ablation))
-        write_figure(trajectories_figure(studies), out / "trajectories")
+        write_figure(trajectories_figure(ablation), out / "trajectories")
         print(ablation_markdown(ablation))
     if latency_table:
         out.mkdir(parents=True, exist_ok=True)
