@@ -4,12 +4,7 @@
 # EVO, Random and TPE searches of scripts/pusht_search.sh.
 #   bash scripts/pusht_ablation.sh [extra hydra overrides, e.g. study.max_evaluations=100]
 set -euo pipefail
-mkdir -p runs
-search() {
-    local name=$1; shift
-    /usr/bin/time -f "%e" -o "runs/pusht_m8-$name.wall_s" \
-        python -m evo_opt.run study_name="pusht_m8-$name" threads=1 "$@" > "runs/pusht_m8-$name.log" 2>&1
-}
+. "$(dirname "$0")/pusht_search_lib.sh"
 extra=("$@")
 search evo_blockwise sampler=evo_blockwise "${extra[@]}" &
 search evo_noprior sampler=evo sampler.use_prior=false "${extra[@]}" &

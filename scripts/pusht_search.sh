@@ -4,15 +4,10 @@
 # searches run at once, one torch thread each, on the 2-core machine; logs and wall times in runs/.
 #   bash scripts/pusht_search.sh [extra hydra overrides]
 set -euo pipefail
-mkdir -p runs
-search() {
-    local sampler=$1; shift
-    /usr/bin/time -f "%e" -o "runs/pusht_m8-$sampler.wall_s" \
-        python -m evo_opt.run sampler="$sampler" threads=1 "$@" > "runs/pusht_m8-$sampler.log" 2>&1
-}
-search evo "$@" &
-search random "$@" &
-search tpe "$@" &
+. "$(dirname "$0")/pusht_search_lib.sh"
+search evo sampler=evo "$@" &
+search random sampler=random "$@" &
+search tpe sampler=tpe "$@" &
 wait
 # the sampler comparison table and the search trajectories
 python -m evo_opt.report --study EVO=runs/pusht_m8-evo --study "Random search=runs/pusht_m8-random" \
