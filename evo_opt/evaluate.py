@@ -6,8 +6,12 @@ observation history of ``n_obs_steps``, first observation repeated at reset) unt
 terminates or reaches the task's step limit. The result is one JSON-able dict in the style of
 LeRobot's eval: per-episode records and aggregates.
 
+With fewer environments than episodes (``batch_size``), an environment whose episode ends
+starts the next seed at once, so long episodes do not hold up the rest (robosuite episodes run
+from ~40 to 400 steps) and the policy keeps serving a full batch.
+
 Determinism: the policy's noise comes from one ``torch.Generator`` per evaluation seeded with
-``noise_seed``, so the same seeds, batch size and noise seed give the same scores. (An
+``noise_seed``, so the same seeds, batch size, workers and noise seed give the same scores. (An
 episode's noise depends on which other episodes are live in its batch.)
 
     python -m evo_opt.evaluate --checkpoint checkpoints/pusht --episodes 50 --groups 3
@@ -22,6 +26,7 @@ import math
 import statistics
 import sys
 import time
+from collections import deque
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -43,7 +48,7 @@ class Episode:
 class EnvGroup:
     """Environments of one task, stepped in this process.
 
-    ``reset(seeds)`` starts one episode per env and returns the first observations;
+    ``reset({env index: seed})`` starts episodes and returns their first observations;
     ``run_chunk(chunks)`` executes, for each env index in ``chunks``, its action chunk until the
     episode ends, and returns per env ``(observations, rewards, infos, done)``.
     """
@@ -54,9 +59,13 @@ class EnvGroup:
         self.steps = [0] * n_envs
         self._result = None
 
-    def reset(self, seeds: list[int]) -> np.ndarray:
-        self.steps = [0] * len(self.envs)
-        return np.stack([self.task.observe(env.reset(seed=int(s))[0]) for env, s in zip(self.envs, seeds)])
+    def reset(self, seeds: dict[int, int]) -> dict[int, np.ndarray]:
+        """Start an episode with reset seed ``seeds[i]`` on env ``i``; first observation per env."""
+        first = {}
+        for i, seed in seeds.items():
+            self.steps[i] = 0
+            first[i] = self.task.observe(self.envs[i].reset(seed=int(seed))[0])
+        return first
 
     def run_chunk(self, chunks: dict[int, np.ndarray]) -> dict[int, tuple]:
         out = {}
@@ -107,7 +116,7 @@ class WorkerEnvGroup:
         child.close()
 
     def reset(self, seeds):
-        self.conn.send(("reset", list(seeds)))
+        self.conn.send(("reset", dict(seeds)))
         return self.conn.recv()
 
     def send(self, chunks):
@@ -134,15 +143,15 @@ class LockstepEvaluator:
     def __init__(self, task, batch_size: int = 50, workers: int = 0):
         self.task = get_task(task) if isinstance(task, str) else task
         self.batch_size = batch_size
-        self.workers = min(workers, batch_size)
+        self.workers = min(workers, self.batch_size)
         if self.workers:
             import multiprocessing
 
             context = multiprocessing.get_context("spawn")  # no forked copy of torch's thread pools
-            sizes = [len(part) for part in np.array_split(np.arange(batch_size), self.workers)]
+            sizes = [len(part) for part in np.array_split(np.arange(self.batch_size), self.workers)]
             self.groups = [WorkerEnvGroup(self.task.name, n, context) for n in sizes]
         else:
-            self.groups = [EnvGroup(self.task, batch_size)]
+            self.groups = [EnvGroup(self.task, self.batch_size)]
 
     def close(self) -> None:
         for group in self.groups:
@@ -155,47 +164,52 @@ class LockstepEvaluator:
             pass
 
     def run(self, policy, seeds, noise_seed: int = 0, progress: bool = True, desc: str = "episodes") -> list[Episode]:
+        """Play one episode per reset seed; the episodes come back in the order of ``seeds``."""
         seeds = [int(s) for s in seeds]
         generator = torch.Generator().manual_seed(noise_seed)
-        results: list[Episode] = []
+        queue = deque(seeds)
+        first = [queue.popleft() for _ in range(min(self.batch_size, len(seeds)))]
+        finished: dict[int, Episode] = {}
         with tqdm(total=len(seeds), desc=desc, disable=not progress, leave=False) as bar:
-            for start in range(0, len(seeds), self.batch_size):
-                chunk = seeds[start : start + self.batch_size]
-                results += self._run_batch(policy, chunk, generator, bar)
-        return results
-
-    def _run_batch(self, policy, seeds: list[int], generator, bar) -> list[Episode]:
-        cfg = policy.config
-        parts = [part for part in np.array_split(np.arange(len(seeds)), len(self.groups))]
-        runs = [_GroupRun(group, [seeds[i] for i in part], cfg.n_obs_steps)
-                for group, part in zip(self.groups, parts) if len(part)]
-        for run in runs:
-            run.send(policy, generator)
-        while any(run.pending for run in runs):
-            for run in runs:  # each group's envs step while the policy serves the next group
-                if run.pending:
-                    bar.update(run.receive())
-                    run.send(policy, generator)
-        out = []
-        for run in runs:
-            for i, seed in enumerate(run.seeds):
-                score, success = self.task.episode_metrics(run.rewards[i], run.infos[i])
-                out.append(Episode(seed=seed, score=float(score), success=bool(success), steps=int(run.steps[i])))
-        return out
+            runs = [_GroupRun(group, [first[i] for i in part], policy.config.n_obs_steps, queue, self.task, finished)
+                    for group, part in zip(self.groups, np.array_split(np.arange(len(first)), len(self.groups)))
+                    if len(part)]
+            for run in runs:
+                run.send(policy, generator)
+            while any(run.pending for run in runs):
+                for run in runs:  # each group's envs step while the policy serves the next group
+                    if run.pending:
+                        bar.update(run.receive())
+                        run.send(policy, generator)
+        return [finished[seed] for seed in seeds]
 
 
 class _GroupRun:
-    """The episodes of one batch that run on one env group: histories and records."""
+    """The episodes running on one env group: observation histories and records per env.
 
-    def __init__(self, group, seeds: list[int], n_obs_steps: int):
-        self.group, self.seeds = group, seeds
-        first = group.reset(seeds)
-        self.history = np.repeat(first[:, None], n_obs_steps, axis=1)  # (N, To, Do)
-        self.rewards = [[] for _ in seeds]
-        self.infos = [[] for _ in seeds]
-        self.steps = np.zeros(len(seeds), dtype=int)
-        self.live = np.ones(len(seeds), dtype=bool)
+    An env whose episode ends takes the next seed from the shared ``queue``; finished episodes
+    go into ``finished`` (by seed).
+    """
+
+    def __init__(self, group, seeds: list[int], n_obs_steps: int, queue: deque, task, finished: dict):
+        self.group, self.queue, self.task, self.finished = group, queue, task, finished
+        self.n_obs_steps = n_obs_steps
+        n = len(seeds)
+        self.seeds = list(seeds)
+        self.history = None
+        self.rewards = [[] for _ in range(n)]
+        self.infos = [[] for _ in range(n)]
+        self.steps = np.zeros(n, dtype=int)
+        self.live = np.zeros(n, dtype=bool)
         self.pending = False
+        self._start(dict(enumerate(seeds)))
+
+    def _start(self, seeds: dict[int, int]) -> None:
+        for i, obs in self.group.reset(seeds).items():
+            if self.history is None:
+                self.history = np.zeros((len(self.seeds), self.n_obs_steps, len(obs)), dtype=obs.dtype)  # (N, To, Do)
+            self.history[i] = obs  # the first observation repeated over the history
+            self.seeds[i], self.rewards[i], self.infos[i], self.steps[i], self.live[i] = seeds[i], [], [], 0, True
 
     def send(self, policy, generator) -> None:
         idx = np.flatnonzero(self.live)
@@ -206,9 +220,9 @@ class _GroupRun:
         self.pending = True
 
     def receive(self) -> int:
-        """Record the executed chunks; returns how many episodes ended."""
+        """Record the executed chunks, start queued seeds on freed envs; returns how many episodes ended."""
         self.pending = False
-        ended = 0
+        ended = []
         for i, (observations, rewards, infos, done) in self.group.receive().items():
             for obs in observations:
                 self.history[i] = np.roll(self.history[i], -1, axis=0)
@@ -217,9 +231,15 @@ class _GroupRun:
             self.infos[i] += infos
             self.steps[i] += len(rewards)
             if done:
+                score, success = self.task.episode_metrics(self.rewards[i], self.infos[i])
+                self.finished[self.seeds[i]] = Episode(seed=self.seeds[i], score=float(score), success=bool(success),
+                                                       steps=int(self.steps[i]))
                 self.live[i] = False
-                ended += 1
-        return ended
+                ended.append(i)
+        refill = {i: self.queue.popleft() for i in ended[: len(self.queue)]}
+        if refill:
+            self._start(refill)
+        return len(ended)
 
 
 def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
@@ -252,7 +272,9 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     seeds) and noise seed ``noise_seed + g``.
     """
     own_evaluator = evaluator is None
-    evaluator = evaluator or LockstepEvaluator(task, batch_size or n_episodes, workers)
+    if evaluator is None:
+        task = get_task(task) if isinstance(task, str) else task
+        evaluator = LockstepEvaluator(task, batch_size or task.default_batch_size or n_episodes, workers)
     seed_start = evaluator.task.test_seed_start if seed_start is None else seed_start
     if schedule is not None:
         apply_schedule(policy, schedule)
@@ -326,7 +348,7 @@ def main(argv=None) -> int:
     parser.add_argument("--groups", type=int, default=3, help="seed groups (mean ± std across groups)")
     parser.add_argument("--seed-start", type=int, default=None, help="first reset seed (default: task's test seeds)")
     parser.add_argument("--noise-seed", type=int, default=0)
-    parser.add_argument("--batch-size", type=int, default=None, help="episodes in lockstep (default: --episodes)")
+    parser.add_argument("--batch-size", type=int, default=None, help="envs in lockstep (default: the task's, e.g. 10 for robosuite; else --episodes)")
     parser.add_argument("--workers", type=int, default=0,
                         help="env worker processes (0: step the envs in this process); changes the noise batches")
     parser.add_argument("--out", help="write the JSON result here")

@@ -23,6 +23,7 @@ from optuna.trial import TrialState
 from evo_opt.evaluate import LockstepEvaluator, evaluate
 from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
+from evo_opt.tasks import get_task
 from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
 
 
@@ -38,6 +39,9 @@ class Protocol:
     # env worker processes per evaluation (0: in process); part of the protocol since the
     # policy's noise batches, hence the scores, depend on it
     env_workers: int = 0
+    # envs in lockstep (None: the task's default_batch_size, else one per episode); also part of
+    # the protocol, for the same reason
+    batch_size: int | None = None
 
 
 class RolloutObjective:
@@ -52,7 +56,9 @@ class RolloutObjective:
     def _worker(self):
         if not hasattr(self._local, "policy"):
             self._local.policy = copy.deepcopy(self.policy)
-            self._local.evaluator = LockstepEvaluator(self.task, self.protocol.quick_episodes, self.protocol.env_workers)
+            task = get_task(self.task)
+            batch_size = self.protocol.batch_size or task.default_batch_size or self.protocol.quick_episodes
+            self._local.evaluator = LockstepEvaluator(task, batch_size, self.protocol.env_workers)
         return self._local
 
     def schedule_of(self, trial: optuna.Trial) -> Schedule:
@@ -91,7 +97,7 @@ class RolloutObjective:
     def _run(self, schedule, episodes: int, seed_start: int, groups: int = 1, evaluator=None) -> dict:
         return evaluate(self._worker.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
                         schedule=schedule, noise_seed=self.protocol.noise_seed, progress=False, evaluator=evaluator,
-                        workers=self.protocol.env_workers)
+                        batch_size=self.protocol.batch_size, workers=self.protocol.env_workers)
 
     def quick(self, schedule) -> dict:
         p = self.protocol

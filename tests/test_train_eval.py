@@ -103,3 +103,56 @@ def test_gif_of_an_episode(tiny_policy, tmp_path):
     with Image.open(tmp_path / "ep.gif") as gif:
         assert 1 < gif.n_frames <= n and gif.size == (64, 64)  # PIL merges identical consecutive frames
     assert 2 <= n <= 301 and tiny_policy.cache is None  # reset frame + one per step; schedule removed
+
+
+class _ChunkCountingTask:
+    """Stand-in for a task whose episodes end after a seed-given number of action chunks, so the
+    test controls when envs free up (a real env decides that by success or time limit)."""
+
+    name, obs_dim, action_dim, max_steps, default_batch_size = "chunks", 1, 1, 10_000, None
+    chunks_of_seed = {0: 4, 1: 1, 2: 1, 3: 1, 4: 1}
+
+    class Env:
+        def reset(self, seed):
+            self.left, self.t = 8 * _ChunkCountingTask.chunks_of_seed[seed], 0
+            return np.zeros(1, dtype=np.float32), {}
+
+        def step(self, action):
+            self.left -= 1
+            return np.zeros(1, dtype=np.float32), 1.0, self.left == 0, False, {}
+
+        def close(self):
+            pass
+
+    def make_env(self):
+        return self.Env()
+
+    def observe(self, obs):
+        return obs
+
+    def episode_metrics(self, rewards, infos):
+        return float(len(rewards)), True
+
+
+class _BatchRecordingPolicy:
+    """Stand-in for a policy: zero actions, records the batch size of each call."""
+
+    def __init__(self):
+        from types import SimpleNamespace
+
+        self.config = SimpleNamespace(n_obs_steps=2, n_action_steps=8)
+        self.batches = []
+
+    def predict_action(self, obs_dict, generator=None):
+        n = obs_dict["obs"].shape[0]
+        self.batches.append(n)
+        return {"action": torch.zeros(n, 8, 1)}
+
+
+def test_freed_env_starts_the_next_seed():
+    policy, evaluator = _BatchRecordingPolicy(), LockstepEvaluator(_ChunkCountingTask(), batch_size=2)
+    episodes = evaluator.run(policy, [0, 1, 2, 3, 4], progress=False)
+    assert [e.seed for e in episodes] == [0, 1, 2, 3, 4]
+    assert [e.steps for e in episodes] == [32, 8, 8, 8, 8]
+    # seeds 2, 3, 4 run beside seed 0 as seed 1, 2, 3 end: 4 calls of 2 (not 4 + 1 + 1 batch by batch)
+    assert policy.batches == [2, 2, 2, 2]

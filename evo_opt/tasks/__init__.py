@@ -1,6 +1,7 @@
 """Tasks: an environment factory plus the scoring protocol of its benchmark.
 
 A task object has ``name``, ``obs_dim``, ``action_dim``, ``max_steps``, ``test_seed_start``,
+``default_batch_size`` (envs the evaluator keeps; None: one per episode),
 ``make_env()`` (a gymnasium env), ``observe(obs) -> np.ndarray`` (the flat low-dim vector the
 policy sees), ``episode_metrics(rewards, infos) -> (score, success)``, and for scripted experts
 ``progress(info)`` with ``success_progress`` (an expert episode succeeds once progress reaches it).

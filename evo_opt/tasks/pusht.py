@@ -84,6 +84,7 @@ class PushTTask:
     action_dim = ACTION_DIM
     max_steps = MAX_EPISODE_STEPS
     test_seed_start = TEST_SEED_START
+    default_batch_size = None  # envs are cheap: all episodes in lockstep
 
     def make_env(self, **kwargs) -> gym.Env:
         return make_env(**kwargs)

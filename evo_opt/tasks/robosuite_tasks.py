@@ -103,6 +103,8 @@ class RobosuiteTask:
     max_steps = MAX_EPISODE_STEPS
     test_seed_start = TEST_SEED_START
     action_dim = 7
+    # envs take seconds to build and stepping dominates: a few envs, refilled as episodes end
+    default_batch_size = 10
 
     def __init__(self, name: str):
         self.name = name
