@@ -1,12 +1,16 @@
-"""Wall time of the quick evaluation (20 Push-T episodes) and of batched vs one-at-a-time rollouts.
+"""Wall time of the quick evaluation (20 episodes) and of batched vs one-at-a-time rollouts.
 
     python benchmarks/eval_speed.py --checkpoint checkpoints/pusht --repeats 5
+    python benchmarks/eval_speed.py --checkpoint checkpoints/lift --schedule uniform:8 --repeats 3
 
 Runs, side by side and alternating, the batched lockstep evaluator (one ``predict_action`` per
 chunk for all live episodes) with its envs in this process, the same with the envs in
 ``--workers`` worker processes (pipelined with the policy), and a plain loop that plays the same
-20 episodes one at a time, all under the same random K=192 schedule; prints the median wall
-time of each and the ratios. Episodes and seeds are the study preset's quick protocol.
+episodes one at a time, all under the same cache schedule (default: random K=192); prints the
+median wall time of each and the ratios. Episodes and seeds are the study presets' quick
+protocol; the batch size is the task's default (robosuite: 10 envs, refilled as episodes end).
+Each evaluator builds its envs once, before the timed runs (the time is reported apart), as a
+search worker does.
 """
 
 from __future__ import annotations
@@ -24,8 +28,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.cache import apply_schedule  # noqa: E402
 from evo_opt.checkpoint import load_policy  # noqa: E402
-from evo_opt.evaluate import LockstepEvaluator  # noqa: E402
-from evo_opt.schedule import Schedule  # noqa: E402
+from evo_opt.evaluate import LockstepEvaluator, _checkpoint_task, parse_schedule_arg  # noqa: E402
+from evo_opt.tasks import get_task  # noqa: E402
 from objectives.rollout import Protocol  # noqa: E402
 
 
@@ -33,7 +37,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--checkpoint", default="checkpoints/pusht")
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--k", type=int, default=192)
+    parser.add_argument("--schedule", default="random:192:0", help="as evaluate --schedule")
+    parser.add_argument("--batch-size", type=int, default=None, help="envs of the batched variants (default: the task's, else --episodes)")
+    parser.add_argument("--skip-one-at-a-time", action="store_true")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2, help="env worker processes of the third variant")
@@ -41,13 +47,22 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     policy = load_policy(args.checkpoint)
-    cfg = policy.config
-    schedule = Schedule.random(args.k, np.random.default_rng(0), cfg.n_layer, cfg.num_inference_steps)
+    task = get_task(_checkpoint_task(args.checkpoint) or "pusht")
+    schedule = parse_schedule_arg(args.schedule, policy.config)
     apply_schedule(policy, schedule)
     seeds = list(range(Protocol.quick_seed_start, Protocol.quick_seed_start + args.episodes))
-    evaluators = {"batched": LockstepEvaluator("pusht", args.episodes),
-                  f"batched_{args.workers}_workers": LockstepEvaluator("pusht", args.episodes, args.workers),
-                  "one_at_a_time": LockstepEvaluator("pusht", 1)}
+    batch = args.batch_size or task.default_batch_size or args.episodes
+    variants = {"batched": (batch, 0), f"batched_{args.workers}_workers": (batch, args.workers)}
+    if not args.skip_one_at_a_time:
+        variants["one_at_a_time"] = (1, 0)
+    evaluators, build_s = {}, {}
+    for name, (size, workers) in variants.items():
+        start = time.perf_counter()
+        evaluators[name] = LockstepEvaluator(task, size, workers)
+        if workers:  # worker processes build their envs asynchronously: wait for them with one reset
+            evaluators[name].run(policy, seeds[:1], progress=False)
+        build_s[name] = time.perf_counter() - start
+        print(f"{name}: {size} envs, {workers} workers, built in {build_s[name]:.1f} s", flush=True)
     times = {name: [] for name in evaluators}
     for r in range(args.repeats):
         for name, ev in evaluators.items():
@@ -59,11 +74,13 @@ def main() -> None:
     for ev in evaluators.values():
         ev.close()
     med = {k: statistics.median(v) for k, v in times.items()}
-    ratios = {k: med["one_at_a_time"] / v for k, v in med.items() if k != "one_at_a_time"}
-    out = {"episodes": args.episodes, "k": args.k, "threads": args.threads, "workers": args.workers,
-           "checkpoint": args.checkpoint, "median_s": med, "ratio_vs_one_at_a_time": ratios, "times_s": times}
-    print(f"{args.episodes} episodes, K={args.k}: " + ", ".join(f"{k} median {v:.2f} s" for k, v in med.items()))
-    print("ratio to one-at-a-time: " + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items()))
+    baseline = "one_at_a_time" if "one_at_a_time" in med else "batched"
+    ratios = {k: med[baseline] / v for k, v in med.items() if k != baseline}
+    out = {"task": task.name, "episodes": args.episodes, "k": schedule.k, "schedule": args.schedule,
+           "batch_size": batch, "threads": args.threads, "workers": args.workers, "checkpoint": args.checkpoint,
+           "median_s": med, f"ratio_vs_{baseline}": ratios, "times_s": times, "build_s": build_s}
+    print(f"{task.name}, {args.episodes} episodes, K={schedule.k}: " + ", ".join(f"{k} median {v:.2f} s" for k, v in med.items()))
+    print(f"ratio to {baseline}: " + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
 

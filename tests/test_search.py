@@ -272,3 +272,17 @@ study.optimize(lambda t: float(sum(proposed_items(t))), n_trials=6)
     assert len(trials) == 12 and len(set(items)) == 12 and all(len(i) == 5 and i[0] == 0 for i in items)
     with pytest.raises(ValueError, match="cannot open storage"):
         open_storage(f"journal:{tmp_path / 'no' / 'such' / 'dir' / 'x.journal'}")
+
+
+@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).parents[1] / "studies").glob("*.yaml")), ids=lambda p: p.stem)
+def test_study_presets_are_complete(path):
+    from omegaconf import OmegaConf
+
+    from evo_opt.tasks import TASKS
+
+    preset = OmegaConf.to_container(OmegaConf.load(path))
+    reference = OmegaConf.to_container(OmegaConf.load(path.parent / "pusht_m8.yaml"))
+    assert preset["name"] == path.stem and preset["task"] in TASKS
+    assert preset.keys() == reference.keys() and preset["prior"].keys() == reference["prior"].keys()
+    Protocol(**preset["protocol"])  # every protocol key is one the objective knows
+    assert path.stem.endswith(f"_m{preset['refreshes_per_unit']}")

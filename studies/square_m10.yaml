@@ -1,0 +1,26 @@
+# robosuite Square (NutAssemblySquare), M = 10 refreshes per unit on average (K = 10 x 24 = 240).
+name: square_m10
+task: square
+checkpoint: checkpoints/square
+refreshes_per_unit: 10
+delta_acc: 0.02
+# hard cap on evaluated schedules (10 generations of 30)
+max_evaluations: 300
+# the EfficientVLA schedule at this M as the first trial, whatever the sampler
+seed_schedules: [uniform]
+protocol:
+  quick_episodes: 20
+  quick_seed_start: 300000
+  formal_episodes: 50
+  formal_seed_start: 200000
+  final_groups: 3
+  final_episodes: 50
+  noise_seed: 0
+  # robosuite stepping dominates: two env worker processes, 10 envs refilled as episodes end
+  # (both change the noise batches, so they are part of the protocol)
+  env_workers: 2
+  batch_size: 10
+prior:
+  metric: cosine
+  episodes: 2
+  max_queries: 16
