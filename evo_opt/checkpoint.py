@@ -144,3 +144,11 @@ def _plain(cfg) -> dict:
         return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
     except ImportError:
         return dict(cfg)
+
+
+def checkpoint_task(folder: str) -> str | None:
+    """The task a policy folder was trained on (its metadata), or None."""
+    try:
+        return json.loads((Path(folder) / "config.json").read_text())["metadata"].get("task")
+    except (OSError, KeyError, ValueError, AttributeError):
+        return None

@@ -336,7 +336,7 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
 
 
 def main(argv=None) -> int:
-    from evo_opt.checkpoint import CheckpointError, load_any_policy
+    from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy
     from evo_opt.schedule import Schedule, ScheduleError
 
     parser = argparse.ArgumentParser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
@@ -360,7 +360,7 @@ def main(argv=None) -> int:
         schedule = parse_schedule_arg(args.schedule, policy.config) if args.schedule else None
         if schedule is not None:
             schedule.require_lattice(policy.config.n_layer, policy.config.num_inference_steps)
-        task = args.task or _checkpoint_task(args.checkpoint)
+        task = args.task or checkpoint_task(args.checkpoint)
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
@@ -379,13 +379,6 @@ def main(argv=None) -> int:
         n = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)
         print(f"wrote {args.gif} ({n} frames, seeds {seeds})")
     return 0
-
-
-def _checkpoint_task(folder: str) -> str | None:
-    try:
-        return json.load(open(f"{folder}/config.json"))["metadata"].get("task")
-    except (OSError, KeyError, ValueError):
-        return None
 
 
 def parse_schedule_arg(text: str, policy_cfg):

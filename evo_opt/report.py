@@ -341,12 +341,12 @@ def main(argv=None) -> int:
     import argparse
     import sys
 
-    from evo_opt.checkpoint import CheckpointError, load_policy
+    from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
     from evo_opt.schedule import ScheduleError
 
     parser = argparse.ArgumentParser(description="Compare cache-schedule methods at one budget: tables and figures.")
     parser.add_argument("--checkpoint", default="checkpoints/pusht")
-    parser.add_argument("--task", default="pusht")
+    parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
     parser.add_argument("--m", type=int, default=8, help="refreshes per unit (K = M x 24)")
     parser.add_argument("--schedule", action="append", default=[], metavar="NAME=FILE",
                         help="a searched schedule to compare (e.g. 'EVO=runs/pusht_m8-evo/best_schedule.json'); repeatable")
@@ -386,6 +386,7 @@ def main(argv=None) -> int:
         return 0
     try:
         policy = load_policy(args.checkpoint)
+        args.task = args.task or checkpoint_task(args.checkpoint) or "pusht"
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
     except ValueError as exc:  # includes ScheduleError and CheckpointError
         print(f"error: {exc}", file=sys.stderr)

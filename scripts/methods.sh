@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The method comparison of docs/RESULTS.md for one task at one M: final-protocol scores (3 x 50) of
+# full precision, EfficientVLA, BAC, EVO's searched schedule (when its search has run) and DDIM at
+# matched FLOPs, the schedule table, the single-unit stress test; then the paper's latency
+# protocol for each method.
+#   bash scripts/methods.sh pusht 8    (after bash scripts/pusht_search.sh)
+#   bash scripts/methods.sh lift 8     (EVO's row once runs/lift_m8-evo/best_schedule.json exists)
+# Env workers: WORKERS (default 0 for Push-T, 2 for robosuite, whose stepping dominates).
+set -euo pipefail
+task=${1:?task}; m=${2:?M}
+ckpt=checkpoints/$task
+out=docs/results/${task}_m${m}_methods
+[ "$task" = pusht ] && workers=${WORKERS:-0} || workers=${WORKERS:-2}
+schedules=()
+evo=runs/${task}_m${m}-evo/best_schedule.json  # Random and TPE: the sampler table of docs/search.md
+[ -f "$evo" ] && schedules+=(--schedule "EVO=$evo")
+python -m evo_opt.report --checkpoint "$ckpt" --m "$m" "${schedules[@]}" --stress-episodes 10 --workers "$workers" --out "$out"
+# wall clock, batch 1, 10 warm-up + 50 timed calls x 3 fresh processes, one thread
+for f in "$out"/schedule_*.json; do
+    case $f in *_latency.json) continue ;; esac
+    python -m evo_opt.latency --checkpoint "$ckpt" --schedule "$f" --threads 1 --json "${f%.json}_latency.json"
+done
+steps=$(python -c "import json; print(next(r['ddim_steps'] for r in json.load(open('$out/methods.json'))['rows'] if r['ddim_steps']))")
+python -m evo_opt.latency --checkpoint "$ckpt" --ddim-steps "$steps" --threads 1 --json "$out/ddim_latency.json"
+latency=()
+for f in "$out"/schedule_*_latency.json; do
+    name=$(basename "$f" _latency.json); latency+=(--latency "${name#schedule_}=$f")
+done
+python -m evo_opt.report "${latency[@]}" --latency "ddim=$out/ddim_latency.json" --skip-methods --out "$out"
