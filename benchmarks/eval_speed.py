@@ -27,8 +27,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.cache import apply_schedule  # noqa: E402
-from evo_opt.checkpoint import load_policy  # noqa: E402
-from evo_opt.evaluate import LockstepEvaluator, _checkpoint_task, parse_schedule_arg  # noqa: E402
+from evo_opt.checkpoint import checkpoint_task, load_policy  # noqa: E402
+from evo_opt.evaluate import LockstepEvaluator, parse_schedule_arg  # noqa: E402
 from evo_opt.tasks import get_task  # noqa: E402
 from objectives.rollout import Protocol  # noqa: E402
 
@@ -47,7 +47,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     policy = load_policy(args.checkpoint)
-    task = get_task(_checkpoint_task(args.checkpoint) or "pusht")
+    task = get_task(checkpoint_task(args.checkpoint) or "pusht")
     schedule = parse_schedule_arg(args.schedule, policy.config)
     apply_schedule(policy, schedule)
     seeds = list(range(Protocol.quick_seed_start, Protocol.quick_seed_start + args.episodes))
