@@ -4,16 +4,16 @@
 # EVO, Random and TPE searches of scripts/pusht_search.sh.
 #   bash scripts/pusht_ablation.sh [extra hydra overrides, e.g. study.max_evaluations=100]
 set -euo pipefail
-. "$(dirname "$0")/pusht_search_lib.sh"
+. "$(dirname "$0")/search_lib.sh"
 extra=("$@")
-search evo_blockwise sampler=evo_blockwise "${extra[@]}" &
-search evo_noprior sampler=evo sampler.use_prior=false "${extra[@]}" &
+search pusht_m8 evo_blockwise sampler=evo_blockwise "${extra[@]}" &
+search pusht_m8 evo_noprior sampler=evo sampler.use_prior=false "${extra[@]}" &
 wait
-search evo_norandom sampler=evo sampler.random_fraction=0 "${extra[@]}" &
-search evo_mse sampler=evo study.prior.metric=mse "${extra[@]}" &
+search pusht_m8 evo_norandom sampler=evo sampler.random_fraction=0 "${extra[@]}" &
+search pusht_m8 evo_mse sampler=evo study.prior.metric=mse "${extra[@]}" &
 wait
-search evo_l1 sampler=evo study.prior.metric=l1 "${extra[@]}" &
-search evo_wasserstein sampler=evo study.prior.metric=wasserstein "${extra[@]}" &
+search pusht_m8 evo_l1 sampler=evo study.prior.metric=l1 "${extra[@]}" &
+search pusht_m8 evo_wasserstein sampler=evo study.prior.metric=wasserstein "${extra[@]}" &
 wait
 studies=()
 for pair in "EVO=evo" "Random search=random" "TPE search=tpe" "Block-wise GA=evo_blockwise" \
