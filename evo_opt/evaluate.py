@@ -167,9 +167,9 @@ class LockstepEvaluator:
         """Play one episode per reset seed; the episodes come back in the order of ``seeds``."""
         seeds = [int(s) for s in seeds]
         generator = torch.Generator().manual_seed(noise_seed)
-        queue = deque(seeds)
+        queue = deque(enumerate(seeds))  # (position in seeds, seed)
         first = [queue.popleft() for _ in range(min(self.batch_size, len(seeds)))]
-        finished: dict[int, Episode] = {}
+        finished: dict[int, Episode] = {}  # by position in seeds
         with tqdm(total=len(seeds), desc=desc, disable=not progress, leave=False) as bar:
             runs = [_GroupRun(group, [first[i] for i in part], policy.config.n_obs_steps, queue, self.task, finished)
                     for group, part in zip(self.groups, np.array_split(np.arange(len(first)), len(self.groups)))
@@ -181,35 +181,37 @@ class LockstepEvaluator:
                     if run.pending:
                         bar.update(run.receive())
                         run.send(policy, generator)
-        return [finished[seed] for seed in seeds]
+        return [finished[i] for i in range(len(seeds))]
 
 
 class _GroupRun:
     """The episodes running on one env group: observation histories and records per env.
 
-    An env whose episode ends takes the next seed from the shared ``queue``; finished episodes
-    go into ``finished`` (by seed).
+    An env whose episode ends takes the next ``(position, seed)`` from the shared ``queue``;
+    finished episodes go into ``finished`` by position.
     """
 
-    def __init__(self, group, seeds: list[int], n_obs_steps: int, queue: deque, task, finished: dict):
+    def __init__(self, group, episodes: list[tuple[int, int]], n_obs_steps: int, queue: deque, task, finished: dict):
         self.group, self.queue, self.task, self.finished = group, queue, task, finished
         self.n_obs_steps = n_obs_steps
-        n = len(seeds)
-        self.seeds = list(seeds)
+        n = len(episodes)
+        self.episodes = list(episodes)  # per env: (position, seed) of its current episode
         self.history = None
         self.rewards = [[] for _ in range(n)]
         self.infos = [[] for _ in range(n)]
         self.steps = np.zeros(n, dtype=int)
         self.live = np.zeros(n, dtype=bool)
         self.pending = False
-        self._start(dict(enumerate(seeds)))
+        self._start(dict(enumerate(episodes)))
 
-    def _start(self, seeds: dict[int, int]) -> None:
-        for i, obs in self.group.reset(seeds).items():
+    def _start(self, episodes: dict[int, tuple[int, int]]) -> None:
+        """Reset env ``i`` for ``episodes[i] = (position, seed)``."""
+        first = self.group.reset({i: seed for i, (_, seed) in episodes.items()})
+        for i, obs in first.items():
             if self.history is None:
-                self.history = np.zeros((len(self.seeds), self.n_obs_steps, len(obs)), dtype=obs.dtype)  # (N, To, Do)
+                self.history = np.zeros((len(self.episodes), self.n_obs_steps, len(obs)), dtype=obs.dtype)  # (N, To, Do)
             self.history[i] = obs  # the first observation repeated over the history
-            self.seeds[i], self.rewards[i], self.infos[i], self.steps[i], self.live[i] = seeds[i], [], [], 0, True
+            self.episodes[i], self.rewards[i], self.infos[i], self.steps[i], self.live[i] = episodes[i], [], [], 0, True
 
     def send(self, policy, generator) -> None:
         idx = np.flatnonzero(self.live)
@@ -232,8 +234,8 @@ class _GroupRun:
             self.steps[i] += len(rewards)
             if done:
                 score, success = self.task.episode_metrics(self.rewards[i], self.infos[i])
-                self.finished[self.seeds[i]] = Episode(seed=self.seeds[i], score=float(score), success=bool(success),
-                                                       steps=int(self.steps[i]))
+                position, seed = self.episodes[i]
+                self.finished[position] = Episode(seed=seed, score=float(score), success=bool(success), steps=int(self.steps[i]))
                 self.live[i] = False
                 ended.append(i)
         refill = {i: self.queue.popleft() for i in ended[: len(self.queue)]}

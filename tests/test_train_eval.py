@@ -156,3 +156,4 @@ def test_freed_env_starts_the_next_seed():
     assert [e.steps for e in episodes] == [32, 8, 8, 8, 8]
     # seeds 2, 3, 4 run beside seed 0 as seed 1, 2, 3 end: 4 calls of 2 (not 4 + 1 + 1 batch by batch)
     assert policy.batches == [2, 2, 2, 2]
+    assert [e.seed for e in evaluator.run(policy, [1, 1, 0], progress=False)] == [1, 1, 0]  # a seed may repeat
