@@ -28,7 +28,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.cache import apply_schedule  # noqa: E402
 from evo_opt.checkpoint import checkpoint_task, load_policy  # noqa: E402
-from evo_opt.evaluate import LockstepEvaluator, parse_schedule_arg  # noqa: E402
+from evo_opt.evaluate import LockstepEvaluator, default_batch_size, parse_schedule_arg  # noqa: E402
 from evo_opt.tasks import get_task  # noqa: E402
 from objectives.rollout import Protocol  # noqa: E402
 
@@ -51,7 +51,7 @@ def main() -> None:
     schedule = parse_schedule_arg(args.schedule, policy.config)
     apply_schedule(policy, schedule)
     seeds = list(range(Protocol.quick_seed_start, Protocol.quick_seed_start + args.episodes))
-    batch = args.batch_size or task.default_batch_size or args.episodes
+    batch = args.batch_size or default_batch_size(task, args.episodes)
     variants = {"batched": (batch, 0), f"batched_{args.workers}_workers": (batch, args.workers)}
     if not args.skip_one_at_a_time:
         variants["one_at_a_time"] = (1, 0)

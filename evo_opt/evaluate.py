@@ -244,6 +244,11 @@ class _GroupRun:
         return len(ended)
 
 
+def default_batch_size(task, n_episodes: int) -> int:
+    """Envs to keep for ``n_episodes``: the task's default (robosuite: 10), else one per episode."""
+    return min(n_episodes, task.default_batch_size or n_episodes)
+
+
 def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
     """Aggregates over all episodes plus mean ± std across seed groups and a 95% interval."""
     episodes = [e for g in groups for e in g]
@@ -276,7 +281,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     own_evaluator = evaluator is None
     if evaluator is None:
         task = get_task(task) if isinstance(task, str) else task
-        evaluator = LockstepEvaluator(task, batch_size or task.default_batch_size or n_episodes, workers)
+        evaluator = LockstepEvaluator(task, batch_size or default_batch_size(task, n_episodes), workers)
     seed_start = evaluator.task.test_seed_start if seed_start is None else seed_start
     if schedule is not None:
         apply_schedule(policy, schedule)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import optuna
 from optuna.trial import TrialState
 
-from evo_opt.evaluate import LockstepEvaluator, evaluate
+from evo_opt.evaluate import LockstepEvaluator, default_batch_size, evaluate
 from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
@@ -56,9 +56,9 @@ class RolloutObjective:
     def _worker(self):
         if not hasattr(self._local, "policy"):
             self._local.policy = copy.deepcopy(self.policy)
-            task = get_task(self.task)
-            batch_size = self.protocol.batch_size or task.default_batch_size or self.protocol.quick_episodes
-            self._local.evaluator = LockstepEvaluator(task, batch_size, self.protocol.env_workers)
+            task, p = get_task(self.task), self.protocol
+            self._local.evaluator = LockstepEvaluator(task, p.batch_size or default_batch_size(task, p.quick_episodes),
+                                                      p.env_workers)
         return self._local
 
     def schedule_of(self, trial: optuna.Trial) -> Schedule:
