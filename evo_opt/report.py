@@ -258,10 +258,31 @@ def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
     written = [str(path_stem.with_suffix(".html"))]
     fig.write_html(written[0], include_plotlyjs="cdn")
     try:
-        fig.write_image(str(path_stem.with_suffix(".png")))
+        fig.write_image(str(path_stem.with_suffix(".png")), scale=2)
         written.append(str(path_stem.with_suffix(".png")))
-    except Exception:  # kaleido or its browser missing: HTML only
-        pass
+    except Exception as exc:  # kaleido or its browser missing: HTML only
+        print(f"warning: {path_stem}.png not written ({type(exc).__name__}: {exc}); HTML only")
+    return written
+
+
+def redraw(folder: Path) -> list[str]:
+    """Draw a report folder's figures again from its JSON (methods.json, ablation.json): no rollouts."""
+    written = []
+    if (folder / "methods.json").exists():
+        result = json.loads((folder / "methods.json").read_text())
+        for name, data in result["schedules"].items():
+            schedule = Schedule.from_dict(data)
+            written += write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), folder / f"schedule_{_slug(name)}")
+        for name, fig in stress_figures(result["stress"]).items() if "stress" in result else ():
+            written += write_figure(fig, folder / name)
+    if (folder / "ablation.json").exists():
+        rows = json.loads((folder / "ablation.json").read_text())
+        if all("best_so_far" in r for r in rows):
+            written += write_figure(trajectories_figure(rows), folder / "trajectories")
+        else:  # written before the rows carried their trajectories
+            print(f"warning: {folder}/ablation.json has no trajectories; rerun its --study report to draw them")
+    if not written and not (folder / "ablation.json").exists():
+        raise ValueError(f"{folder} holds no methods.json or ablation.json to draw from")
     return written
 
 
@@ -282,6 +303,8 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
         final, uncached = s.get("final"), s.get("final_uncached")
         threads = s.get("threads") or 1
         acceptance = next((v for v in s["verifications"] if v["accepted"]), None)
+        study = optuna.load_study(study_name=s["study"], storage=f"sqlite:///{Path(run_dir) / 'study.db'}")
+        done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
         rows.append({"name": name, "study": s["study"], "run_dir": str(run_dir), "accepted": accepted,
                      "evaluations": s["evaluated_schedules"],
                      "steps_to_target": acceptance and acceptance["evaluations_before"],
@@ -289,7 +312,9 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
                      "formal_checks": len(s["verifications"]), "best_quick": s["best_quick"], "q_base": s["q_base"],
                      "eval_hours": s["search_wall_time_s"] * threads / 3600, "gflops": s["gflops_cached"],
                      "final": final and final["mean_score"], "final_std": final and final["std_across_groups"],
-                     "retained": s.get("retained"), "final_uncached": uncached and uncached["mean_score"]})
+                     "retained": s.get("retained"), "final_uncached": uncached and uncached["mean_score"],
+                     # best quick score after each evaluated schedule: the trajectory figure
+                     "best_so_far": np.maximum.accumulate([t.value for t in done]).round(4).tolist()})
     return rows
 
 
@@ -309,10 +334,7 @@ def trajectories_figure(rows: list[dict]) -> go.Figure:
     """Best quick score against evaluated schedules for the searches of ``ablation_rows``, with their acceptances."""
     fig = go.Figure()
     for r in rows:
-        study = optuna.load_study(study_name=r["study"], storage=f"sqlite:///{Path(r['run_dir']) / 'study.db'}")
-        done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
-        fig.add_scatter(x=list(range(1, len(done) + 1)), y=list(np.maximum.accumulate([t.value for t in done])),
-                        mode="lines", name=r["name"])
+        fig.add_scatter(x=list(range(1, len(r["best_so_far"]) + 1)), y=r["best_so_far"], mode="lines", name=r["name"])
         if r["accepted"]:
             fig.add_scatter(x=[r["steps_to_target"]], y=[r["accepted_quick"]], mode="markers", showlegend=False,
                             marker=dict(symbol="star", size=12), name=f"{r['name']}: accepted")
@@ -361,9 +383,17 @@ def main(argv=None) -> int:
     parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
                         help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
     parser.add_argument("--skip-methods", action="store_true", help="only the tables of --study and --latency (no evaluations)")
+    parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if args.redraw:
+        try:
+            print("\n".join(redraw(Path(args.out))))
+        except (ValueError, KeyError, json.JSONDecodeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     out = Path(args.out)
     try:
         named, studies, latency = _pairs(args.schedule), _pairs(args.study), _pairs(args.latency)

@@ -96,6 +96,11 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
     assert by_name["Full precision"]["flops_speedup"] == 1.0
     assert len(result["stress"]["drops"]) == 6 and (result["stress"]["spearman"] is None or -1 <= result["stress"]["spearman"] <= 1)
     assert (out / "stress_test.html").exists() and (out / "schedule_evo.html").exists()
+    # PNG beside each HTML figure (kaleido), and drawn again from methods.json alone
+    assert (out / "stress_test.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (out / "schedule_evo.png").unlink()
+    assert report_main(["--redraw", "--out", str(out)]) == 0
+    assert (out / "schedule_evo.png").stat().st_size > 1000
     md = (out / "methods.md").read_text()
     assert "| EVO | 12 |" in md and "layers.1.FFN" in md
 

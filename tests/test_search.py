@@ -164,7 +164,10 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert [(r["name"], r["evaluations"], r["accepted"]) for r in rows] == [("EVO", 6, False), ("TPE", 6, False)]
     assert rows[0]["final"] == summary["final"]["mean_score"] and rows[1]["final"] is None
     assert "| TPE | not reached (cap 6) | 6 |" in (out / "ablation.md").read_text()
-    assert (out / "trajectories.html").exists()
+    assert (out / "trajectories.html").exists() and (out / "trajectories.png").exists()
+    assert len(rows[0]["best_so_far"]) == 6 and rows[0]["best_so_far"][-1] == pytest.approx(rows[0]["best_quick"], abs=1e-4)
+    (out / "trajectories.png").unlink()
+    assert report_main(["--redraw", "--out", str(out)]) == 0 and (out / "trajectories.png").exists()
     assert report_main(["--study", f"X={tmp_path / 'missing'}", "--skip-methods", "--out", str(tmp_path / "r")]) == 2
 
 
