@@ -1,4 +1,4 @@
-"""robosuite tasks (Lift): the gymnasium wrapper, seeded resets, the protocol and the scripted expert."""
+"""robosuite tasks (Lift): the gymnasium wrapper, seeded resets, the protocol, the scripted expert and the evaluator."""
 
 import numpy as np
 import pytest
@@ -61,3 +61,23 @@ def test_lift_scene_is_the_same_in_every_process(lift):
     assert out.returncode == 0, out.stderr[-2000:]
     other = np.array(eval(out.stdout.strip().splitlines()[-1]), dtype=np.float32)
     assert np.array_equal(other, env.reset(seed=7)[0])
+
+
+def test_shipped_lift_policy_in_the_evaluator_with_workers():
+    """The batched evaluator on robosuite: 2 env worker processes, 2 envs refilled for 3 episodes,
+    the shipped Lift policy (uncached); deterministic when repeated."""
+    from evo_opt.checkpoint import load_policy
+    from evo_opt.evaluate import LockstepEvaluator, evaluate
+
+    policy = load_policy("checkpoints/lift")
+    evaluator = LockstepEvaluator("lift", batch_size=2, workers=2)
+    try:
+        runs = [evaluate(policy, "lift", n_episodes=3, evaluator=evaluator, progress=False)
+                for _ in range(2)]
+    finally:
+        evaluator.close()
+    episodes = runs[0]["per_episode"]
+    assert [e["seed"] for e in episodes] == [100000, 100001, 100002]
+    assert runs[0]["per_episode"] == runs[1]["per_episode"]
+    assert sum(e["success"] for e in episodes) >= 2  # the shipped policy lifts the cube
+    assert all(e["steps"] <= 400 and e["score"] == float(e["success"]) for e in episodes)
