@@ -76,10 +76,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
     }
     if final_eval:
+        size = f"{objective.protocol.final_groups} x {objective.protocol.final_episodes}"
         if "final_uncached" not in study.user_attrs:
-            log("final evaluation of the uncached policy (3 x 50) ...")
+            log(f"final evaluation of the uncached policy ({size}) ...")
             study.set_user_attr("final_uncached", _brief(objective.final(None)))
-        log(f"final evaluation of trial {trial.number}'s schedule (3 x 50) ...")
+        log(f"final evaluation of trial {trial.number}'s schedule ({size}) ...")
         summary["final"] = _brief(objective.final(schedule))
         summary["final_uncached"] = study.user_attrs["final_uncached"]
         summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
