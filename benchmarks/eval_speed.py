@@ -64,23 +64,32 @@ def main() -> None:
         build_s[name] = time.perf_counter() - start
         print(f"{name}: {size} envs, {workers} workers, built in {build_s[name]:.1f} s", flush=True)
     times = {name: [] for name in evaluators}
+    env_steps, scores = {}, {}
     for r in range(args.repeats):
         for name, ev in evaluators.items():
             start = time.perf_counter()
             episodes = ev.run(policy, seeds, progress=False)
             times[name].append(time.perf_counter() - start)
-            print(f"repeat {r + 1}: {name} {times[name][-1]:.2f} s, mean score "
-                  f"{np.mean([e.score for e in episodes]):.3f}", flush=True)
+            # the variants batch the policy's noise differently, so their episodes (and lengths) differ
+            env_steps[name] = sum(e.steps for e in episodes)
+            scores[name] = float(np.mean([e.score for e in episodes]))
+            print(f"repeat {r + 1}: {name} {times[name][-1]:.2f} s, mean score {scores[name]:.3f}, "
+                  f"{env_steps[name]} env steps", flush=True)
     for ev in evaluators.values():
         ev.close()
     med = {k: statistics.median(v) for k, v in times.items()}
     baseline = "one_at_a_time" if "one_at_a_time" in med else "batched"
     ratios = {k: med[baseline] / v for k, v in med.items() if k != baseline}
+    steps_per_s = {k: env_steps[k] / v for k, v in med.items()}
+    throughput_ratios = {k: steps_per_s[k] / steps_per_s[baseline] for k in med if k != baseline}
     out = {"task": task.name, "episodes": args.episodes, "k": schedule.k, "schedule": args.schedule,
            "batch_size": batch, "threads": args.threads, "workers": args.workers, "checkpoint": args.checkpoint,
-           "median_s": med, f"ratio_vs_{baseline}": ratios, "times_s": times, "build_s": build_s}
+           "median_s": med, f"ratio_vs_{baseline}": ratios, "times_s": times, "build_s": build_s,
+           "mean_score": scores, "env_steps": env_steps, "env_steps_per_s": steps_per_s,
+           f"steps_per_s_ratio_vs_{baseline}": throughput_ratios}
     print(f"{task.name}, {args.episodes} episodes, K={schedule.k}: " + ", ".join(f"{k} median {v:.2f} s" for k, v in med.items()))
     print(f"ratio to {baseline}: " + ", ".join(f"{k} {v:.2f}x" for k, v in ratios.items()))
+    print("env steps per second: " + ", ".join(f"{k} {v:.0f}" for k, v in steps_per_s.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
 
