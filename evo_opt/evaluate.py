@@ -143,15 +143,15 @@ class LockstepEvaluator:
     def __init__(self, task, batch_size: int = 50, workers: int = 0):
         self.task = get_task(task) if isinstance(task, str) else task
         self.batch_size = batch_size
-        self.workers = min(workers, self.batch_size)
+        self.workers = min(workers, batch_size)
         if self.workers:
             import multiprocessing
 
             context = multiprocessing.get_context("spawn")  # no forked copy of torch's thread pools
-            sizes = [len(part) for part in np.array_split(np.arange(self.batch_size), self.workers)]
+            sizes = [len(part) for part in np.array_split(np.arange(batch_size), self.workers)]
             self.groups = [WorkerEnvGroup(self.task.name, n, context) for n in sizes]
         else:
-            self.groups = [EnvGroup(self.task, self.batch_size)]
+            self.groups = [EnvGroup(self.task, batch_size)]
 
     def close(self) -> None:
         for group in self.groups:
