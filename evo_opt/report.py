@@ -266,24 +266,34 @@ def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
     return written
 
 
+def draw_schedules(schedules: dict[str, Schedule], folder: Path) -> list[str]:
+    """One unit x step heatmap per named schedule."""
+    return [f for name, schedule in schedules.items()
+            for f in write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), folder / f"schedule_{_slug(name)}")]
+
+
+def draw_stress(stress: dict, folder: Path) -> list[str]:
+    """The stress-test bars and the similarity-vs-sensitivity scatter."""
+    return [f for name, fig in stress_figures(stress).items() for f in write_figure(fig, folder / name)]
+
+
 def redraw(folder: Path) -> list[str]:
     """Draw a report folder's figures again from its JSON (methods.json, ablation.json): no rollouts."""
+    methods, ablation = folder / "methods.json", folder / "ablation.json"
+    if not (methods.exists() or ablation.exists()):
+        raise ValueError(f"{folder} holds no methods.json or ablation.json to draw from")
     written = []
-    if (folder / "methods.json").exists():
-        result = json.loads((folder / "methods.json").read_text())
-        for name, data in result["schedules"].items():
-            schedule = Schedule.from_dict(data)
-            written += write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), folder / f"schedule_{_slug(name)}")
-        for name, fig in stress_figures(result["stress"]).items() if "stress" in result else ():
-            written += write_figure(fig, folder / name)
-    if (folder / "ablation.json").exists():
-        rows = json.loads((folder / "ablation.json").read_text())
+    if methods.exists():
+        result = json.loads(methods.read_text())
+        written += draw_schedules({name: Schedule.from_dict(d) for name, d in result["schedules"].items()}, folder)
+        if "stress" in result:
+            written += draw_stress(result["stress"], folder)
+    if ablation.exists():
+        rows = json.loads(ablation.read_text())
         if all("best_so_far" in r for r in rows):
             written += write_figure(trajectories_figure(rows), folder / "trajectories")
         else:  # written before the rows carried their trajectories
-            print(f"warning: {folder}/ablation.json has no trajectories; rerun its --study report to draw them")
-    if not written and not (folder / "ablation.json").exists():
-        raise ValueError(f"{folder} holds no methods.json or ablation.json to draw from")
+            print(f"warning: {ablation} has no trajectories; rerun its --study report to draw them")
     return written
 
 
@@ -430,11 +440,10 @@ def main(argv=None) -> int:
     markdown = methods_markdown(rows, args.task) + "\n" + schedule_table(schedules)
     for name, schedule in schedules.items():  # JSON too, for python -m evo_opt.latency --schedule
         schedule.save(out / f"schedule_{_slug(name)}.json")
-        write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), out / f"schedule_{_slug(name)}")
+    draw_schedules(schedules, out)
     if args.stress_episodes:
         result["stress"] = stress_test(policy, args.task, args.m, similarity, args.stress_episodes, workers=args.workers)
-        for name, fig in stress_figures(result["stress"]).items():
-            write_figure(fig, out / name)
+        draw_stress(result["stress"], out)
         s = result["stress"]
         markdown += (f"\nSingle-unit stress test ({s['episodes']} episodes, base {s['base']:.3f}): correlation of a unit's "
                      f"mean step similarity with its score drop: Pearson {_fmt(s['pearson'])}, Spearman {_fmt(s['spearman'])}\n")
