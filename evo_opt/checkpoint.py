@@ -16,6 +16,7 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -151,4 +152,13 @@ def checkpoint_task(folder: str) -> str | None:
     try:
         return json.loads((Path(folder) / "config.json").read_text())["metadata"].get("task")
     except (OSError, KeyError, ValueError, AttributeError):
+        return None
+
+
+def weights_digest(path: str | Path) -> str | None:
+    """SHA-256 of a policy folder's weights file (names the policy an evaluation JSON was made with)."""
+    weights = Path(path) / WEIGHTS if Path(path).is_dir() else Path(path)
+    try:
+        return hashlib.sha256(weights.read_bytes()).hexdigest()
+    except OSError:
         return None

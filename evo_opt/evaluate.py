@@ -343,7 +343,7 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
 
 
 def main(argv=None) -> int:
-    from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy
+    from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
     from evo_opt.schedule import Schedule, ScheduleError
 
     parser = argparse.ArgumentParser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
@@ -379,6 +379,7 @@ def main(argv=None) -> int:
           f"(std across {args.groups} groups × {args.episodes}), success {result['success_rate']:.3f}, "
           f"K={result['schedule_k'] or 'full'}, {result['wall_time_s']:.1f} s")
     if args.out:
+        result.update(checkpoint=args.checkpoint, weights_sha256=weights_digest(args.checkpoint))
         with open(args.out, "w") as f:
             json.dump(result, f, indent=1)
     if args.gif:

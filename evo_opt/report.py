@@ -60,7 +60,9 @@ def best_trial(study: optuna.Study):
     return study.best_trial
 
 
-def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print) -> dict:
+def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print,
+                       full_result: dict | None = None) -> dict:
+    """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`)."""
     run_dir = Path(run_dir)
     trial = best_trial(study)
     schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], objective.n_layers, objective.n_steps)
@@ -78,8 +80,9 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
     if final_eval:
         size = f"{objective.protocol.final_groups} x {objective.protocol.final_episodes}"
         if "final_uncached" not in study.user_attrs:
-            log(f"final evaluation of the uncached policy ({size}) ...")
-            study.set_user_attr("final_uncached", _brief(objective.final(None)))
+            if full_result is None:
+                log(f"final evaluation of the uncached policy ({size}) ...")
+            study.set_user_attr("final_uncached", _brief(full_result or objective.final(None)))
         log(f"final evaluation of trial {trial.number}'s schedule ({size}) ...")
         summary["final"] = _brief(objective.final(schedule))
         summary["final_uncached"] = study.user_attrs["final_uncached"]
@@ -151,8 +154,12 @@ def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict
     return methods, similarity
 
 
-def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups: int = 3, workers: int = 0, log=print) -> list[dict]:
-    """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds) of every method."""
+def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups: int = 3, workers: int = 0,
+                    done: dict | None = None, log=print) -> list[dict]:
+    """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds) of every method.
+
+    ``done`` maps a method name to an evaluation already made under this protocol (see
+    :func:`matching_evaluation`), which is used instead of evaluating it again."""
     from dataclasses import replace
 
     from evo_opt.evaluate import evaluate
@@ -162,7 +169,7 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
     full_gflops = reference_flops(policy.config) / 1e9
     for name, (schedule, ddim_steps) in methods.items():
         peer = policy.with_ddim(ddim_steps) if ddim_steps else policy
-        result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
+        result = (done or {}).get(name) or evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
         if schedule is not None:
             gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
         else:
@@ -174,6 +181,29 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
         log(f"{name}: {row['mean_score']:.3f} ± {row['std_across_groups']:.3f}, success {row['success_rate']:.2f}, "
             f"{gflops:.3f} GFLOP ({row['flops_speedup']:.2f}x), {result['wall_time_s']:.0f} s")
     return rows
+
+
+def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: int, groups: int, workers: int,
+                        batch_size: int | None = None, noise_seed: int = 0) -> dict:
+    """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
+    this checkpoint's weights under this protocol (test seeds); otherwise ValueError naming what differs."""
+    from evo_opt.checkpoint import weights_digest
+    from evo_opt.evaluate import default_batch_size
+    from evo_opt.tasks import get_task
+
+    try:
+        result = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read it ({exc.strerror})") from None
+    spec = get_task(task)
+    batch_size = batch_size or default_batch_size(spec, episodes)
+    expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
+                "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
+                "batch_size": batch_size, "workers": min(workers, batch_size)}
+    differ = [f"{key} {result.get(key)!r} (here {value!r})" for key, value in expected.items() if result.get(key) != value]
+    if differ:
+        raise ValueError(f"{path} is not a full-precision evaluation of {checkpoint} under this protocol: {', '.join(differ)}")
+    return result
 
 
 def methods_markdown(rows: list[dict], task: str) -> str:
@@ -389,6 +419,9 @@ def main(argv=None) -> int:
     parser.add_argument("--stress-episodes", type=int, default=0, help="run the single-unit stress test with this many episodes")
     parser.add_argument("--workers", type=int, default=0, help="env worker processes per evaluation")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--full-result", metavar="JSON",
+                        help="use this full-precision evaluation (python -m evo_opt.evaluate --out) of the same checkpoint "
+                             "and protocol instead of evaluating full precision again")
     parser.add_argument("--study", action="append", default=[], metavar="NAME=RUN_DIR",
                         help="a finished search's run folder for the ablation table and trajectories; repeatable")
     parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
@@ -428,12 +461,14 @@ def main(argv=None) -> int:
     try:
         policy = load_policy(args.checkpoint)
         args.task = args.task or checkpoint_task(args.checkpoint) or "pusht"
+        done = {"Full precision": matching_evaluation(args.full_result, args.checkpoint, args.task, args.episodes,
+                                                      args.groups, args.workers)} if args.full_result else {}
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
-    except ValueError as exc:  # includes ScheduleError and CheckpointError
+    except ValueError as exc:  # includes ScheduleError, CheckpointError and bad JSON
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    rows = compare_methods(policy, args.task, methods, args.episodes, args.groups, args.workers)
+    rows = compare_methods(policy, args.task, methods, args.episodes, args.groups, args.workers, done)
     schedules = {name: s for name, (s, _) in methods.items() if s is not None}
     result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": "python -m evo_opt.report " + " ".join(argv or sys.argv[1:]),
               "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}

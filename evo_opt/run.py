@@ -135,7 +135,7 @@ class ProgressPrinter:
 def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy
     from evo_opt.redundancy import redundancy_prior
-    from evo_opt.report import write_study_report
+    from evo_opt.report import matching_evaluation, write_study_report
     from objectives.early_stopping import TargetEarlyStopping, stop_record
     from objectives.rollout import Protocol, RolloutObjective
 
@@ -152,6 +152,11 @@ def search(cfg: DictConfig, log=print) -> dict:
         raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
     k = m * n_units
     seeds = seed_schedules(cfg.study.get("seed_schedules") or [], pc, m, k)  # errors before anything is written
+    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    full_result = None
+    if cfg.full_result:
+        full_result = matching_evaluation(cfg.full_result, cfg.study.checkpoint, cfg.study.task, protocol.final_episodes,
+                                          protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed)
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
     storage_url = cfg.storage or f"sqlite:///{run_dir / 'study.db'}"
@@ -162,12 +167,11 @@ def search(cfg: DictConfig, log=print) -> dict:
                 "seed": cfg.seed, "k": k}
     if "settings" not in study.user_attrs:
         study.set_user_attr("settings", settings)
-    elif study.user_attrs["settings"] != settings:
+    elif _without_cap(study.user_attrs["settings"]) != _without_cap(settings):  # a resumed study may get a new cap
         raise ValueError(f"study {cfg.study_name!r} in {storage_url} was created with other settings; "
                          "use another study_name or the original options")
 
     enqueue_seeds(study, seeds)
-    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     prior = None
     if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:
         if "prior" not in study.user_attrs:
@@ -186,12 +190,17 @@ def search(cfg: DictConfig, log=print) -> dict:
     if cfg.init_only:  # create the study once, then start the workers (docs/search.md)
         log(f"study {cfg.study_name} initialised; start workers with the same command and init_only=false")
         return {}
+    stopper.reopen_if_cap_raised(study)
     stopper.verify_pending(study)
     if stop_record(study) is None:
         callbacks = [ProgressPrinter(log), stopper] if cfg.progress else [stopper]
         study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
     log(f"search stopped: {stop_record(study)}")
-    return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log)
+    return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
+
+
+def _without_cap(settings: dict) -> dict:
+    return {**settings, "study": {k: v for k, v in settings["study"].items() if k != "max_evaluations"}}
 
 
 def _check_groups(argv: list[str]) -> None:

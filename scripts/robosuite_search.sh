@@ -6,6 +6,8 @@
 set -euo pipefail
 . "$(dirname "$0")/search_lib.sh"
 preset=${1:-can_m8}; shift || true
+full=docs/results/${preset%_m*}_full.json  # the policy's 3 x 50 (scripts/robosuite_policy.sh) is not run again
+[ -f "$full" ] && set -- "full_result=$full" "$@"
 search "$preset" evo sampler=evo "$@"
 python -m evo_opt.report --study "EVO=runs/$preset-evo" --skip-methods --out "docs/results/${preset}_search"
 bash "$(dirname "$0")/methods.sh" "${preset%_m*}" "${preset##*_m}"

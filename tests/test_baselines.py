@@ -105,6 +105,43 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
     assert "| EVO | 12 |" in md and "layers.1.FFN" in md
 
 
+def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_path, capsys, monkeypatch):
+    import json
+
+    import evo_opt.report as report
+    from evo_opt.checkpoint import save_policy
+    from evo_opt.evaluate import main as evaluate_main
+
+    save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
+    full = tmp_path / "full.json"
+    assert evaluate_main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
+    import evo_opt.evaluate as evaluate_module
+
+    original, evaluated = evaluate_module.evaluate, []
+
+    def counting(policy, task, *args, schedule=None, **kwargs):  # the real evaluate, noting what it ran
+        evaluated.append((type(policy.noise_scheduler).__name__, schedule))
+        return original(policy, task, *args, schedule=schedule, **kwargs)
+
+    monkeypatch.setattr(evaluate_module, "evaluate", counting)
+    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2",
+            "--bubble-units", "1", "--full-result", str(full), "--out", str(tmp_path / "r")]
+    assert report.main(argv) == 0
+    rows = {r["method"]: r for r in json.loads((tmp_path / "r" / "methods.json").read_text())["rows"]}
+    assert rows["Full precision"]["group_mean_scores"] == json.loads(full.read_text())["group_mean_scores"]
+    assert ("DDPMScheduler", None) not in evaluated  # full precision was not evaluated again
+    assert len(evaluated) == len(rows) - 1
+    # another protocol (3 episodes a group) or another policy's weights: a one-line error, nothing written
+    capsys.readouterr()
+    assert report.main(argv[:-2] + ["--episodes", "3", "--out", str(tmp_path / "r3")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "n_episodes 4 (here 6)" in err and not (tmp_path / "r3").exists()
+    other = json.loads(full.read_text()) | {"weights_sha256": "0" * 64}
+    full.write_text(json.dumps(other))
+    assert report.main(argv[:-2] + ["--out", str(tmp_path / "r4")]) == 2
+    assert "weights_sha256" in capsys.readouterr().err
+
+
 def test_report_rejects_bad_schedule_argument(tiny_policy, tmp_path, capsys):
     from evo_opt.checkpoint import save_policy
     from evo_opt.report import main as report_main

@@ -148,6 +148,15 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     again = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL)
     assert again.returncode == 0, again.stderr[-2000:]
     assert len(optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db").trials) == 6
+    # resumed with a higher cap (the only setting that may change), it goes on to the new cap
+    more = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL, "study.max_evaluations=7")
+    assert more.returncode == 0, more.stderr[-2000:]
+    assert "cap raised from 6 to 7" in more.stdout
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
+    assert [t.user_attrs["signature"] for t in study.trials[:6]] == signatures and len(study.trials) == 7
+    assert len({t.user_attrs["signature"] for t in study.trials}) == 7
+    assert study.user_attrs["stop"] == {"reason": "cap", "evaluations": 7}
+    summary = json.loads((run_dir / "summary.json").read_text())
     # a stock sampler searches the same space through the encoding
     tpe = run_cli(tmp_path, tiny_checkpoint, "sampler=tpe", "sampler.n_startup_trials=2", "final_eval=false")
     assert tpe.returncode == 0, tpe.stderr[-2000:]
@@ -161,14 +170,30 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert report_main(["--study", f"EVO={run_dir}", "--study", f"TPE={tmp_path / 'pusht_m8-tpe'}",
                         "--skip-methods", "--out", str(out)]) == 0
     rows = json.loads((out / "ablation.json").read_text())
-    assert [(r["name"], r["evaluations"], r["accepted"]) for r in rows] == [("EVO", 6, False), ("TPE", 6, False)]
+    assert [(r["name"], r["evaluations"], r["accepted"]) for r in rows] == [("EVO", 7, False), ("TPE", 6, False)]
     assert rows[0]["final"] == summary["final"]["mean_score"] and rows[1]["final"] is None
     assert "| TPE | not reached (cap 6) | 6 |" in (out / "ablation.md").read_text()
     assert (out / "trajectories.html").exists() and (out / "trajectories.png").exists()
-    assert len(rows[0]["best_so_far"]) == 6 and rows[0]["best_so_far"][-1] == pytest.approx(rows[0]["best_quick"], abs=1e-4)
+    assert len(rows[0]["best_so_far"]) == 7 and rows[0]["best_so_far"][-1] == pytest.approx(rows[0]["best_quick"], abs=1e-4)
     (out / "trajectories.png").unlink()
     assert report_main(["--redraw", "--out", str(out)]) == 0 and (out / "trajectories.png").exists()
     assert report_main(["--study", f"X={tmp_path / 'missing'}", "--skip-methods", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, tiny_checkpoint):
+    from evo_opt.evaluate import main as evaluate_main
+
+    full = tmp_path / "full.json"  # the final protocol of run_cli: 2 groups x 2 episodes on the test seeds
+    assert evaluate_main(["--checkpoint", str(tiny_checkpoint), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
+    proc = run_cli(tmp_path, tiny_checkpoint, "sampler=random", f"full_result={full}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "final evaluation of the uncached policy" not in proc.stdout
+    summary = json.loads((tmp_path / "pusht_m8-random" / "summary.json").read_text())
+    assert summary["final_uncached"]["group_mean_scores"] == json.loads(full.read_text())["group_mean_scores"]
+    # a file from another protocol: one line naming the difference, before any study is created
+    bad = run_cli(tmp_path / "bad", tiny_checkpoint, "sampler=random", f"full_result={full}", "study.protocol.final_episodes=3")
+    assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("error:")
+    assert "n_episodes 4 (here 6)" in bad.stderr and not (tmp_path / "bad").exists()
 
 
 def free_port() -> int:

@@ -15,6 +15,9 @@ n_jobs: 1
 threads: 0
 # final 3 x 50 evaluation of the best schedule (and of the uncached policy) at the end
 final_eval: true
+# the uncached policy's final evaluation, made before under the same protocol (python -m evo_opt.evaluate
+# --out, e.g. docs/results/can_full.json), used instead of running it again; checked against the preset
+full_result: null
 progress: true
 # allow a Diffusion Policy .ckpt (a pickle: loading it runs code from the file)
 trust_pickle: false
