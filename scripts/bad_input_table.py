@@ -9,7 +9,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.test_bad_input import CASES, workspace  # noqa: E402
+from tests.test_bad_input import CASES, ROOT, workspace  # noqa: E402
 
 
 class _Factory:
@@ -27,7 +27,7 @@ def main() -> None:
     print("|---|---|---|---|")
     for name, argv, _ in CASES:
         args = argv(ws)
-        proc = subprocess.run([sys.executable, *args], capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=ROOT)
         message = proc.stderr.strip().splitlines()[-1].replace(str(ws), "<ws>").replace("|", "\\|")
         command = "python " + " ".join(args).replace(str(ws), "<ws>")
         print(f"| {name} | `{command}` | {proc.returncode} | `{message}` |", flush=True)

@@ -15,6 +15,8 @@ from evo_opt.checkpoint import save_policy
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule
 
+ROOT = Path(__file__).resolve().parents[1]  # commands run from the project root, as in the docs
+
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
@@ -91,13 +93,16 @@ CASES = [
     ("refreshes per unit out of range", lambda ws: run_cli(ws, "study.refreshes_per_unit=11"), "study.refreshes_per_unit=11 is outside its valid range [1, 10]"),
     ("seed schedule with another K", lambda ws: run_cli(ws, "study.seed_schedules=[uniform:3]"), "seed schedule 'uniform:3' has K=18, the study has K=48"),
     ("run checkpoint missing", lambda ws: run_cli(ws, f"study.checkpoint={ws / 'nowhere'}"), "no config.json"),
+    ("full-precision result of another policy", lambda ws: run_cli(ws, "full_result=docs/results/pusht_full.json"),
+     "docs/results/pusht_full.json is not a full-precision evaluation of"),
+    ("missing full-precision result", lambda ws: run_cli(ws, f"full_result={ws / 'absent.json'}"), "cannot read it (No such file or directory)"),
 ]
 
 
 @pytest.mark.parametrize("name, argv, message", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_one_line_error(workspace, name, argv, message):
     before = snapshot(workspace)
-    proc = subprocess.run([sys.executable, *argv(workspace)], capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, *argv(workspace)], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode != 0
     lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1, proc.stderr  # one line, no traceback
