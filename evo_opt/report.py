@@ -200,7 +200,11 @@ def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: 
     expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
                 "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
                 "batch_size": batch_size, "workers": min(workers, batch_size)}
-    differ = [f"{key} {result.get(key)!r} (here {value!r})" for key, value in expected.items() if result.get(key) != value]
+    def shown(key, value):  # digests by their first 12 hex digits
+        return f"{value[:12]}..." if key == "weights_sha256" and isinstance(value, str) else repr(value)
+
+    differ = [f"{key} {shown(key, result.get(key))} (here {shown(key, value)})"
+              for key, value in expected.items() if result.get(key) != value]
     if differ:
         raise ValueError(f"{path} is not a full-precision evaluation of {checkpoint} under this protocol: {', '.join(differ)}")
     return result
