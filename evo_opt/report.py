@@ -200,6 +200,7 @@ def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: 
     expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
                 "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
                 "batch_size": batch_size, "workers": min(workers, batch_size)}
+
     def shown(key, value):  # digests by their first 12 hex digits
         return f"{value[:12]}..." if key == "weights_sha256" and isinstance(value, str) else repr(value)
 
