@@ -130,6 +130,8 @@ def _markdown(s: dict) -> str:
 
 # ---- comparison of methods at one budget (issue: baselines and the paper's tables) ------------
 
+FULL_PRECISION = "Full precision"  # the method row every other row is compared with
+
 def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict[str, str], bubble_units: int = 3,
                      similarity_episodes: int = 2, max_queries: int = 16):
     """The methods compared at budget M: name -> (schedule or None, DDIM steps or None).
@@ -146,7 +148,7 @@ def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict
     L, T = cfg.n_layer, cfg.num_inference_steps
     uniform = efficientvla(L, T, refreshes_per_unit)
     similarity = unit_similarity(collect(policy, task, n_episodes=similarity_episodes, max_queries=max_queries))
-    methods = {"Full precision": (None, None), f"EfficientVLA (M={refreshes_per_unit})": (uniform, None),
+    methods = {FULL_PRECISION: (None, None), f"EfficientVLA (M={refreshes_per_unit})": (uniform, None),
                f"BAC (M={refreshes_per_unit}, bubbling {bubble_units})": (bac(similarity, refreshes_per_unit, bubble_units), None)}
     for name, path in schedules.items():
         methods[name] = (Schedule.load(path, n_layers=L, n_steps=T).require_lattice(L, T), None)
@@ -466,8 +468,8 @@ def main(argv=None) -> int:
     try:
         policy = load_policy(args.checkpoint)
         args.task = args.task or checkpoint_task(args.checkpoint) or "pusht"
-        done = {"Full precision": matching_evaluation(args.full_result, args.checkpoint, args.task, args.episodes,
-                                                      args.groups, args.workers)} if args.full_result else {}
+        done = {FULL_PRECISION: matching_evaluation(args.full_result, args.checkpoint, args.task, args.episodes,
+                                                    args.groups, args.workers)} if args.full_result else {}
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
     except ValueError as exc:  # includes ScheduleError, CheckpointError and bad JSON
         print(f"error: {exc}", file=sys.stderr)

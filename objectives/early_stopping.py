@@ -51,14 +51,12 @@ class TargetEarlyStopping:
         if stop_record(study) is not None:
             _stop_this_worker(study)
 
-    def reopen_if_cap_raised(self, study: optuna.Study) -> bool:
+    def reopen_if_cap_raised(self, study: optuna.Study) -> None:
         """A study stopped at its cap continues when it is resumed with a higher one."""
         stop = stop_record(study)
         if stop and stop["reason"] == "cap" and (self.max_evaluations is None or self.max_evaluations > stop["evaluations"]):
             self.log(f"cap raised from {stop['evaluations']} to {self.max_evaluations} evaluations: the search goes on")
             study.set_user_attr(STOP, None)  # user attributes cannot be deleted; None reads as "not stopped"
-            return True
-        return False
 
     def verify_pending(self, study: optuna.Study) -> None:
         """Verify completed triggers that have no finished verification (e.g. after a crash)."""

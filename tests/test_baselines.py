@@ -108,15 +108,13 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
 def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_path, capsys, monkeypatch):
     import json
 
+    import evo_opt.evaluate as evaluate_module
     import evo_opt.report as report
     from evo_opt.checkpoint import save_policy
-    from evo_opt.evaluate import main as evaluate_main
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     full = tmp_path / "full.json"
-    assert evaluate_main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
-    import evo_opt.evaluate as evaluate_module
-
+    assert evaluate_module.main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
     original, evaluated = evaluate_module.evaluate, []
 
     def counting(policy, task, *args, schedule=None, **kwargs):  # the real evaluate, noting what it ran
