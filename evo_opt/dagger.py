@@ -1,0 +1,150 @@
+"""Push-T states the policy visits, labelled by the scripted expert (DAgger, Ross et al. 2011).
+
+    python -m evo_opt.dagger --checkpoint checkpoints/pusht --episodes 150 --seed 7 --out data/pusht_dagger.npz
+
+Behaviour cloning drifts off the expert's path and then meets states no demonstration shows.
+Here the policy drives episodes ``i`` (reset seed ``seed * 100000 + i``) in lockstep batches, one
+batched call per action chunk as in evaluation (noise seed: the batch's first reset seed); at every ``--label-every``-th action chunk a second env is put into the same physical state and
+the expert takes over there for ``--label-steps`` steps (expert rng ``[seed, i, chunk]``, its first
+target continuing from the policy's last one). Each takeover is saved as one short episode in
+``evo_opt.demos``' npz layout: the policy's previous observation and action, then the expert's
+observations and actions. The policy's own rollout goes on unchanged, so the labelled states are
+the ones it really reaches. The file depends only on the arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from evo_opt.demos import episode_seed, save_demos
+
+SHADOW_SEED_UNUSED = 0  # the shadow env's own reset state is overwritten by copy_state
+
+
+def copy_state(src, dst) -> None:
+    """Put gym-pusht env ``dst`` into ``src``'s physical state (poses and velocities)."""
+    s, d = src.unwrapped, dst.unwrapped
+    d.block.angle = s.block.angle  # angle first: setting it rotates about the centre of gravity
+    d.block.position = s.block.position
+    d.block.velocity = s.block.velocity
+    d.block.angular_velocity = s.block.angular_velocity
+    d.agent.position = s.agent.position
+    d.agent.velocity = s.agent.velocity
+    d.space.reindex_shapes_for_body(d.block)
+    d.space.reindex_shapes_for_body(d.agent)
+
+
+def expert_takeover(shadow, expert, task, obs, last_action, steps: int):
+    """The expert's next ``steps`` observations and targets from the shadow env's state."""
+    expert.reset(shadow)
+    if last_action is not None:
+        expert.last_target = np.asarray(last_action, dtype=np.float64)
+    obs_l, act_l = [], []
+    for _ in range(steps):
+        a = expert.act(shadow)
+        obs_l.append(obs)
+        act_l.append(np.asarray(a, dtype=np.float32))
+        # the bare env: the shadow's time limit would count every takeover's steps
+        raw, _, terminated, _, _ = shadow.unwrapped.step(a)
+        obs = task.observe(raw)
+        if terminated:
+            break
+    return obs_l, act_l
+
+
+def run_batch(policy, task, args, first: int, n: int):
+    """Episodes ``first .. first + n - 1`` in lockstep (one batched policy call per chunk) and
+    their expert takeovers; randomness from (seed, first) and (seed, i, chunk) only."""
+    from evo_opt.tasks.pusht_expert import PushTExpert
+
+    seeds = [episode_seed(args.seed, i) for i in range(first, first + n)]
+    envs = [task.make_env() for _ in seeds]
+    shadow = task.make_env()
+    shadow.reset(seed=SHADOW_SEED_UNUSED)
+    generator = torch.Generator().manual_seed(episode_seed(args.seed, first))
+    obs = [task.observe(env.reset(seed=s)[0]) for env, s in zip(envs, seeds)]
+    history = np.stack([np.repeat(o[None], policy.config.n_obs_steps, axis=0) for o in obs])
+    prev = [(None, None)] * n  # each episode's previous (obs, action)
+    rewards = [[] for _ in seeds]
+    steps = [0] * n
+    live = list(range(n))
+    takeovers, chunk = [], 0
+    while live:
+        if chunk % args.label_every == 0:
+            for j in live:
+                copy_state(envs[j], shadow)
+                expert = PushTExpert(np.random.default_rng([args.seed, first + j, chunk]))
+                prev_obs, prev_action = prev[j]
+                obs_l, act_l = expert_takeover(shadow, expert, task, obs[j], prev_action, args.label_steps)
+                if prev_obs is not None:
+                    obs_l, act_l = [prev_obs] + obs_l, [prev_action] + act_l
+                takeovers.append({"obs": np.stack(obs_l), "action": np.stack(act_l), "seed": seeds[j]})
+        actions = policy.predict_action({"obs": torch.from_numpy(history[live])}, generator=generator)["action"].numpy()
+        for j, chunk_actions in zip(list(live), actions):
+            for action in chunk_actions:
+                prev[j] = (obs[j], action)
+                raw, r, terminated, truncated, _ = envs[j].step(action)
+                rewards[j].append(float(r))
+                obs[j] = task.observe(raw)
+                history[j] = np.concatenate([history[j][1:], obs[j][None]])
+                steps[j] += 1
+                if terminated or truncated or steps[j] >= task.max_steps:
+                    live.remove(j)
+                    break
+        chunk += 1
+    stats = [{"seed": s, "score": max(r), "steps": k} for s, r, k in zip(seeds, rewards, steps)]
+    return takeovers, stats
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--checkpoint", default="checkpoints/pusht", help="policy folder that drives the episodes")
+    ap.add_argument("--episodes", type=int, default=150)
+    ap.add_argument("--seed", type=int, default=7, help="master seed (reset seeds seed*100000 + i)")
+    ap.add_argument("--label-every", type=int, default=1, help="label every n-th action chunk")
+    ap.add_argument("--label-steps", type=int, default=20, help="expert steps per takeover")
+    ap.add_argument("--batch-size", type=int, default=20, help="episodes in lockstep (part of the protocol: one noise stream per batch)")
+    ap.add_argument("--out", default="data/pusht_dagger.npz")
+    args = ap.parse_args(argv)
+    if min(args.episodes, args.label_every, args.label_steps, args.batch_size) < 1:
+        ap.error("--episodes, --label-every, --label-steps and --batch-size must be >= 1")
+
+    from evo_opt.checkpoint import load_policy
+    from evo_opt.tasks import get_task
+
+    torch.set_num_threads(1)
+    task, policy = get_task("pusht"), load_policy(args.checkpoint).eval()
+    t0 = time.time()
+    takeovers, stats = [], []
+    bar = tqdm(total=args.episodes, desc="pusht dagger", unit="episode", dynamic_ncols=True)
+    for first in range(0, args.episodes, args.batch_size):
+        batch_takeovers, batch_stats = run_batch(policy, task, args, first, min(args.batch_size, args.episodes - first))
+        takeovers += batch_takeovers
+        stats += batch_stats
+        bar.update(len(batch_stats))
+        bar.set_postfix(policy_score=f"{np.mean([s['score'] for s in stats]):.3f}", labels=len(takeovers))
+    bar.close()
+    meta = {
+        "task": "pusht",
+        "command": "python -m evo_opt.dagger " + " ".join(sys.argv[1:] if argv is None else argv),
+        "args": vars(args),
+        "policy_mean_score": float(np.mean([s["score"] for s in stats])),
+        "n_takeovers": len(takeovers),
+        "n_transitions": int(sum(len(t["action"]) for t in takeovers)),
+        "wall_s": round(time.time() - t0, 1),
+        "episodes": stats,
+    }
+    save_demos(args.out, takeovers, meta)
+    print(f"[pusht dagger] {args.episodes} policy episodes (mean score {meta['policy_mean_score']:.3f}), "
+          f"{len(takeovers)} expert takeovers, {meta['n_transitions']} steps, {meta['wall_s']:.0f}s -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+import numpy as np
+
+from evo_opt.checkpoint import save_policy
+from evo_opt.dagger import copy_state, main
+from evo_opt.demos import load_demos
+from evo_opt.tasks.pusht import make_env
+
+
+def test_copied_state_steps_like_the_original():
+    rng = np.random.default_rng(0)
+    source, copy = make_env(), make_env()
+    source.reset(seed=5)
+    copy.reset(seed=0)
+    for _ in range(60):
+        source.step(rng.uniform(150, 350, 2).astype(np.float32))
+    copy_state(source, copy)
+    for _ in range(30):
+        action = rng.uniform(150, 350, 2).astype(np.float32)
+        a, b = source.step(action)[0], copy.step(action)[0]
+        np.testing.assert_array_equal(a["environment_state"], b["environment_state"])
+        np.testing.assert_array_equal(a["agent_pos"], b["agent_pos"])
+
+
+def test_takeovers_are_expert_labels_and_reproducible(tiny_policy, tmp_path):
+    save_policy(tiny_policy, tmp_path / "policy")
+    args = ["--checkpoint", str(tmp_path / "policy"), "--episodes", "1", "--seed", "7",
+            "--label-every", "10", "--label-steps", "5"]
+    assert main(args + ["--out", str(tmp_path / "a.npz")]) == 0
+    assert main(args + ["--out", str(tmp_path / "b.npz")]) == 0
+    a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
+    for key in ("obs", "action", "episode_ends", "seeds"):
+        np.testing.assert_array_equal(a[key], b[key])
+    # 300 steps = 38 chunks of 8, every 10th labelled: chunks 0, 10, 20, 30
+    assert a["meta"]["episodes"][0]["steps"] == 300
+    ends = a["episode_ends"]
+    assert len(ends) == 4 and (a["seeds"] == 700000).all()
+    lengths = np.diff(np.concatenate([[0], ends]))
+    assert lengths[0] == 5 and (lengths[1:] == 6).all()  # later takeovers start with the policy's last step
+    # the expert moves its target at most 18 px a step, starting from the policy's last target
+    for start, end in zip(ends[1:] - 6, ends[1:]):
+        steps = np.linalg.norm(np.diff(a["action"][start:end], axis=0), axis=1)
+        assert (steps <= 18.0 + 1e-3).all()
+
+
+def test_takeover_length_does_not_depend_on_earlier_takeovers():
+    from evo_opt.dagger import expert_takeover
+    from evo_opt.tasks import get_task
+    from evo_opt.tasks.pusht_expert import PushTExpert
+
+    task, shadow = get_task("pusht"), make_env()
+    obs = task.observe(shadow.reset(seed=0)[0])
+    for _ in range(300):  # as many steps as the env's time limit, as after many takeovers
+        shadow.step(np.array([256.0, 400.0], dtype=np.float32))
+    obs_l, act_l = expert_takeover(shadow, PushTExpert(np.random.default_rng(0)), task, obs, None, 5)
+    assert len(obs_l) == len(act_l) == 5
