@@ -115,11 +115,18 @@ def main(argv=None) -> int:
     if min(args.episodes, args.label_every, args.label_steps, args.batch_size) < 1:
         ap.error("--episodes, --label-every, --label-steps and --batch-size must be >= 1")
 
-    from evo_opt.checkpoint import load_policy
+    from evo_opt.checkpoint import checkpoint_task, load_policy
     from evo_opt.tasks import get_task
 
     torch.set_num_threads(1)
-    task, policy = get_task("pusht"), load_policy(args.checkpoint).eval()
+    try:
+        policy = load_policy(args.checkpoint).eval()
+        if checkpoint_task(args.checkpoint) not in (None, "pusht"):
+            raise ValueError(f"{args.checkpoint} is a {checkpoint_task(args.checkpoint)} policy; the expert takeovers are Push-T's")
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    task = get_task("pusht")
     t0 = time.time()
     takeovers, stats = [], []
     bar = tqdm(total=args.episodes, desc="pusht dagger", unit="episode", dynamic_ncols=True)
