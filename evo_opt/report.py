@@ -407,6 +407,29 @@ def latency_markdown(files: dict[str, str]) -> str:
                                f"{first['processes']} fresh processes, {first['threads']} torch thread(s), {first['device']}.\n")
 
 
+def summary_markdown(files: dict[str, str]) -> str:
+    """The paper's main table from several tasks' ``methods.json``: per method, each task's score
+    (mean ± std over the seed groups), the average score and share of full precision over the
+    tasks it ran on, and its mean GFLOP per query and FLOPs speed-up."""
+    results = {task: json.loads(Path(path).read_text()) for task, path in files.items()}
+    tasks = list(results)
+    by_method: dict[str, dict[str, dict]] = {}
+    for task, result in results.items():
+        for row in result["rows"]:
+            by_method.setdefault(row["method"], {})[task] = row
+    full = by_method.get(FULL_PRECISION, {})
+    lines = ["| method | " + " | ".join(tasks) + " | AVG | AVG % of full | GFLOP / query | FLOPs speed-up |",
+             "|---|" + "---|" * (len(tasks) + 4)]
+    for method, rows in by_method.items():
+        cells = [f"{rows[t]['mean_score']:.3f} ± {rows[t]['std_across_groups']:.3f}" if t in rows else "-" for t in tasks]
+        ran = [t for t in tasks if t in rows]
+        kept = [rows[t]["mean_score"] / full[t]["mean_score"] for t in ran if t in full and full[t]["mean_score"] > 0]
+        avg_kept = f"{100 * np.mean(kept):.1f}%" if len(kept) == len(ran) else "-"
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {np.mean([rows[t]['mean_score'] for t in ran]):.3f} | {avg_kept} | "
+                     f"{np.mean([rows[t]['gflops'] for t in ran]):.3f} | {np.mean([rows[t]['flops_speedup'] for t in ran]):.2f}× |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     import argparse
     import sys
@@ -433,6 +456,8 @@ def main(argv=None) -> int:
                         help="a finished search's run folder for the ablation table and trajectories; repeatable")
     parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
                         help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
+    parser.add_argument("--summary", action="append", default=[], metavar="TASK=JSON",
+                        help="a task's methods.json, for the table of all tasks (summary.md in --out)")
     parser.add_argument("--skip-methods", action="store_true", help="only the tables of --study and --latency (no evaluations)")
     parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
@@ -450,6 +475,7 @@ def main(argv=None) -> int:
         named, studies, latency = _pairs(args.schedule), _pairs(args.study), _pairs(args.latency)
         ablation = ablation_rows(studies) if studies else None
         latency_table = latency_markdown(latency) if latency else None
+        summary_table = summary_markdown(_pairs(args.summary)) if args.summary else None
     except (ValueError, KeyError, json.JSONDecodeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -463,6 +489,10 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "latency.md").write_text(latency_table)
         print(latency_table)
+    if summary_table:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.md").write_text(summary_table)
+        print(summary_table)
     if args.skip_methods:
         return 0
     try:

@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 
@@ -157,3 +159,20 @@ def test_rank_correlation_helpers():
     assert _pearson([1, 2, 3], [2, 4, 7]) == pytest.approx(np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
     assert _pearson(_ranks([1, 5, 9]), _ranks([0.1, 0.2, 30])) == pytest.approx(1.0)
     assert _pearson([1, 1, 1], [1, 2, 3]) is None
+
+
+def test_summary_table_averages_over_tasks(tmp_path):
+    from evo_opt.report import FULL_PRECISION, main
+
+    def row(method, score, std, gflops, speedup):
+        return {"method": method, "mean_score": score, "std_across_groups": std, "gflops": gflops, "flops_speedup": speedup}
+
+    (tmp_path / "a.json").write_text(json.dumps({"rows": [row(FULL_PRECISION, 0.8, 0.01, 1.6, 1.0), row("EVO", 0.6, 0.02, 0.1, 16.0)]}))
+    (tmp_path / "b.json").write_text(json.dumps({"rows": [row(FULL_PRECISION, 0.5, 0.03, 1.6, 1.0), row("EVO", 0.5, 0.04, 0.3, 8.0),
+                                                          row("BAC", 0.4, 0.05, 0.2, 8.0)]}))
+    assert main(["--summary", f"A={tmp_path / 'a.json'}", "--summary", f"B={tmp_path / 'b.json'}",
+                 "--skip-methods", "--out", str(tmp_path / "out")]) == 0
+    lines = (tmp_path / "out" / "summary.md").read_text().splitlines()
+    assert lines[0] == "| method | A | B | AVG | AVG % of full | GFLOP / query | FLOPs speed-up |"
+    assert lines[3] == "| EVO | 0.600 ± 0.020 | 0.500 ± 0.040 | 0.550 | 87.5% | 0.200 | 12.00× |"  # (75% + 100%) / 2
+    assert lines[4] == "| BAC | - | 0.400 ± 0.050 | 0.400 | 80.0% | 0.200 | 8.00× |"
