@@ -121,8 +121,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     try:
         policy = load_policy(args.checkpoint).eval()
-        if checkpoint_task(args.checkpoint) not in (None, "pusht"):
-            raise ValueError(f"{args.checkpoint} is a {checkpoint_task(args.checkpoint)} policy; the expert takeovers are Push-T's")
+        trained_on = checkpoint_task(args.checkpoint)
+        if trained_on not in (None, "pusht"):
+            raise ValueError(f"{args.checkpoint} is a {trained_on} policy; the expert takeovers are Push-T's")
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -458,7 +458,7 @@ def main(argv=None) -> int:
                         help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
     parser.add_argument("--summary", action="append", default=[], metavar="TASK=JSON",
                         help="a task's methods.json, for the table of all tasks (summary.md in --out)")
-    parser.add_argument("--skip-methods", action="store_true", help="only the tables of --study and --latency (no evaluations)")
+    parser.add_argument("--skip-methods", action="store_true", help="only the tables of --study, --latency and --summary (no evaluations)")
     parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
@@ -479,20 +479,17 @@ def main(argv=None) -> int:
     except (ValueError, KeyError, json.JSONDecodeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    tables = {"latency.md": latency_table, "summary.md": summary_table}
     if ablation:
         out.mkdir(parents=True, exist_ok=True)
         (out / "ablation.json").write_text(json.dumps(ablation, indent=1) + "\n")
-        (out / "ablation.md").write_text(ablation_markdown(ablation))
         write_figure(trajectories_figure(ablation), out / "trajectories")
-        print(ablation_markdown(ablation))
-    if latency_table:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "latency.md").write_text(latency_table)
-        print(latency_table)
-    if summary_table:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.md").write_text(summary_table)
-        print(summary_table)
+        tables = {"ablation.md": ablation_markdown(ablation)} | tables
+    for name, table in tables.items():
+        if table:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / name).write_text(table)
+            print(table)
     if args.skip_methods:
         return 0
     try:

@@ -77,8 +77,6 @@ def test_ddim_peer_matches_flops_and_shares_weights(tiny_policy):
 
 
 def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
-    import json
-
     from evo_opt.checkpoint import save_policy
     from evo_opt.report import main as report_main
 
@@ -108,8 +106,6 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
 
 
 def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_path, capsys, monkeypatch):
-    import json
-
     import evo_opt.evaluate as evaluate_module
     import evo_opt.report as report
     from evo_opt.checkpoint import save_policy
