@@ -133,7 +133,7 @@ class ProgressPrinter:
 
 
 def search(cfg: DictConfig, log=print) -> dict:
-    from evo_opt.checkpoint import load_any_policy
+    from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.redundancy import redundancy_prior
     from evo_opt.report import matching_evaluation, write_study_report
     from objectives.early_stopping import TargetEarlyStopping, stop_record
@@ -164,12 +164,11 @@ def search(cfg: DictConfig, log=print) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
-                "seed": cfg.seed, "k": k}
+                "seed": cfg.seed, "k": k, "weights_sha256": weights_digest(cfg.study.checkpoint)}
     if "settings" not in study.user_attrs:
         study.set_user_attr("settings", settings)
-    elif _without_cap(study.user_attrs["settings"]) != _without_cap(settings):  # a resumed study may get a new cap
-        raise ValueError(f"study {cfg.study_name!r} in {storage_url} was created with other settings; "
-                         "use another study_name or the original options")
+    else:
+        check_resumable(study.user_attrs["settings"], settings, f"study {cfg.study_name!r} in {storage_url}", cfg.study.checkpoint)
 
     enqueue_seeds(study, seeds)
     prior = None
@@ -199,8 +198,21 @@ def search(cfg: DictConfig, log=print) -> dict:
     return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
 
 
-def _without_cap(settings: dict) -> dict:
-    return {**settings, "study": {k: v for k, v in settings["study"].items() if k != "max_evaluations"}}
+def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -> None:
+    """A resumed study must run with the settings and the policy weights it was created with; only its
+    cap may change. ValueError (one line) otherwise."""
+    stored = {"weights_sha256": settings["weights_sha256"], **stored}  # studies made before the digest was recorded
+
+    def without(d: dict, *keys: str) -> dict:
+        return {**{k: v for k, v in d.items() if k not in keys},
+                "study": {k: v for k, v in d["study"].items() if k != "max_evaluations"}}
+
+    if without(stored) == without(settings):
+        return
+    if without(stored, "weights_sha256") == without(settings, "weights_sha256"):
+        raise ValueError(f"{where} was created with other weights in {checkpoint} (SHA-256 {stored['weights_sha256'][:12]}..., "
+                         f"now {settings['weights_sha256'][:12]}...); use another study_name")
+    raise ValueError(f"{where} was created with other settings; use another study_name or the original options")
 
 
 def _check_groups(argv: list[str]) -> None:

@@ -127,3 +127,16 @@ def test_changed_settings_under_the_same_study_name_are_refused(workspace, tmp_p
     assert proc.stderr.strip().splitlines() == [
         f"error: study 'pusht_m8-evo' in {storage} was created with other settings; use another study_name or the original options"]
     assert snapshot(tmp_path) == before
+
+
+def test_a_study_resumes_only_with_its_own_weights():
+    from evo_opt.run import check_resumable
+
+    made = {"study": {"name": "pusht_m8", "max_evaluations": 300}, "sampler": {"name": "evo"}, "seed": 0, "k": 192,
+            "weights_sha256": "a" * 64}
+    check_resumable(made, {**made, "study": {"name": "pusht_m8", "max_evaluations": 600}}, "study s", "ckpt")  # a new cap
+    check_resumable({k: v for k, v in made.items() if k != "weights_sha256"}, made, "study s", "ckpt")  # made before digests
+    with pytest.raises(ValueError, match=r"^study s was created with other weights in ckpt \(SHA-256 aaaaaaaaaaaa\.\.\., now bbbbbbbbbbbb\.\.\.\)"):
+        check_resumable(made, {**made, "weights_sha256": "b" * 64}, "study s", "ckpt")
+    with pytest.raises(ValueError, match="^study s was created with other settings"):
+        check_resumable(made, {**made, "k": 240, "weights_sha256": "b" * 64}, "study s", "ckpt")
