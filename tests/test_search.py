@@ -172,7 +172,11 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     rows = json.loads((out / "ablation.json").read_text())
     assert [(r["name"], r["evaluations"], r["accepted"]) for r in rows] == [("EVO", 7, False), ("TPE", 6, False)]
     assert rows[0]["final"] == summary["final"]["mean_score"] and rows[1]["final"] is None
-    assert "| TPE | not reached (cap 6) | 6 |" in (out / "ablation.md").read_text()
+    table = (out / "ablation.md").read_text()
+    assert "| TPE | not reached (cap 6) | 6 |" in table
+    # searches with different caps are also compared at the smaller budget
+    assert "| best quick in the first 6 |" in table.splitlines()[0]
+    assert f"| {rows[0]['best_quick']:.3f} | {rows[0]['best_so_far'][5]:.3f} |" in table
     assert (out / "trajectories.html").exists() and (out / "trajectories.png").exists()
     assert len(rows[0]["best_so_far"]) == 7 and rows[0]["best_so_far"][-1] == pytest.approx(rows[0]["best_quick"], abs=1e-4)
     (out / "trajectories.png").unlink()
