@@ -369,18 +369,20 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
 def ablation_markdown(rows: list[dict]) -> str:
     """The ablation table; when the searches evaluated different numbers of schedules, a column
     compares their best quick scores at the smallest of those budgets."""
-    budget = min(len(r["best_so_far"]) for r in rows) if all(r.get("best_so_far") for r in rows) else None
-    equal = budget is None or all(len(r["best_so_far"]) == budget for r in rows)
-    at_budget = "" if equal else f" best quick in the first {budget} |"
-    lines = ["| search | search steps to target | evaluated schedules | formal checks | best quick |" + at_budget +
-             " evaluation hours | final score (3 × 50) | % of full |", "|---|---|---|---|---|" + ("" if equal else "---|") + "---|---|---|"]
+    budgets = {len(r.get("best_so_far", ())) for r in rows}  # rows written before trajectories have none
+    budget = min(budgets) if len(budgets) > 1 and min(budgets) else None
+    at_budget = [f"best quick in the first {budget}"] if budget else []
+    header = ["search", "search steps to target", "evaluated schedules", "formal checks", "best quick", *at_budget,
+              "evaluation hours", "final score (3 × 50)", "% of full"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
         target = r["steps_to_target"] if r["accepted"] else f"not reached (cap {r['evaluations']})"
         final = "-" if r["final"] is None else f"{r['final']:.3f} ± {r['final_std']:.3f}"
         kept = "-" if r["retained"] is None else f"{100 * r['retained']:.1f}%"
-        early = "" if equal else f" {r['best_so_far'][budget - 1]:.3f} |"
-        lines.append(f"| {r['name']} | {target} | {r['evaluations']} | {r['formal_checks']} | {r['best_quick']:.3f} |{early} "
-                     f"{r['eval_hours']:.2f} | {final} | {kept} |")
+        early = [f"{r['best_so_far'][budget - 1]:.3f}"] if budget else []
+        cells = [r["name"], target, r["evaluations"], r["formal_checks"], f"{r['best_quick']:.3f}", *early,
+                 f"{r['eval_hours']:.2f}", final, kept]
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
     return "\n".join(lines) + "\n"
 
 

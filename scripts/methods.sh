@@ -15,7 +15,8 @@ set -euo pipefail
 policy=${1:?policy}; m=${2:?M}
 ckpt=checkpoints/$policy
 out=docs/results/${policy}_m${m}_methods
-[[ "$policy" = pusht* ]] && workers=${WORKERS:-0} || workers=${WORKERS:-2}
+task=$(python -c "from evo_opt.checkpoint import checkpoint_task; print(checkpoint_task('$ckpt'))")
+[ "$task" = pusht ] && workers=${WORKERS:-0} || workers=${WORKERS:-2}
 given=()
 evo=${EVO:-runs/${policy}_m${m}-evo/best_schedule.json}  # Random and TPE: the sampler table of docs/search.md
 [ -f "$evo" ] && given+=(--schedule "EVO=$evo")
