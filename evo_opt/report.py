@@ -132,8 +132,15 @@ def _markdown(s: dict) -> str:
 
 FULL_PRECISION = "Full precision"  # the method row every other row is compared with
 
-def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict[str, str], bubble_units: int = 3,
-                     similarity_episodes: int = 2, max_queries: int = 16):
+def step_similarity(policy, task: str, episodes: int = 2, max_queries: int = 16) -> np.ndarray:
+    """Each unit's step-similarity matrix from uncached rollouts (BAC's input, the stress test's x axis)."""
+    from evo_opt.baselines import unit_similarity
+    from evo_opt.redundancy import collect
+
+    return unit_similarity(collect(policy, task, n_episodes=episodes, max_queries=max_queries))
+
+
+def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict[str, str], bubble_units: int = 3):
     """The methods compared at budget M: name -> (schedule or None, DDIM steps or None).
 
     Full precision, EfficientVLA (uniform interval), BAC (DP over each unit's step similarity of
@@ -141,13 +148,12 @@ def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict
     schedule file given (EVO and other searches), and DDIM with the step count whose FLOPs match
     the uniform schedule's (= M * B units' worth).
     """
-    from evo_opt.baselines import bac, ddim_steps_matching, efficientvla, unit_similarity
-    from evo_opt.redundancy import collect
+    from evo_opt.baselines import bac, ddim_steps_matching, efficientvla
 
     cfg = policy.config
     L, T = cfg.n_layer, cfg.num_inference_steps
     uniform = efficientvla(L, T, refreshes_per_unit)
-    similarity = unit_similarity(collect(policy, task, n_episodes=similarity_episodes, max_queries=max_queries))
+    similarity = step_similarity(policy, task)
     methods = {FULL_PRECISION: (None, None), f"EfficientVLA (M={refreshes_per_unit})": (uniform, None),
                f"BAC (M={refreshes_per_unit}, bubbling {bubble_units})": (bac(similarity, refreshes_per_unit, bubble_units), None)}
     for name, path in schedules.items():
@@ -467,6 +473,8 @@ def main(argv=None) -> int:
     parser.add_argument("--summary", action="append", default=[], metavar="TASK=JSON",
                         help="a task's methods.json, for the table of all tasks (summary.md in --out)")
     parser.add_argument("--skip-methods", action="store_true", help="only the tables of --study, --latency and --summary (no evaluations)")
+    parser.add_argument("--stress-only", action="store_true",
+                        help="only run the stress test (--stress-episodes) and add it to --out's methods.json")
     parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
@@ -479,6 +487,15 @@ def main(argv=None) -> int:
             return 2
         return 0
     out = Path(args.out)
+    if args.stress_only:
+        try:
+            if args.stress_episodes <= 0:
+                raise ValueError("--stress-only needs --stress-episodes N (N > 0)")
+            add_stress(out, args.checkpoint, args.stress_episodes, args.workers)
+        except (ValueError, KeyError, json.JSONDecodeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     try:
         named, studies, latency = _pairs(args.schedule), _pairs(args.study), _pairs(args.latency)
         ablation = ablation_rows(studies) if studies else None
@@ -514,20 +531,48 @@ def main(argv=None) -> int:
     schedules = {name: s for name, (s, _) in methods.items() if s is not None}
     result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": "python -m evo_opt.report " + " ".join(argv or sys.argv[1:]),
               "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}
-    markdown = methods_markdown(rows, args.task) + "\n" + schedule_table(schedules)
     for name, schedule in schedules.items():  # JSON too, for python -m evo_opt.latency --schedule
         schedule.save(out / f"schedule_{_slug(name)}.json")
     draw_schedules(schedules, out)
     if args.stress_episodes:
         result["stress"] = stress_test(policy, args.task, args.m, similarity, args.stress_episodes, workers=args.workers)
         draw_stress(result["stress"], out)
+    write_methods(result, out)
+    return 0
+
+
+def write_methods(result: dict, out: Path) -> None:
+    """methods.json and methods.md (methods table, schedule table, stress-test correlation) of one comparison."""
+    schedules = {name: Schedule.from_dict(d) for name, d in result["schedules"].items()}
+    markdown = methods_markdown(result["rows"], result["task"]) + "\n" + schedule_table(schedules)
+    if "stress" in result:
         s = result["stress"]
         markdown += (f"\nSingle-unit stress test ({s['episodes']} episodes, base {s['base']:.3f}): correlation of a unit's "
                      f"mean step similarity with its score drop: Pearson {_fmt(s['pearson'])}, Spearman {_fmt(s['spearman'])}\n")
     (out / "methods.json").write_text(json.dumps(result, indent=1) + "\n")
     (out / "methods.md").write_text(markdown)
     print(markdown)
-    return 0
+
+
+def add_stress(out: Path, checkpoint: str, episodes: int, workers: int) -> dict:
+    """Run the single-unit stress test for a finished comparison (``out/methods.json``) and add it
+    there, without evaluating its methods again."""
+    from evo_opt.checkpoint import load_policy
+
+    path = out / "methods.json"
+    try:
+        result = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read it ({exc.strerror}); run the comparison first") from None
+    if result["checkpoint"] != checkpoint:
+        raise ValueError(f"{path} compares {result['checkpoint']}, not {checkpoint}")
+    policy = load_policy(checkpoint)
+    similarity = step_similarity(policy, result["task"])
+    result["stress"] = stress_test(policy, result["task"], result["m"], similarity, episodes, workers=workers)
+    result["stress_command"] = f"python -m evo_opt.report --checkpoint {checkpoint} --stress-only --stress-episodes {episodes} --workers {workers} --out {out}"
+    draw_stress(result["stress"], out)
+    write_methods(result, out)
+    return result
 
 
 def _pairs(items: list[str]) -> dict[str, str]:

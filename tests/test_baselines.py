@@ -172,3 +172,41 @@ def test_summary_table_averages_over_tasks(tmp_path):
     assert lines[0] == "| method | A | B | AVG | AVG % of full | GFLOP / query | FLOPs speed-up |"
     assert lines[3] == "| EVO | 0.600 ± 0.020 | 0.500 ± 0.040 | 0.550 | 87.5% | 0.200 | 12.00× |"  # (75% + 100%) / 2
     assert lines[4] == "| BAC | - | 0.400 ± 0.050 | 0.400 | 80.0% | 0.200 | 8.00× |"
+
+
+def test_stress_only_adds_the_stress_test_to_a_finished_comparison(tiny_policy, tmp_path, capsys, monkeypatch):
+    import evo_opt.evaluate as evaluate_module
+    import evo_opt.report as report
+    from evo_opt.checkpoint import save_policy
+
+    save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
+    out = tmp_path / "r"
+    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2", "--bubble-units", "1"]
+    assert report.main(argv + ["--out", str(out)]) == 0
+    before = json.loads((out / "methods.json").read_text())
+    assert "stress" not in before and "stress test" not in (out / "methods.md").read_text()
+    original, evaluated = evaluate_module.evaluate, []
+
+    def counting(policy, task, *args, schedule=None, **kwargs):  # the real evaluate, noting what it ran
+        evaluated.append(schedule)
+        return original(policy, task, *args, schedule=schedule, **kwargs)
+
+    monkeypatch.setattr(evaluate_module, "evaluate", counting)
+    stress = ["--checkpoint", str(tmp_path / "policy"), "--stress-only", "--stress-episodes", "1", "--out", str(out)]
+    assert report.main(stress) == 0
+    after = json.loads((out / "methods.json").read_text())
+    assert after["rows"] == before["rows"] and after["schedules"] == before["schedules"]  # methods not evaluated again
+    assert len(evaluated) == 1 + 6 and len(after["stress"]["drops"]) == 6  # the base, then one per unit
+    assert "Single-unit stress test (1 episodes" in (out / "methods.md").read_text()
+    assert (out / "stress_test.html").exists()
+    # another checkpoint, no comparison yet, or no episode count: a one-line error, nothing changed
+    capsys.readouterr()
+    other = tmp_path / "other"
+    save_policy(tiny_policy, other, metadata={"task": "pusht"})
+    assert report.main(["--checkpoint", str(other)] + stress[2:]) == 2
+    assert "compares" in capsys.readouterr().err
+    assert report.main(stress[:-1] + [str(tmp_path / "none")]) == 2
+    assert "run the comparison first" in capsys.readouterr().err
+    assert report.main(stress[:3] + ["--out", str(out)]) == 2
+    assert "--stress-episodes" in capsys.readouterr().err
+    assert json.loads((out / "methods.json").read_text()) == after
