@@ -7,7 +7,7 @@ score (paper Eq. 7, ``metric="cosine"``) is the mean over the other steps t' of
 (1-D Wasserstein-1 between the two activations' value distributions) replace the cosine
 dissimilarity. Scores are min-max normalised to [0, 1] over the lattice (the prior w).
 
-    python -m evo_opt.redundancy --checkpoint checkpoints/pusht --out runs/redundancy.json --html runs/redundancy.html
+    python -m evo_opt.redundancy --checkpoint checkpoints/pusht --out runs/redundancy.json --figure runs/redundancy
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -125,27 +126,31 @@ def heatmap(weights: np.ndarray, title: str):
 
 
 def main(argv=None) -> int:
-    from evo_opt.checkpoint import CheckpointError, load_policy
+    from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
+    from evo_opt.report import write_figure
 
     parser = argparse.ArgumentParser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
     parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--task", default="pusht")
+    parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--max-queries", type=int, default=16)
     parser.add_argument("--out", required=True, help="JSON with the normalised prior per metric")
-    parser.add_argument("--html", help="write the cosine heatmap here")
+    parser.add_argument("--figure", metavar="STEM", help="draw the cosine heatmap (paper Fig. 1) as STEM.html and STEM.png")
     args = parser.parse_args(argv)
     try:
         policy = load_policy(args.checkpoint)
+        task = args.task or checkpoint_task(args.checkpoint) or "pusht"
     except CheckpointError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    prior = redundancy_prior(policy, args.task, n_episodes=args.episodes, max_queries=args.max_queries)
+    prior = redundancy_prior(policy, task, n_episodes=args.episodes, max_queries=args.max_queries)
     with open(args.out, "w") as f:
-        json.dump({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in prior.items()}, f)
-    if args.html:
-        heatmap(prior["cosine"], "Redundancy prior (normalised cosine dissimilarity)").write_html(args.html)
+        json.dump({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in prior.items()}
+                  | {"task": task, "checkpoint": args.checkpoint}, f)
     print(f"prior from {prior['n_queries']} action queries written to {args.out}")
+    if args.figure:
+        title = f"Redundancy prior w, {task}: normalised cosine dissimilarity ({prior['n_queries']} queries)"
+        print("\n".join(write_figure(heatmap(prior["cosine"], title), Path(args.figure))))
     return 0
 
 

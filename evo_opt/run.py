@@ -185,7 +185,11 @@ def search(cfg: DictConfig, log=print) -> dict:
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
     stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
-    log(f"q_base = {stopper.q_base(study):.3f}")
+    q_base = stopper.q_base(study)
+    log(f"q_base = {q_base:.3f}")
+    if q_base <= cfg.study.delta_acc:
+        log(f"warning: q_base {q_base:.3f} <= delta_acc {cfg.study.delta_acc}: the uncached policy scores (almost) nothing "
+            "on the formal seeds, so any schedule meets the target; train the policy further before searching")
     if cfg.init_only:  # create the study once, then start the workers (docs/search.md)
         log(f"study {cfg.study_name} initialised; start workers with the same command and init_only=false")
         return {}

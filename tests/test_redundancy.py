@@ -44,3 +44,25 @@ def test_recorder_hooks_every_residual_without_changing_outputs(tiny_policy):
     assert all(torch.equal(h, plain) for h in hooked)  # hooks only observe
     assert len(rec.queries) == 3 and rec.queries[0].shape == (6, 10, 16 * 32)  # units x steps x (tokens*emb)
     assert not tiny_policy.model.decoder.layers[0].self_attn._forward_hooks  # removed on exit
+
+
+def test_cli_writes_the_prior_and_its_heatmap(tiny_policy, tmp_path, capsys):
+    import json
+
+    from evo_opt.checkpoint import save_policy
+    from evo_opt.redundancy import main
+
+    save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
+    out, stem = tmp_path / "prior.json", tmp_path / "redundancy"
+    assert main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "1", "--max-queries", "2",
+                 "--out", str(out), "--figure", str(stem)]) == 0
+    prior = json.loads(out.read_text())
+    assert prior["task"] == "pusht" and prior["n_queries"] == 2  # the task from the checkpoint
+    for metric in METRICS:  # units x steps, normalised to [0, 1]
+        w = np.array(prior[metric])
+        assert w.shape == (6, 10) and w.min() == 0.0 and w.max() == 1.0
+    assert (stem.with_suffix(".html")).stat().st_size > 1000
+    assert (stem.with_suffix(".png")).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    assert main(["--checkpoint", str(tmp_path / "none"), "--out", str(out)]) == 2
+    assert capsys.readouterr().err.startswith("error:")

@@ -135,6 +135,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     run_dir = tmp_path / "pusht_m8-evo"
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["stop"] == {"reason": "cap", "evaluations": 6} and summary["k"] == 12
+    assert "any schedule meets the target" not in proc.stdout  # q_base above delta_acc (-1 here)
     assert Schedule.load(run_dir / "best_schedule.json").k == 12
     assert {"schedule.html", "trajectory.html", "redundancy.html"} <= {p.name for p in run_dir.iterdir()}
     study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
@@ -189,9 +190,11 @@ def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, 
 
     full = tmp_path / "full.json"  # the final protocol of run_cli: 2 groups x 2 episodes on the test seeds
     assert evaluate_main(["--checkpoint", str(tiny_checkpoint), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
-    proc = run_cli(tmp_path, tiny_checkpoint, "sampler=random", f"full_result={full}")
+    # delta_acc 1: any formal score meets the target, which the run says
+    proc = run_cli(tmp_path, tiny_checkpoint, "sampler=random", f"full_result={full}", "study.delta_acc=1.0")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "final evaluation of the uncached policy" not in proc.stdout
+    assert "so any schedule meets the target" in proc.stdout
     summary = json.loads((tmp_path / "pusht_m8-random" / "summary.json").read_text())
     assert summary["final_uncached"]["group_mean_scores"] == json.loads(full.read_text())["group_mean_scores"]
     # a file from another protocol: one line naming the difference, before any study is created
