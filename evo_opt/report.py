@@ -167,17 +167,25 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
     """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds) of every method.
 
     ``done`` maps a method name to an evaluation already made under this protocol (see
-    :func:`matching_evaluation`), which is used instead of evaluating it again."""
+    :func:`matching_evaluation`), which is used instead of evaluating it again. A method whose
+    schedule equals an earlier one's (e.g. a search that kept its EfficientVLA seed) takes that
+    method's result: the evaluation is deterministic."""
     from dataclasses import replace
 
     from evo_opt.evaluate import evaluate
     from evo_opt.flops import reference_flops
 
-    rows = []
+    rows, by_schedule = [], {}
     full_gflops = reference_flops(policy.config) / 1e9
     for name, (schedule, ddim_steps) in methods.items():
         peer = policy.with_ddim(ddim_steps) if ddim_steps else policy
-        result = (done or {}).get(name) or evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
+        same = by_schedule.get(schedule.signature()) if schedule is not None else None
+        if same:
+            log(f"{name}: the same schedule as {same[0]}, not evaluated again")
+        result = (done or {}).get(name) or (same and same[1]) or evaluate(
+            peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
+        if schedule is not None:
+            by_schedule.setdefault(schedule.signature(), (name, result))
         if schedule is not None:
             gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
         else:

@@ -120,13 +120,16 @@ def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_pat
         return original(policy, task, *args, schedule=schedule, **kwargs)
 
     monkeypatch.setattr(evaluate_module, "evaluate", counting)
+    Schedule.uniform(2, 10, 2).save(tmp_path / "seed.json")  # a search that kept its EfficientVLA seed
     argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2",
-            "--bubble-units", "1", "--full-result", str(full), "--out", str(tmp_path / "r")]
+            "--bubble-units", "1", "--schedule", f"EVO={tmp_path / 'seed.json'}", "--full-result", str(full),
+            "--out", str(tmp_path / "r")]
     assert report.main(argv) == 0
     rows = {r["method"]: r for r in json.loads((tmp_path / "r" / "methods.json").read_text())["rows"]}
     assert rows["Full precision"]["group_mean_scores"] == json.loads(full.read_text())["group_mean_scores"]
     assert ("DDPMScheduler", None) not in evaluated  # full precision was not evaluated again
-    assert len(evaluated) == len(rows) - 1
+    assert rows["EVO"]["group_mean_scores"] == rows["EfficientVLA (M=2)"]["group_mean_scores"]
+    assert len(evaluated) == len(rows) - 2  # nor EVO's schedule, EfficientVLA's
     # another protocol (3 episodes a group) or another policy's weights: a one-line error, nothing written
     capsys.readouterr()
     assert report.main(argv[:-2] + ["--episodes", "3", "--out", str(tmp_path / "r3")]) == 2
