@@ -180,13 +180,15 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
     for name, (schedule, ddim_steps) in methods.items():
         peer = policy.with_ddim(ddim_steps) if ddim_steps else policy
         same = by_schedule.get(schedule.signature()) if schedule is not None else None
-        if same:
+        if done and name in done:
+            result = done[name]
+        elif same:
             log(f"{name}: the same schedule as {same[0]}, not evaluated again")
-        result = (done or {}).get(name) or (same and same[1]) or evaluate(
-            peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
+            result = same[1]
+        else:
+            result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
         if schedule is not None:
             by_schedule.setdefault(schedule.signature(), (name, result))
-        if schedule is not None:
             gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
         else:
             gflops = reference_flops(replace(policy.config, num_inference_steps=ddim_steps or policy.config.num_inference_steps)) / 1e9
