@@ -307,6 +307,26 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     return result
 
 
+def play_episode(policy, task, env, seed: int, generator: torch.Generator):
+    """One episode on ``env`` from ``seed`` at batch 1, under the evaluator's chunked protocol
+    (observation history, ``n_action_steps`` actions per query, the task's step limit). Yields
+    ``(obs, terminated)`` once after the reset (``terminated`` False) and after every env step,
+    for callers that look at the simulator between steps."""
+    obs = env.reset(seed=int(seed))[0]
+    history = np.repeat(task.observe(obs)[None], policy.config.n_obs_steps, axis=0)
+    yield obs, False
+    steps = 0
+    while True:
+        actions = policy.predict_action({"obs": torch.from_numpy(history[None])}, generator=generator)["action"][0]
+        for action in actions.numpy():
+            obs, _, terminated, truncated, _ = env.step(action)
+            steps += 1
+            history = np.concatenate([history[1:], task.observe(obs)[None]])
+            yield obs, terminated
+            if terminated or truncated or steps >= task.max_steps:
+                return
+
+
 def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> int:
     """Play ``seeds`` one after another (one episode per env, as in evaluation) and write the
     rendered frames as an animated GIF at the task's control rate. Returns the frame count."""
@@ -320,19 +340,7 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
     try:
         for seed in seeds:
             env = task.make_env(render_mode="rgb_array")
-            history = np.repeat(task.observe(env.reset(seed=int(seed))[0])[None], policy.config.n_obs_steps, axis=0)
-            frames.append(env.render())
-            steps, done = 0, False
-            while not done:
-                actions = policy.predict_action({"obs": torch.from_numpy(history[None])}, generator=generator)["action"][0]
-                for action in actions.numpy():
-                    obs, _, terminated, truncated, _ = env.step(action)
-                    steps += 1
-                    history = np.concatenate([history[1:], task.observe(obs)[None]])
-                    frames.append(env.render())
-                    done = terminated or truncated or steps >= task.max_steps
-                    if done:
-                        break
+            frames += [env.render() for _ in play_episode(policy, task, env, seed, generator)]  # reset frame + one per step
             env.close()
     finally:
         if schedule is not None:

@@ -179,7 +179,8 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
     full_gflops = reference_flops(policy.config) / 1e9
     for name, (schedule, ddim_steps) in methods.items():
         peer = policy.with_ddim(ddim_steps) if ddim_steps else policy
-        same = by_schedule.get(schedule.signature()) if schedule is not None else None
+        signature = None if schedule is None else schedule.signature()
+        same = by_schedule.get(signature)
         if done and name in done:
             result = done[name]
         elif same:
@@ -188,13 +189,13 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
         else:
             result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
         if schedule is not None:
-            by_schedule.setdefault(schedule.signature(), (name, result))
+            by_schedule.setdefault(signature, (name, result))
             gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
         else:
             gflops = reference_flops(replace(policy.config, num_inference_steps=ddim_steps or policy.config.num_inference_steps)) / 1e9
             k = None
         row = {"method": name, "k": k, "ddim_steps": ddim_steps, "gflops": gflops, "flops_speedup": full_gflops / gflops,
-               "schedule_signature": None if schedule is None else schedule.signature(), **_brief(result)}
+               "schedule_signature": signature, **_brief(result)}
         rows.append(row)
         log(f"{name}: {row['mean_score']:.3f} ± {row['std_across_groups']:.3f}, success {row['success_rate']:.2f}, "
             f"{gflops:.3f} GFLOP ({row['flops_speedup']:.2f}x), {result['wall_time_s']:.0f} s")
@@ -497,11 +498,12 @@ def main(argv=None) -> int:
             return 2
         return 0
     out = Path(args.out)
+    command = "python -m evo_opt.report " + " ".join(argv or sys.argv[1:])
     if args.stress_only:
         try:
             if args.stress_episodes <= 0:
                 raise ValueError("--stress-only needs --stress-episodes N (N > 0)")
-            add_stress(out, args.checkpoint, args.stress_episodes, args.workers)
+            add_stress(out, args.checkpoint, args.stress_episodes, args.workers, command)
         except (ValueError, KeyError, json.JSONDecodeError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -539,7 +541,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows = compare_methods(policy, args.task, methods, args.episodes, args.groups, args.workers, done)
     schedules = {name: s for name, (s, _) in methods.items() if s is not None}
-    result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": "python -m evo_opt.report " + " ".join(argv or sys.argv[1:]),
+    result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": command,
               "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}
     for name, schedule in schedules.items():  # JSON too, for python -m evo_opt.latency --schedule
         schedule.save(out / f"schedule_{_slug(name)}.json")
@@ -564,7 +566,7 @@ def write_methods(result: dict, out: Path) -> None:
     print(markdown)
 
 
-def add_stress(out: Path, checkpoint: str, episodes: int, workers: int) -> dict:
+def add_stress(out: Path, checkpoint: str, episodes: int, workers: int, command: str) -> dict:
     """Run the single-unit stress test for a finished comparison (``out/methods.json``) and add it
     there, without evaluating its methods again."""
     from evo_opt.checkpoint import load_policy
@@ -579,7 +581,7 @@ def add_stress(out: Path, checkpoint: str, episodes: int, workers: int) -> dict:
     policy = load_policy(checkpoint)
     similarity = step_similarity(policy, result["task"])
     result["stress"] = stress_test(policy, result["task"], result["m"], similarity, episodes, workers=workers)
-    result["stress_command"] = f"python -m evo_opt.report --checkpoint {checkpoint} --stress-only --stress-episodes {episodes} --workers {workers} --out {out}"
+    result["stress_command"] = command
     draw_stress(result["stress"], out)
     write_methods(result, out)
     return result

@@ -10,12 +10,12 @@ the failure modes, not the evaluation protocol: python -m evo_opt.evaluate is th
 from __future__ import annotations
 
 import argparse
-import collections
 
 import numpy as np
 import torch
 
 from evo_opt.checkpoint import load_policy
+from evo_opt.evaluate import play_episode
 from evo_opt.tasks import get_task
 
 
@@ -30,22 +30,15 @@ def main() -> None:
     sim = env.env.sim
     nut, peg = env.env.obj_body_id[env.env.nuts[0].name], sim.model.body_name2id("peg1")
     for episode in range(args.episodes):
-        obs, _ = env.reset(seed=task.test_seed_start + episode)
-        history = collections.deque([task.observe(obs)] * policy.config.n_obs_steps, maxlen=policy.config.n_obs_steps)
-        z0, lift, closest, success, steps = sim.data.body_xpos[nut][2], 0.0, np.inf, False, 0
-        generator = torch.Generator().manual_seed(episode)
-        while steps < task.max_steps and not success:
-            chunk = policy.predict_action({"obs": torch.as_tensor(np.stack(history))[None]}, generator=generator)["action"][0]
-            for action in chunk.numpy():
-                obs, _, terminated, _, _ = env.step(action)
-                history.append(task.observe(obs))
-                steps += 1
-                lift = max(lift, sim.data.body_xpos[nut][2] - z0)
-                closest = min(closest, float(np.linalg.norm(sim.data.body_xpos[nut][:2] - sim.data.body_xpos[peg][:2])))
-                success = bool(terminated)
-                if success or steps >= task.max_steps:
-                    break
-        print(f"seed {task.test_seed_start + episode}: {'success' if success else 'failure'} after {steps} steps, "
+        play = play_episode(policy, task, env, task.test_seed_start + episode, torch.Generator().manual_seed(episode))
+        next(play)  # the reset
+        z0, lift, closest, success, n = sim.data.body_xpos[nut][2], 0.0, np.inf, False, 0
+        for _, terminated in play:
+            n += 1
+            lift = max(lift, sim.data.body_xpos[nut][2] - z0)
+            closest = min(closest, float(np.linalg.norm(sim.data.body_xpos[nut][:2] - sim.data.body_xpos[peg][:2])))
+            success = bool(terminated)
+        print(f"seed {task.test_seed_start + episode}: {'success' if success else 'failure'} after {n} steps, "
               f"nut lifted {lift * 100:.1f} cm at most, nut-peg distance {closest * 100:.1f} cm at least")
     env.close()
 
