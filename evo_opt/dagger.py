@@ -1,13 +1,17 @@
-"""Push-T states the policy visits, labelled by the scripted expert (DAgger, Ross et al. 2011).
+"""States a policy visits, labelled by the scripted expert (DAgger, Ross et al. 2011).
 
     python -m evo_opt.dagger --checkpoint checkpoints/pusht --episodes 150 --seed 7 --out data/pusht_dagger.npz
+    python -m evo_opt.dagger --checkpoint checkpoints/square --episodes 40 --label-every 2 --label-steps 30 --seed 7 --out data/square_dagger_s7.npz
 
 Behaviour cloning drifts off the expert's path and then meets states no demonstration shows.
-Here the policy drives episodes ``i`` (reset seed ``seed * 100000 + i``) in lockstep batches, one
-batched call per action chunk as in evaluation (noise seed: the batch's first reset seed); at every ``--label-every``-th action chunk a second env is put into the same physical state and
-the expert takes over there for ``--label-steps`` steps (expert rng ``[seed, i, chunk]``, its first
-target continuing from the policy's last one). Each takeover is saved as one short episode in
-``evo_opt.demos``' npz layout: the policy's previous observation and action, then the expert's
+Here the policy (of any task with a scripted expert: Push-T, Lift, Can, Square) drives episodes
+``i`` (reset seed ``seed * 100000 + i``) in lockstep batches, one batched call per action chunk
+as in evaluation (noise seed: the batch's first reset seed); at every ``--label-every``-th action
+chunk a second env is put into the same state (``task.copy_state``) and the expert takes over
+there for ``--label-steps`` steps (expert rng ``[seed, i, chunk]``; ``expert.resume`` picks up the
+episode: Push-T's first target continues from the policy's last one, a robosuite expert carries
+on lifting if the gripper already holds the object). Each takeover is saved as one short episode
+in ``evo_opt.demos``' npz layout: the policy's previous observation and action, then the expert's
 observations and actions. The policy's own rollout goes on unchanged, so the labelled states are
 the ones it really reaches. The file depends only on the arguments.
 """
@@ -22,29 +26,15 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from evo_opt.demos import episode_seed, save_demos
+from evo_opt.demos import episode_seed, expert_for, save_demos
 
 SHADOW_SEED_UNUSED = 0  # the shadow env's own reset state is overwritten by copy_state
 
 
-def copy_state(src, dst) -> None:
-    """Put gym-pusht env ``dst`` into ``src``'s physical state (poses and velocities)."""
-    s, d = src.unwrapped, dst.unwrapped
-    d.block.angle = s.block.angle  # angle first: setting it rotates about the centre of gravity
-    d.block.position = s.block.position
-    d.block.velocity = s.block.velocity
-    d.block.angular_velocity = s.block.angular_velocity
-    d.agent.position = s.agent.position
-    d.agent.velocity = s.agent.velocity
-    d.space.reindex_shapes_for_body(d.block)
-    d.space.reindex_shapes_for_body(d.agent)
-
-
 def expert_takeover(shadow, expert, task, obs, last_action, steps: int):
-    """The expert's next ``steps`` observations and targets from the shadow env's state."""
+    """The expert's next ``steps`` observations and actions from the shadow env's state."""
     expert.reset(shadow)
-    if last_action is not None:
-        expert.last_target = np.asarray(last_action, dtype=np.float64)
+    expert.resume(shadow, last_action)
     obs_l, act_l = [], []
     for _ in range(steps):
         a = expert.act(shadow)
@@ -61,8 +51,7 @@ def expert_takeover(shadow, expert, task, obs, last_action, steps: int):
 def run_batch(policy, task, args, first: int, n: int):
     """Episodes ``first .. first + n - 1`` in lockstep (one batched policy call per chunk) and
     their expert takeovers; randomness from (seed, first) and (seed, i, chunk) only."""
-    from evo_opt.tasks.pusht_expert import PushTExpert
-
+    Expert = expert_for(task.name)
     seeds = [episode_seed(args.seed, i) for i in range(first, first + n)]
     envs = [task.make_env() for _ in seeds]
     shadow = task.make_env()
@@ -78,8 +67,8 @@ def run_batch(policy, task, args, first: int, n: int):
     while live:
         if chunk % args.label_every == 0:
             for j in live:
-                copy_state(envs[j], shadow)
-                expert = PushTExpert(np.random.default_rng([args.seed, first + j, chunk]))
+                task.copy_state(envs[j], shadow)
+                expert = Expert(np.random.default_rng([args.seed, first + j, chunk]))
                 prev_obs, prev_action = prev[j]
                 obs_l, act_l = expert_takeover(shadow, expert, task, obs[j], prev_action, args.label_steps)
                 if prev_obs is not None:
@@ -105,14 +94,17 @@ def run_batch(policy, task, args, first: int, n: int):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", default="checkpoints/pusht", help="policy folder that drives the episodes")
+    ap.add_argument("--task", default=None, help="task (default: the checkpoint's, else pusht)")
     ap.add_argument("--episodes", type=int, default=150)
     ap.add_argument("--seed", type=int, default=7, help="master seed (reset seeds seed*100000 + i)")
     ap.add_argument("--label-every", type=int, default=1, help="label every n-th action chunk")
     ap.add_argument("--label-steps", type=int, default=20, help="expert steps per takeover")
-    ap.add_argument("--batch-size", type=int, default=20, help="episodes in lockstep (part of the protocol: one noise stream per batch)")
+    ap.add_argument("--batch-size", type=int, default=None,
+                    help="episodes in lockstep (part of the protocol: one noise stream per batch; default: the task's "
+                         "evaluation batch, 10 for robosuite, else 20)")
     ap.add_argument("--out", default="data/pusht_dagger.npz")
     args = ap.parse_args(argv)
-    if min(args.episodes, args.label_every, args.label_steps, args.batch_size) < 1:
+    if min(args.episodes, args.label_every, args.label_steps) < 1 or (args.batch_size is not None and args.batch_size < 1):
         ap.error("--episodes, --label-every, --label-steps and --batch-size must be >= 1")
 
     from evo_opt.checkpoint import checkpoint_task, load_policy
@@ -122,15 +114,19 @@ def main(argv=None) -> int:
     try:
         policy = load_policy(args.checkpoint).eval()
         trained_on = checkpoint_task(args.checkpoint)
-        if trained_on not in (None, "pusht"):
-            raise ValueError(f"{args.checkpoint} is a {trained_on} policy; the expert takeovers are Push-T's")
+        if args.task and trained_on and args.task != trained_on:
+            raise ValueError(f"{args.checkpoint} is a {trained_on} policy, not a {args.task} one")
+        task = get_task(args.task or trained_on or "pusht")
+        expert_for(task.name)  # fails here, before any episode, for a task without a scripted expert
+        args.batch_size = args.batch_size or task.default_batch_size or 20
+        if policy.config.obs_dim != task.obs_dim:
+            raise ValueError(f"{args.checkpoint} takes {policy.config.obs_dim}-dim observations; {task.name} gives {task.obs_dim}")
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    task = get_task("pusht")
     t0 = time.time()
     takeovers, stats = [], []
-    bar = tqdm(total=args.episodes, desc="pusht dagger", unit="episode", dynamic_ncols=True)
+    bar = tqdm(total=args.episodes, desc=f"{task.name} dagger", unit="episode", dynamic_ncols=True)
     for first in range(0, args.episodes, args.batch_size):
         batch_takeovers, batch_stats = run_batch(policy, task, args, first, min(args.batch_size, args.episodes - first))
         takeovers += batch_takeovers
@@ -139,7 +135,7 @@ def main(argv=None) -> int:
         bar.set_postfix(policy_score=f"{np.mean([s['score'] for s in stats]):.3f}", labels=len(takeovers))
     bar.close()
     meta = {
-        "task": "pusht",
+        "task": task.name,
         "command": "python -m evo_opt.dagger " + " ".join(sys.argv[1:] if argv is None else argv),
         "args": vars(args),
         "policy_mean_score": float(np.mean([s["score"] for s in stats])),
@@ -149,7 +145,7 @@ def main(argv=None) -> int:
         "episodes": stats,
     }
     save_demos(args.out, takeovers, meta)
-    print(f"[pusht dagger] {args.episodes} policy episodes (mean score {meta['policy_mean_score']:.3f}), "
+    print(f"[{task.name} dagger] {args.episodes} policy episodes (mean score {meta['policy_mean_score']:.3f}), "
           f"{len(takeovers)} expert takeovers, {meta['n_transitions']} steps, {meta['wall_s']:.0f}s -> {args.out}")
     return 0
 

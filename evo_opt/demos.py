@@ -128,19 +128,24 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
     }
 
 
-def _make_task(name: str):
-    """(task, expert class) for a task that has a scripted expert."""
-    from evo_opt.tasks import get_task
-
+def expert_for(name: str):
+    """The scripted expert class of task ``name``."""
     if name == "pusht":
         from evo_opt.tasks.pusht_expert import PushTExpert
 
-        return get_task(name), PushTExpert
+        return PushTExpert
     from evo_opt.tasks.robosuite_experts import EXPERTS
 
     if name not in EXPERTS:
         raise ValueError(f"no scripted expert for task {name!r}")
-    return get_task(name), EXPERTS[name]
+    return EXPERTS[name]
+
+
+def _make_task(name: str):
+    """(task, expert class) for a task that has a scripted expert."""
+    from evo_opt.tasks import get_task
+
+    return get_task(name), expert_for(name)
 
 
 _worker_env = None

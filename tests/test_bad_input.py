@@ -97,8 +97,9 @@ CASES = [
      "docs/results/pusht_full.json is not a full-precision evaluation of"),
     ("dagger checkpoint missing", lambda ws: ["-m", "evo_opt.dagger", "--checkpoint", str(ws / "nowhere"), "--out", str(ws / "d.npz")],
      "no config.json"),
-    ("dagger on a robosuite policy", lambda ws: ["-m", "evo_opt.dagger", "--checkpoint", "checkpoints/lift", "--out", str(ws / "d.npz")],
-     "checkpoints/lift is a lift policy; the expert takeovers are Push-T's"),
+    ("dagger with another task than the policy's", lambda ws: ["-m", "evo_opt.dagger", "--checkpoint", "checkpoints/lift", "--task", "square",
+                                                               "--out", str(ws / "d.npz")],
+     "checkpoints/lift is a lift policy, not a square one"),
     ("missing full-precision result", lambda ws: run_cli(ws, f"full_result={ws / 'absent.json'}"), "cannot read it (No such file or directory)"),
 ]
 

@@ -1,9 +1,9 @@
 import numpy as np
 
 from evo_opt.checkpoint import save_policy
-from evo_opt.dagger import copy_state, main
+from evo_opt.dagger import main
 from evo_opt.demos import load_demos
-from evo_opt.tasks.pusht import make_env
+from evo_opt.tasks.pusht import copy_state, make_env
 
 
 def test_copied_state_steps_like_the_original():
@@ -53,3 +53,28 @@ def test_takeover_length_does_not_depend_on_earlier_takeovers():
         shadow.step(np.array([256.0, 400.0], dtype=np.float32))
     obs_l, act_l = expert_takeover(shadow, PushTExpert(np.random.default_rng(0)), task, obs, None, 5)
     assert len(obs_l) == len(act_l) == 5
+
+
+def test_robosuite_takeovers_are_reproducible(tmp_path):
+    """DAgger on a robosuite task (Lift): the checkpoint's task picks env and expert; same arguments, same file."""
+    import torch
+
+    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    from tests.conftest import TINY
+
+    torch.manual_seed(0)
+    policy = DiffusionPolicy.build(PolicyConfig(**(TINY | dict(obs_dim=19, action_dim=7)))).eval()
+    save_policy(policy, tmp_path / "policy", metadata={"task": "lift"})
+    args = ["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--seed", "3",
+            "--label-every", "20", "--label-steps", "4"]
+    assert main(args + ["--out", str(tmp_path / "a.npz")]) == 0
+    assert main(args + ["--out", str(tmp_path / "b.npz")]) == 0
+    a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
+    for key in ("obs", "action", "episode_ends", "seeds"):
+        np.testing.assert_array_equal(a[key], b[key])
+    assert a["meta"]["task"] == "lift" and a["meta"]["args"]["batch_size"] == 10  # the task's evaluation batch
+    assert a["obs"].shape[1] == 19 and a["action"].shape[1] == 7
+    # a random policy never lifts the cube: 400 steps = 50 chunks of 8, every 20th labelled (0, 20, 40)
+    assert [e["steps"] for e in a["meta"]["episodes"]] == [400, 400]
+    assert len(a["episode_ends"]) == 6 and set(a["seeds"]) == {300000, 300001}
+    assert np.abs(a["action"]).max() <= 1.0

@@ -49,6 +49,45 @@ def test_lift_expert_lifts_the_cube(lift):
     assert np.abs(ep["action"]).max() <= 1.0
 
 
+def test_copied_state_steps_like_the_original(lift):
+    """DAgger's shadow env: after copy_state it steps exactly as the source (controller state included)."""
+    task, source = lift
+    copy = task.make_env()
+    rng = np.random.default_rng(0)
+    source.reset(seed=5)
+    copy.reset(seed=0)
+    for _ in range(40):
+        source.step(rng.uniform(-1, 1, 7))
+    task.copy_state(source, copy)
+    for _ in range(30):
+        action = rng.uniform(-1, 1, 7)
+        a, b = source.step(action)[0], copy.step(action)[0]
+        np.testing.assert_array_equal(a, b)
+    copy.close()
+
+
+def test_expert_resumes_a_held_object_with_the_lift(lift):
+    """A robosuite expert taking over (DAgger) carries on from the lift when the gripper holds the object."""
+    task, env = lift
+    env.reset(seed=11)
+    expert = LiftExpert(np.random.default_rng(0))
+    expert.reset(env)
+    for _ in range(150):
+        env.step(expert.act(env))
+        if expert.phase >= 3:
+            break
+    for _ in range(5):  # the fingers close on the cube
+        env.step(expert.act(env))
+    fresh = LiftExpert(np.random.default_rng(1))
+    fresh.reset(env)
+    fresh.resume(env, None)
+    assert fresh.phase == 3 and fresh.act(env)[6] == 1.0  # keeps the gripper closed
+    env.reset(seed=11)
+    fresh.reset(env)
+    fresh.resume(env, None)
+    assert fresh.phase == 0 and fresh.act(env)[6] == -1.0  # nothing held: open, go to the cube
+
+
 def test_lift_scene_is_the_same_in_every_process(lift):
     """robosuite draws the model (Lift's cube size) from the global np.random at construction."""
     import subprocess

@@ -4,7 +4,8 @@ A task object has ``name``, ``obs_dim``, ``action_dim``, ``max_steps``, ``test_s
 ``default_batch_size`` (envs the evaluator keeps; None: one per episode),
 ``make_env()`` (a gymnasium env), ``observe(obs) -> np.ndarray`` (the flat low-dim vector the
 policy sees), ``episode_metrics(rewards, infos) -> (score, success)``, and for scripted experts
-``progress(info)`` with ``success_progress`` (an expert episode succeeds once progress reaches it).
+``progress(info)`` with ``success_progress`` (an expert episode succeeds once progress reaches it),
+and ``copy_state(src_env, dst_env)`` (DAgger's takeovers: dst then steps like src).
 """
 
 from __future__ import annotations

@@ -62,6 +62,19 @@ def flatten_obs(obs: dict) -> np.ndarray:
     ).astype(np.float32, copy=False)
 
 
+def copy_state(src: gym.Env, dst: gym.Env) -> None:
+    """Put gym-pusht env ``dst`` into ``src``'s physical state (poses and velocities)."""
+    s, d = src.unwrapped, dst.unwrapped
+    d.block.angle = s.block.angle  # angle first: setting it rotates about the centre of gravity
+    d.block.position = s.block.position
+    d.block.velocity = s.block.velocity
+    d.block.angular_velocity = s.block.angular_velocity
+    d.agent.position = s.agent.position
+    d.agent.velocity = s.agent.velocity
+    d.space.reindex_shapes_for_body(d.block)
+    d.space.reindex_shapes_for_body(d.agent)
+
+
 def coverage_to_reward(coverage: float) -> float:
     return float(np.clip(coverage / SUCCESS_COVERAGE, 0.0, 1.0))
 
@@ -91,6 +104,10 @@ class PushTTask:
 
     def observe(self, obs: dict) -> np.ndarray:
         return flatten_obs(obs)
+
+    @staticmethod
+    def copy_state(src: gym.Env, dst: gym.Env) -> None:
+        copy_state(src, dst)
 
     # an expert episode succeeds once progress(info) reaches success_progress
     success_progress = SUCCESS_COVERAGE

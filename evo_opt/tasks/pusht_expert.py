@@ -270,6 +270,12 @@ class PushTExpert:
         return agent, vel, pose
 
     # ------------------------------------------------------------------ act
+    def resume(self, env, last_action) -> None:
+        """Take over an episode in progress (after ``reset``): the first target continues from
+        ``last_action``, the policy's last one, rather than from the agent's position."""
+        if last_action is not None:
+            self.last_target = np.asarray(last_action, dtype=np.float64)
+
     def act(self, env) -> np.ndarray:
         u = env.unwrapped
         agent, vel, pose = self._state(u)

@@ -47,6 +47,13 @@ class WaypointExpert:
         self.gain = 8.0 + 4.0 * r.random()
         self.hover = 0.06 + 0.04 * r.random() * self.noise
 
+    def resume(self, env, last_action) -> None:
+        """Take over an episode in progress (after ``reset``): carry on from the lift (phase 3)
+        if the gripper holds the object, else grasp it anew."""
+        e = env.env
+        if e._check_grasp(gripper=e.robots[0].gripper, object_geoms=self.held_object(e)):
+            self.phase = 3
+
     def arrived(self, eef, grasp) -> bool:
         """At the grasp point, or stalled short of it (a finger on the object) for 10 steps."""
         self.descent += 1
@@ -102,6 +109,10 @@ class LiftExpert(WaypointExpert):
         self.grasp_dz = -0.005 + 0.01 * self.rng.random() * self.noise
         self.close_steps = int(self.rng.integers(6, 11))
 
+    @staticmethod
+    def held_object(e):
+        return e.cube
+
     def act(self, env) -> np.ndarray:
         o = env.raw_obs
         eef, cube = np.asarray(o["robot0_eef_pos"]), np.asarray(o["cube_pos"])
@@ -124,6 +135,10 @@ class CanExpert(WaypointExpert):
         self.carry_z = 1.0 + 0.05 * self.rng.random() * self.noise
         self.grasp_dz = 0.0 + 0.01 * self.rng.random() * self.noise
         self.close_steps = int(self.rng.integers(6, 11))
+
+    @staticmethod
+    def held_object(e):
+        return e.objects[e.object_id]
 
     def act(self, env) -> np.ndarray:
         o = env.raw_obs
@@ -164,6 +179,10 @@ class SquareExpert(WaypointExpert):
         self.carry_z = self.table_z + 0.2 + 0.03 * self.rng.random() * self.noise
         self.close_steps = int(self.rng.integers(6, 11))
         self.grasp_dz = 0.003 * self.rng.random() * self.noise
+
+    @staticmethod
+    def held_object(e):
+        return e.nuts[0]
 
     def act(self, env) -> np.ndarray:
         o, e = env.raw_obs, env.env

@@ -16,6 +16,7 @@ restored afterwards. A seed gives the same scene in every process.
 
 from __future__ import annotations
 
+import copy
 import logging
 from contextlib import contextmanager
 
@@ -93,6 +94,36 @@ class RobosuiteEnv(gym.Env):
         info = dict(info, success=success)
         return self._flat(obs), float(success), success, self._t >= self.max_episode_steps, info
 
+    def copy_state_from(self, src: "RobosuiteEnv") -> None:
+        """Put this env into ``src``'s state, so that both step alike from here (same task).
+
+        MuJoCo's integration state (positions, velocities, controls, solver warm start, time) is
+        not all of it: robosuite keeps the OSC and gripper controllers' goals and update flags,
+        the gripper's smoothed command and the observables' sampling state outside MuJoCo.
+        """
+        import mujoco
+
+        s, d = src.env, self.env
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(s.sim.model._model, spec))
+        mujoco.mj_getState(s.sim.model._model, s.sim.data._data, state, spec)
+        mujoco.mj_setState(d.sim.model._model, d.sim.data._data, state, spec)
+        d.sim.forward()
+        for rs, rd in zip(s.robots, d.robots):
+            for arm, gripper in rs.gripper.items():
+                rd.gripper[arm].current_action = np.array(gripper.current_action, copy=True)
+            for name, part in rs.composite_controller.part_controllers.items():
+                target = rd.composite_controller.part_controllers[name]
+                for attr, value in vars(part).items():
+                    if value is None or isinstance(value, (np.ndarray, bool, int, float)):
+                        setattr(target, attr, copy.copy(value))
+        d._obs_cache = copy.deepcopy(s._obs_cache)
+        d.cur_time, d.timestep = s.cur_time, s.timestep
+        for name, observable in s._observables.items():
+            d._observables[name]._time_since_last_sample = observable._time_since_last_sample
+            d._observables[name]._current_observed_value = copy.deepcopy(observable._current_observed_value)
+        self._t, self.raw_obs = src._t, src.raw_obs
+
     def close(self):
         self.env.close()
 
@@ -116,6 +147,10 @@ class RobosuiteTask:
 
     def observe(self, obs) -> np.ndarray:
         return np.asarray(obs, dtype=np.float32)
+
+    @staticmethod
+    def copy_state(src: RobosuiteEnv, dst: RobosuiteEnv) -> None:
+        dst.copy_state_from(src)
 
     success_progress = 1.0
 
