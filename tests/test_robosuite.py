@@ -66,12 +66,20 @@ def test_copied_state_steps_like_the_original(lift):
     copy.close()
 
 
-def test_expert_resumes_a_held_object_with_the_lift(lift):
-    """A robosuite expert taking over (DAgger) carries on from the lift when the gripper holds the object."""
+def test_expert_resumes_in_the_phase_the_state_shows(lift):
+    """A robosuite expert taking over (DAgger) descends if aligned over the object, carries on
+    lifting if the gripper holds it, and otherwise approaches it with the gripper open."""
     task, env = lift
     env.reset(seed=11)
     expert = LiftExpert(np.random.default_rng(0))
     expert.reset(env)
+    while expert.phase == 0:
+        env.step(expert.act(env))
+    env.step(expert.act(env))  # one step into the descent
+    fresh = LiftExpert(np.random.default_rng(1))
+    fresh.reset(env)
+    fresh.resume(env, None)
+    assert fresh.phase == 1
     for _ in range(150):
         env.step(expert.act(env))
         if expert.phase >= 3:

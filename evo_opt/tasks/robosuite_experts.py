@@ -48,11 +48,17 @@ class WaypointExpert:
         self.hover = 0.06 + 0.04 * r.random() * self.noise
 
     def resume(self, env, last_action) -> None:
-        """Take over an episode in progress (after ``reset``): carry on from the lift (phase 3)
-        if the gripper holds the object, else grasp it anew."""
+        """Take over an episode in progress (after ``reset``) in the phase the state shows, so that a
+        takeover's labels agree with the demonstrations': the lift (phase 3) if the gripper holds
+        the object, the descent (phase 1) if it is aligned over the grasp point, else the approach."""
         e = env.env
         if e._check_grasp(gripper=e.robots[0].gripper, object_geoms=self.held_object(e)):
             self.phase = 3
+            return
+        eef, _, above, grasp, yaw_err = self.grasp_points(env)
+        over_grasp = np.linalg.norm(eef[:2] - grasp[:2]) < 0.01 and grasp[2] - 0.01 < eef[2] < above[2] + 0.01
+        if over_grasp and abs(yaw_err) < 0.05:
+            self.phase = 1
 
     def arrived(self, eef, grasp) -> bool:
         """At the grasp point, or stalled short of it (a finger on the object) for 10 steps."""
@@ -113,12 +119,16 @@ class LiftExpert(WaypointExpert):
     def held_object(e):
         return e.cube
 
-    def act(self, env) -> np.ndarray:
+    def grasp_points(self, env):
+        """(eef, held point, above the grasp, grasp point, yaw error) from the raw observation."""
         o = env.raw_obs
         eef, cube = np.asarray(o["robot0_eef_pos"]), np.asarray(o["cube_pos"])
         yaw_err = wrap(yaw_of(o["robot0_eef_quat"]) - yaw_of(o["cube_quat"]), np.pi / 2)
-        grasp = cube + [0, 0, self.grasp_dz]
-        action = self.grasp(eef, cube + [0, 0, self.hover], grasp, yaw_err)
+        return eef, cube, cube + [0, 0, self.hover], cube + [0, 0, self.grasp_dz], yaw_err
+
+    def act(self, env) -> np.ndarray:
+        eef, _, above, grasp, yaw_err = self.grasp_points(env)
+        action = self.grasp(eef, above, grasp, yaw_err)
         if action is not None:
             return action
         return self.move(eef, grasp + [0, 0, 0.2], 0.0, 1.0)  # lift
@@ -140,10 +150,14 @@ class CanExpert(WaypointExpert):
     def held_object(e):
         return e.objects[e.object_id]
 
-    def act(self, env) -> np.ndarray:
+    def grasp_points(self, env):
         o = env.raw_obs
         eef, can = np.asarray(o["robot0_eef_pos"]), np.asarray(o["Can_pos"])
-        action = self.grasp(eef, can + [0, 0, self.hover], can + [0, 0, self.grasp_dz], 0.0)
+        return eef, can, can + [0, 0, self.hover], can + [0, 0, self.grasp_dz], 0.0
+
+    def act(self, env) -> np.ndarray:
+        eef, can, above, grasp, yaw_err = self.grasp_points(env)
+        action = self.grasp(eef, above, grasp, yaw_err)
         if action is None:
             action = self.restart_if_slipped(eef, can, 0.05)
         if action is not None:
@@ -184,15 +198,19 @@ class SquareExpert(WaypointExpert):
     def held_object(e):
         return e.nuts[0]
 
-    def act(self, env) -> np.ndarray:
-        o, e = env.raw_obs, env.env
-        eef, nut = np.asarray(o["robot0_eef_pos"]), np.asarray(o["SquareNut_pos"])
-        handle = np.array(e.sim.data.site_xpos[self.handle_site])
-        nut_yaw = yaw_of(o["SquareNut_quat"])
-        grip_yaw = yaw_of(o["robot0_eef_quat"])
+    def grasp_points(self, env):
+        o = env.raw_obs
+        eef = np.asarray(o["robot0_eef_pos"])
+        handle = np.array(env.env.sim.data.site_xpos[self.handle_site])
         # fingers close across the handle bar, whose direction is nut_yaw + GRASP_YAW
-        yaw_err = wrap(grip_yaw - nut_yaw - GRASP_YAW, np.pi)
-        action = self.grasp(eef, handle + [0, 0, self.hover], handle + [0, 0, self.grasp_dz], yaw_err)
+        yaw_err = wrap(yaw_of(o["robot0_eef_quat"]) - yaw_of(o["SquareNut_quat"]) - GRASP_YAW, np.pi)
+        return eef, handle, handle + [0, 0, self.hover], handle + [0, 0, self.grasp_dz], yaw_err
+
+    def act(self, env) -> np.ndarray:
+        o = env.raw_obs
+        nut, nut_yaw = np.asarray(o["SquareNut_pos"]), yaw_of(o["SquareNut_quat"])
+        eef, handle, above, grasp, yaw_err = self.grasp_points(env)
+        action = self.grasp(eef, above, grasp, yaw_err)
         if action is None:
             action = self.restart_if_slipped(eef, handle, 0.04)
         if action is not None:
