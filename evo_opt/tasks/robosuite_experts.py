@@ -35,7 +35,11 @@ def wrap(angle: float, period: float) -> float:
 
 
 class WaypointExpert:
-    """Follows a list of phases; each phase gives a target position, a yaw error and a gripper command."""
+    """Follows a list of phases; each phase gives a target position, a yaw error and a gripper command.
+
+    A task's expert gives ``grasp_points(env)`` (eef, held point, above the grasp, grasp point,
+    yaw error) and ``held_object(robosuite_env)`` (the model a grasp holds), which ``resume`` reads.
+    """
 
     def __init__(self, rng: np.random.Generator, noise: float = 1.0):
         self.rng, self.noise = rng, noise
