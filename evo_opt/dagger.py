@@ -48,10 +48,9 @@ def expert_takeover(shadow, expert, task, obs, last_action, steps: int):
     return obs_l, act_l
 
 
-def run_batch(policy, task, args, first: int, n: int):
+def run_batch(policy, task, Expert, args, first: int, n: int):
     """Episodes ``first .. first + n - 1`` in lockstep (one batched policy call per chunk) and
     their expert takeovers; randomness from (seed, first) and (seed, i, chunk) only."""
-    Expert = expert_for(task.name)
     seeds = [episode_seed(args.seed, i) for i in range(first, first + n)]
     envs = [task.make_env() for _ in seeds]
     shadow = task.make_env()
@@ -117,7 +116,7 @@ def main(argv=None) -> int:
         if args.task and trained_on and args.task != trained_on:
             raise ValueError(f"{args.checkpoint} is a {trained_on} policy, not a {args.task} one")
         task = get_task(args.task or trained_on or "pusht")
-        expert_for(task.name)  # fails here, before any episode, for a task without a scripted expert
+        Expert = expert_for(task.name)  # fails here, before any episode, for a task without a scripted expert
         args.batch_size = args.batch_size or task.default_batch_size or 20
         if policy.config.obs_dim != task.obs_dim:
             raise ValueError(f"{args.checkpoint} takes {policy.config.obs_dim}-dim observations; {task.name} gives {task.obs_dim}")
@@ -128,7 +127,7 @@ def main(argv=None) -> int:
     takeovers, stats = [], []
     bar = tqdm(total=args.episodes, desc=f"{task.name} dagger", unit="episode", dynamic_ncols=True)
     for first in range(0, args.episodes, args.batch_size):
-        batch_takeovers, batch_stats = run_batch(policy, task, args, first, min(args.batch_size, args.episodes - first))
+        batch_takeovers, batch_stats = run_batch(policy, task, Expert, args, first, min(args.batch_size, args.episodes - first))
         takeovers += batch_takeovers
         stats += batch_stats
         bar.update(len(batch_stats))

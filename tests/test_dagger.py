@@ -6,6 +6,16 @@ from evo_opt.demos import load_demos
 from evo_opt.tasks.pusht import copy_state, make_env
 
 
+def run_twice_alike(args, tmp_path) -> dict:
+    """Run ``python -m evo_opt.dagger args`` twice; check both files hold the same arrays; return one."""
+    assert main(args + ["--out", str(tmp_path / "a.npz")]) == 0
+    assert main(args + ["--out", str(tmp_path / "b.npz")]) == 0
+    a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
+    for key in ("obs", "action", "episode_ends", "seeds"):
+        np.testing.assert_array_equal(a[key], b[key])
+    return a
+
+
 def test_copied_state_steps_like_the_original():
     rng = np.random.default_rng(0)
     source, copy = make_env(), make_env()
@@ -25,11 +35,7 @@ def test_takeovers_are_expert_labels_and_reproducible(tiny_policy, tmp_path):
     save_policy(tiny_policy, tmp_path / "policy")
     args = ["--checkpoint", str(tmp_path / "policy"), "--episodes", "1", "--seed", "7",
             "--label-every", "10", "--label-steps", "5"]
-    assert main(args + ["--out", str(tmp_path / "a.npz")]) == 0
-    assert main(args + ["--out", str(tmp_path / "b.npz")]) == 0
-    a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
-    for key in ("obs", "action", "episode_ends", "seeds"):
-        np.testing.assert_array_equal(a[key], b[key])
+    a = run_twice_alike(args, tmp_path)
     # 300 steps = 38 chunks of 8, every 10th labelled: chunks 0, 10, 20, 30
     assert a["meta"]["episodes"][0]["steps"] == 300
     ends = a["episode_ends"]
@@ -67,11 +73,7 @@ def test_robosuite_takeovers_are_reproducible(tmp_path):
     save_policy(policy, tmp_path / "policy", metadata={"task": "lift"})
     args = ["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--seed", "3",
             "--label-every", "20", "--label-steps", "4"]
-    assert main(args + ["--out", str(tmp_path / "a.npz")]) == 0
-    assert main(args + ["--out", str(tmp_path / "b.npz")]) == 0
-    a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
-    for key in ("obs", "action", "episode_ends", "seeds"):
-        np.testing.assert_array_equal(a[key], b[key])
+    a = run_twice_alike(args, tmp_path)
     assert a["meta"]["task"] == "lift" and a["meta"]["args"]["batch_size"] == 10  # the task's evaluation batch
     assert a["obs"].shape[1] == 19 and a["action"].shape[1] == 7
     # a random policy never lifts the cube: 400 steps = 50 chunks of 8, every 20th labelled (0, 20, 40)
