@@ -73,7 +73,7 @@ class DDPMCoefficients:
             x0 = x0.clamp(-self.clip_range, self.clip_range)
         prev = self.orig_coeff[k] * x0 + self.sample_coeff[k] * sample
         if self.noise_std[k] is not None:
-            prev = prev + self.noise_std[k] * torch.randn(eps.shape, generator=generator, dtype=eps.dtype)
+            prev = prev + self.noise_std[k] * torch.randn(eps.shape, generator=generator, dtype=eps.dtype, device=eps.device)
         return prev
 
 
@@ -95,8 +95,8 @@ class CachedDenoiser:
         layers = model.decoder.layers
         self.layers = layers
         self.ca_layers = [l for l in range(c.n_layer) if grid[3 * l + CA].any()]
-        with torch.no_grad():
-            time_emb = model.time_embedding(self.timesteps.float())[:, None]  # (T, 1, E)
+        with torch.no_grad():  # on the model's device: move the policy before applying a schedule
+            time_emb = model.time_embedding(self.timesteps.float().to(model.pos_emb.device))[:, None]  # (T, 1, E)
             time_memory = model.encoder(time_emb + model.cond_pos_emb[:, :1])  # (T, 1, E)
             # cross-attention keys/values of the time token, per layer: (T, 1, 2E)
             self.time_kv = {l: self._kv(l, time_memory) for l in self.ca_layers}
@@ -142,7 +142,7 @@ class CachedDenoiser:
         obs_memory = model.encoder(model.cond_obs_emb(cond) + model.cond_pos_emb[:, 1 : 1 + cond.shape[1]])
         obs_kv = {l: self._kv(l, obs_memory) for l in self.ca_layers}
         pos_emb = model.pos_emb[:, : sample.shape[1]]
-        cache = torch.empty((n_units, *sample.shape[:2], self.n_emb))
+        cache = sample.new_empty((n_units, *sample.shape[:2], self.n_emb))
         for k, computed in enumerate(self.computed):
             h = model.input_emb(sample) + pos_emb
             nxt = 0  # first unit whose residual is not yet added to h

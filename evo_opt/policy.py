@@ -132,11 +132,12 @@ class DiffusionPolicy(nn.Module):
     @torch.no_grad()
     def predict_action(self, obs_dict: dict, generator: torch.Generator | None = None) -> dict:
         c = self.config
-        obs = torch.as_tensor(obs_dict["obs"], dtype=torch.float32)
+        device = self.obs_normalizer.scale.device  # the policy's device; ``generator`` must live there too
+        obs = torch.as_tensor(obs_dict["obs"], dtype=torch.float32, device=device)
         if obs.ndim != 3 or obs.shape[1] < c.n_obs_steps or obs.shape[2] != c.obs_dim:
             raise ValueError(f"obs must be (B, >={c.n_obs_steps}, {c.obs_dim}), got {tuple(obs.shape)}")
         cond = self.obs_normalizer.normalize(obs[:, : c.n_obs_steps])
-        noise = torch.randn((obs.shape[0], c.horizon, c.action_dim), generator=generator)
+        noise = torch.randn((obs.shape[0], c.horizon, c.action_dim), generator=generator, device=device)
         sample = (self.cache or self).denoise(noise, cond, generator)
         action_pred = self.action_normalizer.unnormalize(sample)
         start = c.n_obs_steps - 1
@@ -156,7 +157,8 @@ class DiffusionPolicy(nn.Module):
         """Epsilon-prediction MSE on a batch of windows ``obs (B, T, Do)``, ``action (B, T, Da)``."""
         cond = self.obs_normalizer.normalize(obs[:, : self.config.n_obs_steps])
         target = self.action_normalizer.normalize(action)
-        noise = torch.randn(target.shape, generator=generator)
-        steps = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (target.shape[0],), generator=generator)
+        noise = torch.randn(target.shape, generator=generator, device=target.device)
+        steps = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (target.shape[0],), generator=generator,
+                              device=target.device)
         noisy = self.noise_scheduler.add_noise(target, noise, steps)
         return F.mse_loss(self.model(noisy, steps, cond), noise)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from diffusers import DDPMScheduler
 from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
@@ -54,6 +55,13 @@ def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
 
 def train(args) -> Path:
     torch.set_num_threads(args.threads or torch.get_num_threads())
+    try:
+        device = torch.device(args.device)
+    except RuntimeError:
+        raise ValueError(f"--device {args.device}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {args.device}: torch sees no CUDA device here")
+    cuda = device.type == "cuda"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     demos = load_many(args.demos)
@@ -76,9 +84,12 @@ def train(args) -> Path:
         policy.obs_normalizer.fit(torch.from_numpy(demos["obs"]))
         policy.action_normalizer.fit(torch.from_numpy(demos["action"]))
     windows = EpisodeWindows(demos, config.horizon, config.n_obs_steps - 1, config.n_action_steps - 1)
-    optimizer = torch.optim.AdamW(optim_groups(policy.model, args.weight_decay), lr=args.lr, betas=(0.9, 0.95))
+    policy.to(device)
+    # fused AdamW and foreach EMA updates cut kernel launches on a GPU; the CPU keeps the plain loops
+    optimizer = torch.optim.AdamW(optim_groups(policy.model, args.weight_decay), lr=args.lr, betas=(0.9, 0.95),
+                                  fused=cuda or None)
     lr_schedule = get_cosine_schedule_with_warmup(optimizer, args.warmup, args.steps)
-    ema = EMAModel(policy.model.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0, power=0.75)
+    ema = EMAModel(policy.model.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0, power=0.75, foreach=cuda)
     rng = np.random.default_rng(args.seed)
     step = 0
     state_path = out / "state.pt"
@@ -88,21 +99,29 @@ def train(args) -> Path:
         optimizer.load_state_dict(state["optimizer"])
         lr_schedule.load_state_dict(state["lr_schedule"])
         ema.load_state_dict(state["ema"])
+        ema.to(device)
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
+        if cuda and "cuda_rng" in state:
+            torch.cuda.set_rng_state(state["cuda_rng"])
         step = state["step"]
         print(f"resumed {out} at step {step}/{args.steps}", flush=True)
     meta = {"task": task, "demos": args.demos, "preset": args.preset, "train_args": vars(args)}
 
     def checkpoint(eval_result=None):
-        torch.save({"policy": policy.state_dict(), "optimizer": optimizer.state_dict(), "lr_schedule": lr_schedule.state_dict(),
-                    "ema": ema.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-                    "step": step}, out / "state.pt.tmp")
+        state = {"policy": policy.state_dict(), "optimizer": optimizer.state_dict(), "lr_schedule": lr_schedule.state_dict(),
+                 "ema": ema.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "step": step}
+        if cuda:
+            state["cuda_rng"] = torch.cuda.get_rng_state()
+        torch.save(state, out / "state.pt.tmp")
         (out / "state.pt.tmp").replace(state_path)  # atomic: a kill never leaves a half-written state
         ema_policy = copy.deepcopy(policy)
         ema.copy_to(ema_policy.model.parameters())
-        save_policy(ema_policy.eval(), out / "ema", metadata=meta | {"step": step, "eval": eval_result})
-        return ema_policy.eval()
+        ema_policy = ema_policy.cpu().eval()  # exported and evaluated on the CPU
+        if cuda:  # diffusers' add_noise moved the scheduler's tables to the GPU
+            ema_policy.noise_scheduler = DDPMScheduler.from_config(policy.noise_scheduler.config)
+        save_policy(ema_policy, out / "ema", metadata=meta | {"step": step, "eval": eval_result})
+        return ema_policy
 
     log = open(out / "log.jsonl", "a")
     policy.train()
@@ -110,7 +129,7 @@ def train(args) -> Path:
     losses, tick = [], time.perf_counter()
     while step < args.steps:
         obs, action = windows.batch(rng.integers(0, len(windows), size=args.batch_size))
-        loss = policy.compute_loss(obs, action)
+        loss = policy.compute_loss(obs.to(device, non_blocking=True), action.to(device, non_blocking=True))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -160,6 +179,7 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="torch device to train on, e.g. cuda (the EMA policy is exported for the CPU)")
     parser.add_argument("--log-every", type=int, default=50)
     parser.add_argument("--eval-every", type=int, default=2000)
     parser.add_argument("--eval-episodes", type=int, default=20)
