@@ -24,8 +24,9 @@ fi
 export PYTHONUNBUFFERED=1
 tmp=$(mktemp -d)
 python3 -c "import torch, diffusers; print('torch', torch.__version__, 'diffusers', diffusers.__version__, 'cuda', torch.cuda.is_available())"
-common=(--device "$device" --preset "$preset" --demos "data/${task}_demos.npz" --eval-episodes 0 --log-every 50)
-# Diffusion Policy's recipe for the transformer: lr 1e-4, 1000 warm-up steps, batch 256, dropout 0.3
+common=(--device "$device" --preset "$preset" --demos "data/${task}_demos.npz" --p-drop-attn 0.1 --eval-episodes 0 --log-every 50)
+# Diffusion Policy's recipe for the transformer (lr 1e-4, 1000 warm-up steps, batch 256) with the
+# shipped CPU policies' decoder dropout 0.1 (Diffusion Policy: 0.3)
 python3 -m evo_opt.train "${common[@]}" --out "$tmp"/probe --steps $((min_steps < 150 ? min_steps : 150)) --lr 1e-4 --warmup 50 --eval-every 100000 \
     >"$tmp"/probe.out 2>&1 || { tr '\r' '\n' <"$tmp"/probe.out | tail -20; exit 1; }
 # as many steps (multiples of 500, at least min_steps) as the measured step time allows in the budget
