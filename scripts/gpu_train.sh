@@ -23,18 +23,21 @@ else
 fi
 export PYTHONUNBUFFERED=1
 tmp=$(mktemp -d)
+quietly() {  # run a command with its output in a file; on failure show the file's last lines
+    "$@" >"$tmp"/out 2>&1 || { tr '\r' '\n' <"$tmp"/out | tail -20; exit 1; }
+}
 python3 -c "import torch, diffusers; print('torch', torch.__version__, 'diffusers', diffusers.__version__, 'cuda', torch.cuda.is_available())"
 common=(--device "$device" --preset "$preset" --demos "data/${task}_demos.npz" --p-drop-attn 0.1 --eval-episodes 0 --log-every 50)
 # Diffusion Policy's recipe for the transformer (lr 1e-4, 1000 warm-up steps, batch 256) with the
 # shipped CPU policies' decoder dropout 0.1 (Diffusion Policy: 0.3)
-python3 -m evo_opt.train "${common[@]}" --out "$tmp"/probe --steps $((min_steps < 150 ? min_steps : 150)) --lr 1e-4 --warmup 50 --eval-every 100000 \
-    >"$tmp"/probe.out 2>&1 || { tr '\r' '\n' <"$tmp"/probe.out | tail -20; exit 1; }
+quietly python3 -m evo_opt.train "${common[@]}" --out "$tmp"/probe --steps $((min_steps < 150 ? min_steps : 150)) \
+    --lr 1e-4 --warmup 50 --eval-every 100000
 # as many steps (multiples of 500, at least min_steps) as the measured step time allows in the budget
 steps=$(python3 -c 'import json, sys; r = json.loads(open(sys.argv[1]).read().splitlines()[-1]); print(max(int(sys.argv[3]), int(float(sys.argv[2]) / r["s_per_step"]) // 500 * 500))' \
     "$tmp"/probe/log.jsonl "$budget_s" "$min_steps")
 echo "step time $(tail -1 "$tmp"/probe/log.jsonl); training $steps steps"
-python3 -m evo_opt.train "${common[@]}" --out "$tmp"/run --steps "$steps" --lr 1e-4 --warmup $((steps < 2000 ? steps / 10 : 1000)) --eval-every 5000 \
-    >"$tmp"/train.out 2>&1 || { tr '\r' '\n' <"$tmp"/train.out | tail -20; exit 1; }
+quietly python3 -m evo_opt.train "${common[@]}" --out "$tmp"/run --steps "$steps" --lr 1e-4 \
+    --warmup $((steps < 2000 ? steps / 10 : 1000)) --eval-every 5000
 tail -1 "$tmp"/run/log.jsonl
 cp "$tmp"/run/ema/config.json "$tmp"/run/log.jsonl "$out/"
 split -b 15M -d "$tmp"/run/ema/model.safetensors "$out/model.safetensors.part"  # 3 parts for 9.0 M parameters

@@ -1,3 +1,6 @@
+import json
+
+import numpy as np
 import pytest
 import torch
 
@@ -18,3 +21,15 @@ def tiny_policy():
         if p.numel():
             p.data.add_(0.05 * torch.randn_like(p))
     return policy
+
+
+@pytest.fixture
+def toy_demos(tmp_path):
+    """A learnable demonstration file (action a fixed linear function of the observation), 3 episodes."""
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 512, size=(600, 18)).astype(np.float32)
+    action = (obs[:, :2] * 0.5 + 50).astype(np.float32)
+    path = tmp_path / "demos.npz"
+    np.savez(path, obs=obs, action=action, episode_ends=np.array([200, 400, 600]), seeds=np.arange(3),
+             meta=json.dumps({"task": "pusht"}))
+    return path

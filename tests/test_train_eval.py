@@ -22,15 +22,9 @@ def test_windows_pad_within_episodes():
     assert torch.equal(action - 100, obs)
 
 
-def test_tiny_training_reduces_loss(tmp_path):
-    rng = np.random.default_rng(0)
-    # a learnable toy dataset: action is a fixed linear function of the observation
-    obs = rng.uniform(0, 512, size=(600, 18)).astype(np.float32)
-    action = (obs[:, :2] * 0.5 + 50).astype(np.float32)
-    np.savez(tmp_path / "demos.npz", obs=obs, action=action, episode_ends=np.array([200, 400, 600]),
-             seeds=np.arange(3), meta=json.dumps({"task": "pusht"}))
+def test_tiny_training_reduces_loss(tmp_path, toy_demos):
     out = tmp_path / "run"
-    args = ["--demos", str(tmp_path / "demos.npz"), "--out", str(out), "--preset", "tiny", "--batch-size", "64",
+    args = ["--demos", str(toy_demos), "--out", str(out), "--preset", "tiny", "--batch-size", "64",
             "--lr", "1e-3", "--warmup", "10", "--log-every", "20", "--eval-every", "1000", "--eval-episodes", "0"]
     assert train_main(args + ["--steps", "120"]) == 0
     log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
