@@ -46,12 +46,13 @@ class DDPMCoefficients:
     sample_coeff: tuple
     noise_std: tuple  # None where the timestep is 0 (no noise is drawn there)
     clip_range: float | None
+    predicts_noise: bool = True  # epsilon prediction; else the model outputs the clean sample
 
     @classmethod
     def from_scheduler(cls, scheduler, num_inference_steps: int) -> "DDPMCoefficients":
         cfg = scheduler.config
-        if cfg.prediction_type != "epsilon" or cfg.thresholding or cfg.variance_type != "fixed_small":
-            raise NotImplementedError("the cached sampler supports epsilon prediction with fixed_small variance")
+        if cfg.prediction_type not in ("epsilon", "sample") or cfg.thresholding or cfg.variance_type != "fixed_small":
+            raise NotImplementedError("the cached sampler supports epsilon or sample prediction with fixed_small variance")
         scheduler.set_timesteps(num_inference_steps)
         rows = []
         for t in scheduler.timesteps.tolist():
@@ -65,15 +66,16 @@ class DDPMCoefficients:
                 alpha_prod_prev ** 0.5 * (1 - alpha) / beta_prod, alpha ** 0.5 * beta_prod_prev / beta_prod,
                 scheduler._get_variance(t) ** 0.5 if t > 0 else None,
             ))
-        return cls(*map(tuple, zip(*rows)), clip_range=cfg.clip_sample_range if cfg.clip_sample else None)
+        return cls(*map(tuple, zip(*rows)), clip_range=cfg.clip_sample_range if cfg.clip_sample else None,
+                   predicts_noise=cfg.prediction_type == "epsilon")
 
-    def step(self, k: int, eps: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
-        x0 = (sample - self.sqrt_beta_prod[k] * eps) / self.sqrt_alpha_prod[k]
+    def step(self, k: int, out: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
+        x0 = (sample - self.sqrt_beta_prod[k] * out) / self.sqrt_alpha_prod[k] if self.predicts_noise else out
         if self.clip_range is not None:
             x0 = x0.clamp(-self.clip_range, self.clip_range)
         prev = self.orig_coeff[k] * x0 + self.sample_coeff[k] * sample
         if self.noise_std[k] is not None:
-            prev = prev + self.noise_std[k] * torch.randn(eps.shape, generator=generator, dtype=eps.dtype, device=eps.device)
+            prev = prev + self.noise_std[k] * torch.randn(out.shape, generator=generator, dtype=out.dtype, device=out.device)
         return prev
 
 
@@ -152,8 +154,8 @@ class CachedDenoiser:
                 h = h + cache[b]
                 nxt = b + 1
             h = _add_cached(h, cache, nxt, n_units)
-            eps = model.head(model.ln_f(h))
-            sample = self.coeffs.step(k, eps, sample, generator)
+            out = model.head(model.ln_f(h))
+            sample = self.coeffs.step(k, out, sample, generator)
         return sample
 
 

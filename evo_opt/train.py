@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 from evo_opt.checkpoint import load_policy, save_policy
 from evo_opt.data import EpisodeWindows
 from evo_opt.demos import load_many
-from evo_opt.policy import DiffusionPolicy, PolicyConfig
+from evo_opt.policy import PREDICTION_TYPES, DiffusionPolicy, PolicyConfig
 
 # Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
 # quarter width (0.57M parameters), which trains in about an hour on one core (docs/pusht.md).
@@ -68,6 +68,8 @@ def train(args) -> Path:
     task = args.task or demos["meta"].get("task")
     config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
+    if args.prediction_type:
+        config = dataclasses.replace(config, scheduler=config.scheduler | {"prediction_type": args.prediction_type})
 
     torch.manual_seed(args.seed)
     if args.init_from:
@@ -77,6 +79,8 @@ def train(args) -> Path:
         if (trained.config.obs_dim, trained.config.action_dim) != (config.obs_dim, config.action_dim):
             raise ValueError(f"--init-from {args.init_from}: its obs/action dims do not match the demos")
         config = dataclasses.replace(trained.config, p_drop_attn=args.p_drop_attn)
+        if args.prediction_type:  # e.g. re-target an epsilon policy to clean-action prediction
+            config = dataclasses.replace(config, scheduler=config.scheduler | {"prediction_type": args.prediction_type})
         policy = DiffusionPolicy.build(config)
         policy.load_state_dict(trained.state_dict())
     else:
@@ -177,6 +181,9 @@ def main(argv=None) -> int:
     parser.add_argument("--weight-decay", type=float, default=1e-3)
     parser.add_argument("--p-drop-attn", type=float, default=0.3, help="decoder dropout (Diffusion Policy: 0.3)")
     parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default=None,
+                        help="what the model outputs: noise (epsilon, the default) or clean actions (sample); "
+                             "with --init-from, the policy's own unless given")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="torch device to train on, e.g. cuda (the EMA policy is exported for the CPU)")

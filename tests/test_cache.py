@@ -52,6 +52,52 @@ def test_ddpm_coefficients_match_diffusers(tiny_policy):
         assert torch.equal(ours, theirs)
 
 
+def sample_prediction(policy):
+    """The same weights read as a clean-action predictor (``prediction_type`` sample)."""
+    from dataclasses import replace
+
+    from evo_opt.policy import DiffusionPolicy
+
+    config = replace(policy.config, scheduler=policy.config.scheduler | {"prediction_type": "sample"})
+    peer = DiffusionPolicy(config, policy.model)
+    peer.load_state_dict(policy.state_dict())
+    return peer.eval()
+
+
+def test_sample_prediction_coefficients_match_diffusers(tiny_policy):
+    scheduler = sample_prediction(tiny_policy).noise_scheduler
+    coeffs = DDPMCoefficients.from_scheduler(scheduler, 10)
+    sample, x0 = torch.randn(2, 16, 2), torch.randn(2, 16, 2)
+    for k, t in enumerate(scheduler.timesteps):
+        ours = coeffs.step(k, x0, sample, torch.Generator().manual_seed(k))
+        theirs = scheduler.step(x0, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
+        assert torch.equal(ours, theirs)
+
+
+def test_sample_prediction_full_schedule_reproduces_uncached_actions(tiny_policy):
+    policy = sample_prediction(tiny_policy)
+    reference = predict(policy)["action_pred"]
+    assert (reference - predict(tiny_policy)["action_pred"]).abs().max().item() > 1e-3  # the reading matters
+    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=10)):
+        cached = predict(policy)["action_pred"]
+    assert (cached - reference).abs().max().item() <= 1e-6
+
+
+def test_sample_prediction_trains_on_the_clean_actions(tiny_policy):
+    policy = sample_prediction(tiny_policy)  # eval mode: no dropout, so the model call below repeats
+    obs, action = torch.randn(4, 16, 18), torch.randn(4, 16, 2)
+    loss = policy.compute_loss(obs, action, generator=torch.Generator().manual_seed(0))
+    # redo the loss by hand with the same random draws: target = the normalized actions
+    g = torch.Generator().manual_seed(0)
+    target = policy.action_normalizer.normalize(action)
+    noise = torch.randn(target.shape, generator=g)
+    steps = torch.randint(0, 100, (4,), generator=g)
+    out = policy.model(policy.noise_scheduler.add_noise(target, noise, steps), steps,
+                       policy.obs_normalizer.normalize(obs[:, :2]))
+    assert torch.allclose(loss, torch.nn.functional.mse_loss(out, target), atol=1e-6)
+    assert not torch.allclose(loss, torch.nn.functional.mse_loss(out, noise), atol=1e-3)
+
+
 def cached_by_definition(policy, schedule, obs, generator):
     """Eq. 1 written out on the reference modules: a slow, independent re-implementation."""
     model, grid = policy.model, schedule.mask()
