@@ -37,6 +37,22 @@ def test_tiny_training_reduces_loss(tmp_path, toy_demos):
     assert steps[-2:] == [120, 140]
 
 
+def test_prediction_type_option(tmp_path, toy_demos):
+    from evo_opt.checkpoint import load_policy
+
+    base = ["--demos", str(toy_demos), "--preset", "tiny", "--batch-size", "16", "--warmup", "1", "--steps", "2",
+            "--eval-every", "1000", "--eval-episodes", "0"]
+    assert train_main(base + ["--out", str(tmp_path / "eps")]) == 0
+    eps = load_policy(tmp_path / "eps" / "ema")
+    assert eps.noise_scheduler.config.prediction_type == "epsilon"  # Diffusion Policy's default
+    # fine-tuning re-targets the model when asked, and keeps the policy's own type otherwise
+    assert train_main(base + ["--out", str(tmp_path / "x0"), "--init-from", str(tmp_path / "eps" / "ema"),
+                              "--prediction-type", "sample"]) == 0
+    assert load_policy(tmp_path / "x0" / "ema").noise_scheduler.config.prediction_type == "sample"
+    assert train_main(base + ["--out", str(tmp_path / "x0b"), "--init-from", str(tmp_path / "x0" / "ema")]) == 0
+    assert load_policy(tmp_path / "x0b" / "ema").noise_scheduler.config.prediction_type == "sample"
+
+
 @pytest.fixture(scope="module")
 def evaluator():
     return LockstepEvaluator("pusht", batch_size=3)
