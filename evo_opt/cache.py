@@ -46,13 +46,13 @@ class DDPMCoefficients:
     sample_coeff: tuple
     noise_std: tuple  # None where the timestep is 0 (no noise is drawn there)
     clip_range: float | None
-    predicts_noise: bool = True  # epsilon prediction; else the model outputs the clean sample
+    prediction_type: str = "epsilon"  # what the model outputs: epsilon, sample or v_prediction
 
     @classmethod
     def from_scheduler(cls, scheduler, num_inference_steps: int) -> "DDPMCoefficients":
         cfg = scheduler.config
-        if cfg.prediction_type not in ("epsilon", "sample") or cfg.thresholding or cfg.variance_type != "fixed_small":
-            raise NotImplementedError("the cached sampler supports epsilon or sample prediction with fixed_small variance")
+        if cfg.prediction_type not in ("epsilon", "sample", "v_prediction") or cfg.thresholding or cfg.variance_type != "fixed_small":
+            raise NotImplementedError("the cached sampler supports epsilon, sample or v prediction with fixed_small variance")
         scheduler.set_timesteps(num_inference_steps)
         rows = []
         for t in scheduler.timesteps.tolist():
@@ -67,10 +67,15 @@ class DDPMCoefficients:
                 scheduler._get_variance(t) ** 0.5 if t > 0 else None,
             ))
         return cls(*map(tuple, zip(*rows)), clip_range=cfg.clip_sample_range if cfg.clip_sample else None,
-                   predicts_noise=cfg.prediction_type == "epsilon")
+                   prediction_type=cfg.prediction_type)
 
     def step(self, k: int, out: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
-        x0 = (sample - self.sqrt_beta_prod[k] * out) / self.sqrt_alpha_prod[k] if self.predicts_noise else out
+        if self.prediction_type == "epsilon":
+            x0 = (sample - self.sqrt_beta_prod[k] * out) / self.sqrt_alpha_prod[k]
+        elif self.prediction_type == "sample":
+            x0 = out
+        else:  # v_prediction
+            x0 = self.sqrt_alpha_prod[k] * sample - self.sqrt_beta_prod[k] * out
         if self.clip_range is not None:
             x0 = x0.clamp(-self.clip_range, self.clip_range)
         prev = self.orig_coeff[k] * x0 + self.sample_coeff[k] * sample

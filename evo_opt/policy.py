@@ -30,7 +30,8 @@ DP_SCHEDULER = dict(
     variance_type="fixed_small", clip_sample=True, prediction_type="epsilon",
 )
 
-PREDICTION_TYPES = ("epsilon", "sample")  # what the model outputs: the noise or the clean actions
+# what the model outputs: the noise, the clean actions, or the velocity (diffusers' v-prediction)
+PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")
 
 
 @dataclass(frozen=True)
@@ -159,19 +160,21 @@ class DiffusionPolicy(nn.Module):
     def compute_loss(self, obs: torch.Tensor, action: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """Denoising MSE on a batch of windows ``obs (B, T, Do)``, ``action (B, T, Da)``.
 
-        The target is the noise (``prediction_type`` epsilon, Diffusion Policy's default) or the
-        clean action chunk (``sample``)."""
+        The target is the noise (``prediction_type`` epsilon, Diffusion Policy's default), the
+        clean action chunk (``sample``) or the velocity (``v_prediction``)."""
         cond = self.obs_normalizer.normalize(obs[:, : self.config.n_obs_steps])
         target = self.action_normalizer.normalize(action)
         noise = torch.randn(target.shape, generator=generator, device=target.device)
         steps = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (target.shape[0],), generator=generator,
                               device=target.device)
         noisy = self.noise_scheduler.add_noise(target, noise, steps)
-        return F.mse_loss(self.model(noisy, steps, cond), noise if self.predicts_noise else target)
-
-    @property
-    def predicts_noise(self) -> bool:
         kind = self.noise_scheduler.config.prediction_type
-        if kind not in PREDICTION_TYPES:
+        if kind == "epsilon":
+            goal = noise
+        elif kind == "sample":
+            goal = target
+        elif kind == "v_prediction":
+            goal = self.noise_scheduler.get_velocity(target, noise, steps)
+        else:
             raise ValueError(f"prediction_type {kind!r}: supported are {', '.join(PREDICTION_TYPES)}")
-        return kind == "epsilon"
+        return F.mse_loss(self.model(noisy, steps, cond), goal)

@@ -182,7 +182,7 @@ def main(argv=None) -> int:
     parser.add_argument("--p-drop-attn", type=float, default=0.3, help="decoder dropout (Diffusion Policy: 0.3)")
     parser.add_argument("--warmup", type=int, default=1000)
     parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default=None,
-                        help="what the model outputs: noise (epsilon, the default) or clean actions (sample); "
+                        help="what the model outputs: the noise (epsilon, the default), the clean actions (sample) or the velocity (v_prediction); "
                              "with --init-from, the policy's own unless given")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=0)

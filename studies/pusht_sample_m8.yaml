@@ -1,7 +1,8 @@
 # Push-T, M = 8 (K = 192) on the sample-prediction policy checkpoints/pusht_sample (the model
-# outputs clean actions, not noise; docs/pusht.md). On it a random K = 192 schedule keeps ~60% of
-# the full score and the uniform one ~100%, so the search starts from no seed schedule: every
-# sampler starts from its own initial schedules, and the comparison of samplers is about search.
+# outputs clean actions, not noise; docs/pusht.md, section 5), with no seed schedule, so each
+# sampler starts from its own first schedules. On this policy any schedule keeps the full score
+# (even K = 24), so every sampler's first schedule is accepted (docs/search.md): a record of that
+# finding, not a benchmark of samplers.
 name: pusht_sample_m8
 task: pusht
 checkpoint: checkpoints/pusht_sample

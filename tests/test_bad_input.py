@@ -67,7 +67,7 @@ def evaluate_cli(ws, schedule=None, checkpoint="ckpt", *extra):
 
 
 def run_cli(ws, *overrides):
-    return ["-m", "evo_opt.run", f"runs_dir={ws / 'runs'}", f"study.checkpoint={ws / 'ckpt'}", *overrides]
+    return ["-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={ws / 'runs'}", f"study.checkpoint={ws / 'ckpt'}", *overrides]
 
 
 CASES = [

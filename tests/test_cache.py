@@ -52,30 +52,35 @@ def test_ddpm_coefficients_match_diffusers(tiny_policy):
         assert torch.equal(ours, theirs)
 
 
-def sample_prediction(policy):
-    """The same weights read as a clean-action predictor (``prediction_type`` sample)."""
+def read_as(policy, prediction_type):
+    """The same weights read as another kind of predictor (``prediction_type``)."""
     from dataclasses import replace
 
     from evo_opt.policy import DiffusionPolicy
 
-    config = replace(policy.config, scheduler=policy.config.scheduler | {"prediction_type": "sample"})
+    config = replace(policy.config, scheduler=policy.config.scheduler | {"prediction_type": prediction_type})
     peer = DiffusionPolicy(config, policy.model)
     peer.load_state_dict(policy.state_dict())
     return peer.eval()
 
 
-def test_sample_prediction_coefficients_match_diffusers(tiny_policy):
-    scheduler = sample_prediction(tiny_policy).noise_scheduler
+OTHER_TYPES = pytest.mark.parametrize("prediction_type", ["sample", "v_prediction"])
+
+
+@OTHER_TYPES
+def test_other_prediction_coefficients_match_diffusers(tiny_policy, prediction_type):
+    scheduler = read_as(tiny_policy, prediction_type).noise_scheduler
     coeffs = DDPMCoefficients.from_scheduler(scheduler, 10)
-    sample, x0 = torch.randn(2, 16, 2), torch.randn(2, 16, 2)
+    sample, out = torch.randn(2, 16, 2), torch.randn(2, 16, 2)
     for k, t in enumerate(scheduler.timesteps):
-        ours = coeffs.step(k, x0, sample, torch.Generator().manual_seed(k))
-        theirs = scheduler.step(x0, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
-        assert torch.equal(ours, theirs)
+        ours = coeffs.step(k, out, sample, torch.Generator().manual_seed(k))
+        theirs = scheduler.step(out, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
+        assert torch.allclose(ours, theirs, atol=1e-6)
 
 
-def test_sample_prediction_full_schedule_reproduces_uncached_actions(tiny_policy):
-    policy = sample_prediction(tiny_policy)
+@OTHER_TYPES
+def test_other_prediction_full_schedule_reproduces_uncached_actions(tiny_policy, prediction_type):
+    policy = read_as(tiny_policy, prediction_type)
     reference = predict(policy)["action_pred"]
     assert (reference - predict(tiny_policy)["action_pred"]).abs().max().item() > 1e-3  # the reading matters
     with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=10)):
@@ -83,19 +88,24 @@ def test_sample_prediction_full_schedule_reproduces_uncached_actions(tiny_policy
     assert (cached - reference).abs().max().item() <= 1e-6
 
 
-def test_sample_prediction_trains_on_the_clean_actions(tiny_policy):
-    policy = sample_prediction(tiny_policy)  # eval mode: no dropout, so the model call below repeats
+@pytest.mark.parametrize("prediction_type", ["epsilon", "sample", "v_prediction"])
+def test_training_target_follows_the_prediction_type(tiny_policy, prediction_type):
+    policy = read_as(tiny_policy, prediction_type)  # eval mode: no dropout, so the model call below repeats
     obs, action = torch.randn(4, 16, 18), torch.randn(4, 16, 2)
     loss = policy.compute_loss(obs, action, generator=torch.Generator().manual_seed(0))
-    # redo the loss by hand with the same random draws: target = the normalized actions
+    # redo the loss by hand with the same random draws
     g = torch.Generator().manual_seed(0)
-    target = policy.action_normalizer.normalize(action)
-    noise = torch.randn(target.shape, generator=g)
+    clean = policy.action_normalizer.normalize(action)
+    noise = torch.randn(clean.shape, generator=g)
     steps = torch.randint(0, 100, (4,), generator=g)
-    out = policy.model(policy.noise_scheduler.add_noise(target, noise, steps), steps,
-                       policy.obs_normalizer.normalize(obs[:, :2]))
-    assert torch.allclose(loss, torch.nn.functional.mse_loss(out, target), atol=1e-6)
-    assert not torch.allclose(loss, torch.nn.functional.mse_loss(out, noise), atol=1e-3)
+    noisy = policy.noise_scheduler.add_noise(clean, noise, steps)
+    out = policy.model(noisy, steps, policy.obs_normalizer.normalize(obs[:, :2]))
+    a = policy.noise_scheduler.alphas_cumprod[steps].sqrt()[:, None, None]
+    s = (1 - policy.noise_scheduler.alphas_cumprod[steps]).sqrt()[:, None, None]
+    targets = {"epsilon": noise, "sample": clean, "v_prediction": a * noise - s * clean}
+    for kind, target in targets.items():
+        matches = torch.allclose(loss, torch.nn.functional.mse_loss(out, target), atol=1e-6)
+        assert matches == (kind == prediction_type), kind
 
 
 def cached_by_definition(policy, schedule, obs, generator):

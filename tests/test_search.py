@@ -118,7 +118,7 @@ def tiny_checkpoint(tmp_path_factory):
 
 
 def run_cli(runs, ckpt, *overrides):
-    args = [sys.executable, "-m", "evo_opt.run", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
             "study.refreshes_per_unit=2", "study.max_evaluations=6", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.protocol.final_groups=2", "study.protocol.final_episodes=2",
             "study.prior.episodes=1", "study.prior.max_queries=2",
@@ -239,7 +239,7 @@ def test_dashboard_serves_the_study(tmp_path):
 def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint):
     import signal
 
-    args = [sys.executable, "-m", "evo_opt.run", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             "study.refreshes_per_unit=2", "study.max_evaluations=8", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Quick-protocol scores (20 episodes, seeds 300000.., noise seed 0, one torch thread) of a few cache
+# schedules on Push-T policies that differ in what the model predicts (docs/pusht.md, section 5):
+# K = 24 (every unit computed at the first step only), 48 and 192, fixed-interval and random.
+#   bash scripts/prediction_type_probe.sh [checkpoint ...]     # prints a Markdown table
+set -euo pipefail
+checkpoints=("$@")
+[ ${#checkpoints[@]} -gt 0 ] || checkpoints=(checkpoints/pusht checkpoints/pusht_sample)
+schedules=(full uniform:1 uniform:2 random:48:0 uniform:8 random:192:0 random:192:1)
+score() {  # checkpoint schedule -> mean score
+    local extra=(); [ "$2" = full ] || extra=(--schedule "$2")
+    OMP_NUM_THREADS=1 python -m evo_opt.evaluate --checkpoint "$1" "${extra[@]}" --episodes 20 --groups 1 \
+        --seed-start 300000 2>&1 | tr '\r' '\n' | sed -n 's/.*mean score \([0-9.]*\).*/\1/p' | tail -1
+}
+printf '| schedule |'; for c in "${checkpoints[@]}"; do printf ' `%s` |' "$c"; done; echo
+printf '|---|'; for c in "${checkpoints[@]}"; do printf -- '---|'; done; echo
+for s in "${schedules[@]}"; do
+    printf '| %s |' "$s"
+    for c in "${checkpoints[@]}"; do printf ' %s |' "$(score "$c" "$s")"; done
+    echo
+done
