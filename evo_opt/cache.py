@@ -15,7 +15,9 @@ checked equal to the reference path in the tests:
 
 Example:
     >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
-    >>> from evo_opt.schedule import Schedule
+    >>> from evo_opt.policy import PREDICTION_TYPES
+from evo_opt.policy import PREDICTION_TYPES
+from evo_opt.schedule import Schedule
     >>> policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=64)).eval()
     >>> with apply_schedule(policy, Schedule.uniform(n_layers=2, refreshes_per_unit=8)):
     ...     out = policy.predict_action({"obs": torch.zeros(1, 2, 18)})
@@ -31,6 +33,7 @@ from dataclasses import dataclass
 import torch
 from torch.nn import functional as F
 
+from evo_opt.policy import PREDICTION_TYPES
 from evo_opt.schedule import Schedule
 
 SA, CA, FFN = 0, 1, 2
@@ -51,7 +54,7 @@ class DDPMCoefficients:
     @classmethod
     def from_scheduler(cls, scheduler, num_inference_steps: int) -> "DDPMCoefficients":
         cfg = scheduler.config
-        if cfg.prediction_type not in ("epsilon", "sample", "v_prediction") or cfg.thresholding or cfg.variance_type != "fixed_small":
+        if cfg.prediction_type not in PREDICTION_TYPES or cfg.thresholding or cfg.variance_type != "fixed_small":
             raise NotImplementedError("the cached sampler supports epsilon, sample or v prediction with fixed_small variance")
         scheduler.set_timesteps(num_inference_steps)
         rows = []

@@ -69,7 +69,7 @@ def sinusoidal_embedding(timesteps: torch.Tensor, dim: int) -> torch.Tensor:
 
 
 class TransformerForDiffusion(nn.Module):
-    """``forward(sample (B,T,Da), timestep, cond (B,To,Do)) -> (B,T,Da)``: the noise (epsilon prediction) or the clean actions (sample prediction)."""
+    """``forward(sample (B,T,Da), timestep, cond (B,To,Do)) -> (B,T,Da)``: noise, clean actions or velocity (``prediction_type``)."""
 
     def __init__(self, config: DPTConfig):
         super().__init__()

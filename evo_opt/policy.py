@@ -2,8 +2,8 @@
 
 ``predict_action({"obs": (B, To, Do)}) -> {"action": (B, Ta, Da), "action_pred": (B, T, Da)}``
 with actions in environment units. Sampling is DDPM as Diffusion Policy configures it
-(100 steps, ``squaredcos_cap_v2``, epsilon prediction, ``clip_sample``; or its other option,
-sample prediction of the clean actions), with diffusers'
+(100 steps, ``squaredcos_cap_v2``, epsilon prediction, ``clip_sample``; the model may instead
+predict the clean actions, Diffusion Policy's other option, or diffusers' velocity), with diffusers'
 ``DDPMScheduler`` as the source of truth. A cache schedule is attached with
 :func:`evo_opt.cache.apply_schedule`; the weights, sampler and this interface are unchanged.
 
