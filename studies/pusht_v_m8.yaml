@@ -1,0 +1,25 @@
+# Push-T, M = 8 (K = 192) on the v-prediction policy checkpoints/pusht_v (the model outputs the
+# velocity, diffusers' v-prediction; docs/pusht.md, section 5), with no seed schedule, so each
+# sampler starts from its own first schedules.
+name: pusht_v_m8
+task: pusht
+checkpoint: checkpoints/pusht_v
+refreshes_per_unit: 8
+delta_acc: 0.02
+# hard cap on evaluated schedules (10 generations of 30)
+max_evaluations: 300
+seed_schedules: []
+protocol:
+  quick_episodes: 20
+  quick_seed_start: 300000
+  formal_episodes: 50
+  formal_seed_start: 200000
+  final_groups: 3
+  final_episodes: 50
+  noise_seed: 0
+  # env worker processes per evaluation (0: in process); changes the noise batches, so it is part of the protocol
+  env_workers: 0
+prior:
+  metric: cosine
+  episodes: 2
+  max_queries: 16
