@@ -15,9 +15,7 @@ checked equal to the reference path in the tests:
 
 Example:
     >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
-    >>> from evo_opt.policy import PREDICTION_TYPES
-from evo_opt.policy import PREDICTION_TYPES
-from evo_opt.schedule import Schedule
+    >>> from evo_opt.schedule import Schedule
     >>> policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=64)).eval()
     >>> with apply_schedule(policy, Schedule.uniform(n_layers=2, refreshes_per_unit=8)):
     ...     out = policy.predict_action({"obs": torch.zeros(1, 2, 18)})
