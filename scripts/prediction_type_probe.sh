@@ -5,7 +5,7 @@
 #   bash scripts/prediction_type_probe.sh [checkpoint ...]     # prints a Markdown table
 set -euo pipefail
 checkpoints=("$@")
-[ ${#checkpoints[@]} -gt 0 ] || checkpoints=(checkpoints/pusht checkpoints/pusht_sample)
+[ ${#checkpoints[@]} -gt 0 ] || checkpoints=(checkpoints/pusht checkpoints/pusht_sample checkpoints/pusht_v)
 schedules=(full uniform:1 uniform:2 random:48:0 uniform:8 random:192:0 random:192:1)
 score() {  # checkpoint schedule -> mean score
     local extra=(); [ "$2" = full ] || extra=(--schedule "$2")
