@@ -68,6 +68,12 @@ class PolicyConfig:
             p_drop_emb=self.p_drop_emb, p_drop_attn=self.p_drop_attn,
         )
 
+    def with_prediction_type(self, prediction_type: str | None) -> "PolicyConfig":
+        """This config with the model's target set (``None``: unchanged), e.g. to re-target a fine-tune."""
+        if prediction_type is None:
+            return self
+        return replace(self, scheduler=self.scheduler | {"prediction_type": prediction_type})
+
     def to_dict(self) -> dict:
         return asdict(self)
 

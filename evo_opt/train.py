@@ -53,13 +53,6 @@ def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
 
 
-def with_prediction_type(config: PolicyConfig, prediction_type: str | None) -> PolicyConfig:
-    """``config`` with the model's target set (``None``: unchanged; a fine-tune may re-target a policy)."""
-    if prediction_type is None:
-        return config
-    return dataclasses.replace(config, scheduler=config.scheduler | {"prediction_type": prediction_type})
-
-
 def train(args) -> Path:
     torch.set_num_threads(args.threads or torch.get_num_threads())
     try:
@@ -75,7 +68,7 @@ def train(args) -> Path:
     task = args.task or demos["meta"].get("task")
     config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
-    config = with_prediction_type(config, args.prediction_type)
+    config = config.with_prediction_type(args.prediction_type)
 
     torch.manual_seed(args.seed)
     if args.init_from:
@@ -84,7 +77,7 @@ def train(args) -> Path:
         trained = load_policy(args.init_from)
         if (trained.config.obs_dim, trained.config.action_dim) != (config.obs_dim, config.action_dim):
             raise ValueError(f"--init-from {args.init_from}: its obs/action dims do not match the demos")
-        config = with_prediction_type(dataclasses.replace(trained.config, p_drop_attn=args.p_drop_attn), args.prediction_type)
+        config = dataclasses.replace(trained.config, p_drop_attn=args.p_drop_attn).with_prediction_type(args.prediction_type)
         policy = DiffusionPolicy.build(config)
         policy.load_state_dict(trained.state_dict())
     else:

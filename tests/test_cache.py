@@ -20,14 +20,30 @@ def test_reference_path_is_reproducible(tiny_policy):
     assert not torch.equal(predict(tiny_policy, seed=2)["action"], a["action"])
 
 
-def test_full_schedule_reproduces_uncached_actions(tiny_policy):
-    reference = predict(tiny_policy)["action_pred"]
-    with apply_schedule(tiny_policy, Schedule.full(n_layers=2, n_steps=10)):
-        cached = predict(tiny_policy)["action_pred"]
-        again = predict(tiny_policy)["action_pred"]
+def read_as(policy, prediction_type):
+    """The same weights read as another kind of predictor (``prediction_type``)."""
+    from evo_opt.policy import DiffusionPolicy
+
+    peer = DiffusionPolicy(policy.config.with_prediction_type(prediction_type), policy.model)
+    peer.load_state_dict(policy.state_dict())
+    return peer.eval()
+
+
+EACH_PREDICTION_TYPE = pytest.mark.parametrize("prediction_type", ["epsilon", "sample", "v_prediction"])
+
+
+@EACH_PREDICTION_TYPE
+def test_full_schedule_reproduces_uncached_actions(tiny_policy, prediction_type):
+    policy = read_as(tiny_policy, prediction_type)
+    reference = predict(policy)["action_pred"]
+    if prediction_type != "epsilon":  # the reading matters
+        assert (reference - predict(tiny_policy)["action_pred"]).abs().max().item() > 1e-3
+    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=10)):
+        cached = predict(policy)["action_pred"]
+        again = predict(policy)["action_pred"]
     assert torch.equal(cached, again)  # same code path, same generator: identical tensors
     assert (cached - reference).abs().max().item() <= 1e-6
-    assert tiny_policy.cache is None  # the context manager removed the plug-in
+    assert policy.cache is None  # the context manager removed the plug-in
 
 
 def test_full_schedule_paper_size_matches_reference():
@@ -42,53 +58,18 @@ def test_full_schedule_paper_size_matches_reference():
     assert (cached - reference).abs().max().item() <= 1e-6
 
 
-def test_ddpm_coefficients_match_diffusers(tiny_policy):
-    scheduler = tiny_policy.noise_scheduler
-    coeffs = DDPMCoefficients.from_scheduler(scheduler, 10)
-    sample, eps = torch.randn(2, 16, 2), torch.randn(2, 16, 2)
-    for k, t in enumerate(scheduler.timesteps):
-        ours = coeffs.step(k, eps, sample, torch.Generator().manual_seed(k))
-        theirs = scheduler.step(eps, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
-        assert torch.equal(ours, theirs)
-
-
-def read_as(policy, prediction_type):
-    """The same weights read as another kind of predictor (``prediction_type``)."""
-    from dataclasses import replace
-
-    from evo_opt.policy import DiffusionPolicy
-
-    config = replace(policy.config, scheduler=policy.config.scheduler | {"prediction_type": prediction_type})
-    peer = DiffusionPolicy(config, policy.model)
-    peer.load_state_dict(policy.state_dict())
-    return peer.eval()
-
-
-OTHER_TYPES = pytest.mark.parametrize("prediction_type", ["sample", "v_prediction"])
-
-
-@OTHER_TYPES
-def test_other_prediction_coefficients_match_diffusers(tiny_policy, prediction_type):
+@EACH_PREDICTION_TYPE
+def test_ddpm_coefficients_match_diffusers(tiny_policy, prediction_type):
     scheduler = read_as(tiny_policy, prediction_type).noise_scheduler
     coeffs = DDPMCoefficients.from_scheduler(scheduler, 10)
     sample, out = torch.randn(2, 16, 2), torch.randn(2, 16, 2)
     for k, t in enumerate(scheduler.timesteps):
         ours = coeffs.step(k, out, sample, torch.Generator().manual_seed(k))
         theirs = scheduler.step(out, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
-        assert torch.allclose(ours, theirs, atol=1e-6)
+        assert torch.equal(ours, theirs)
 
 
-@OTHER_TYPES
-def test_other_prediction_full_schedule_reproduces_uncached_actions(tiny_policy, prediction_type):
-    policy = read_as(tiny_policy, prediction_type)
-    reference = predict(policy)["action_pred"]
-    assert (reference - predict(tiny_policy)["action_pred"]).abs().max().item() > 1e-3  # the reading matters
-    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=10)):
-        cached = predict(policy)["action_pred"]
-    assert (cached - reference).abs().max().item() <= 1e-6
-
-
-@pytest.mark.parametrize("prediction_type", ["epsilon", "sample", "v_prediction"])
+@EACH_PREDICTION_TYPE
 def test_training_target_follows_the_prediction_type(tiny_policy, prediction_type):
     policy = read_as(tiny_policy, prediction_type)  # eval mode: no dropout, so the model call below repeats
     obs, action = torch.randn(4, 16, 18), torch.randn(4, 16, 2)
