@@ -358,7 +358,7 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json) or a Diffusion Policy .ckpt")
     parser.add_argument("--trust-pickle", action="store_true", help="allow loading a pickled .ckpt (runs code from the file)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--schedule", help="schedule file; 'uniform:M' or 'random:K[:seed]' for generated ones")
+    parser.add_argument("--schedule", help="schedule file; 'uniform:M', 'steps:t1,t2,...' (all units at these steps) or 'random:K[:seed]' for generated ones")
     parser.add_argument("--episodes", type=int, default=50, help="episodes per seed group")
     parser.add_argument("--groups", type=int, default=3, help="seed groups (mean ± std across groups)")
     parser.add_argument("--seed-start", type=int, default=None, help="first reset seed (default: task's test seeds)")
@@ -398,8 +398,9 @@ def main(argv=None) -> int:
 
 
 def parse_schedule_arg(text: str, policy_cfg):
-    """A schedule file, or ``uniform:M`` / ``random:K[:seed]`` / ``full`` generated for the policy."""
-    from evo_opt.schedule import Schedule
+    """A schedule file, or one generated for the policy: ``uniform:M``, ``steps:t1,t2,...`` (every
+    unit refreshes at these steps, step 0 included), ``random:K[:seed]`` or ``full``."""
+    from evo_opt.schedule import Schedule, ScheduleError
 
     L, T = policy_cfg.n_layer, policy_cfg.num_inference_steps
     kind, _, rest = text.partition(":")
@@ -407,6 +408,12 @@ def parse_schedule_arg(text: str, policy_cfg):
         return Schedule.full(L, T)
     if kind == "uniform" and rest:
         return Schedule.uniform(L, T, int(rest))
+    if kind == "steps" and rest:
+        try:
+            steps = [int(t) for t in rest.split(",")]
+        except ValueError:
+            raise ScheduleError(f"steps:{rest}: expected comma-separated step indices, e.g. steps:0,45,68") from None
+        return Schedule.together(steps, L, T)
     if kind == "random" and rest:
         k, _, seed = rest.partition(":")
         return Schedule.random(int(k), np.random.default_rng(int(seed or 0)), L, T)

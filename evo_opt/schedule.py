@@ -159,7 +159,12 @@ class Schedule:
         if not 1 <= refreshes_per_unit <= n_steps:
             raise ScheduleError(f"refreshes_per_unit must be in [1, {n_steps}], got {refreshes_per_unit}")
         steps = sorted({int(s) for s in np.floor(np.arange(refreshes_per_unit) * n_steps / refreshes_per_unit)})
-        return cls([(b, t) for b in range(3 * n_layers) for t in steps], n_layers, n_steps)
+        return cls.together(steps, n_layers, n_steps)
+
+    @classmethod
+    def together(cls, steps, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        """Every unit refreshes at the same ``steps`` (step 0 is added if missing)."""
+        return cls([(b, int(t)) for b in range(3 * n_layers) for t in sorted({0, *steps})], n_layers, n_steps)
 
     @classmethod
     def random(cls, k: int, rng: np.random.Generator, n_layers: int = 8, n_steps: int = 100) -> "Schedule":

@@ -101,6 +101,8 @@ def test_schedule_arguments(tiny_policy):
     assert parse_schedule_arg("uniform:2", cfg).k == 12
     assert parse_schedule_arg("random:20:3", cfg) == Schedule.random(20, np.random.default_rng(3), 2, 10)
     assert parse_schedule_arg("full", cfg).is_full()
+    assert parse_schedule_arg("steps:0,5", cfg) == Schedule.uniform(2, 10, 2)
+    assert parse_schedule_arg("steps:3,7", cfg).steps_of(4) == [0, 3, 7]  # step 0 is always there
 
 
 def test_gif_of_an_episode(tiny_policy, tmp_path):
