@@ -358,7 +358,7 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json) or a Diffusion Policy .ckpt")
     parser.add_argument("--trust-pickle", action="store_true", help="allow loading a pickled .ckpt (runs code from the file)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--schedule", help="schedule file; 'uniform:M', 'steps:t1,t2,...' (all units at these steps) or 'random:K[:seed]' for generated ones")
+    parser.add_argument("--schedule", help=SCHEDULE_HELP)
     parser.add_argument("--episodes", type=int, default=50, help="episodes per seed group")
     parser.add_argument("--groups", type=int, default=3, help="seed groups (mean ± std across groups)")
     parser.add_argument("--seed-start", type=int, default=None, help="first reset seed (default: task's test seeds)")
@@ -395,6 +395,9 @@ def main(argv=None) -> int:
         n = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)
         print(f"wrote {args.gif} ({n} frames, seeds {seeds})")
     return 0
+
+
+SCHEDULE_HELP = "schedule file, or generated: full, uniform:M, steps:t1,t2,... (every unit at these steps), random:K[:seed]"
 
 
 def parse_schedule_arg(text: str, policy_cfg):

@@ -104,19 +104,19 @@ def flops_report(cfg, schedule: Schedule, batch: int = 1) -> dict:
 
 
 def main(argv=None) -> int:
-    """``python -m evo_opt.flops [--checkpoint DIR] [--schedule FILE|uniform:M|random:K[:seed]]``"""
+    """``python -m evo_opt.flops [--checkpoint DIR] [--schedule SPEC]`` (SPEC as ``evaluate --schedule``)"""
     import argparse
     import json
     import sys
 
     from evo_opt.checkpoint import CheckpointError, load_policy
-    from evo_opt.evaluate import parse_schedule_arg
+    from evo_opt.evaluate import SCHEDULE_HELP, parse_schedule_arg
     from evo_opt.policy import PolicyConfig
     from evo_opt.schedule import ScheduleError
 
     parser = argparse.ArgumentParser(description="GFLOPs per action query, uncached vs a cache schedule.")
     parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T)")
-    parser.add_argument("--schedule", default="uniform:8", help="file, uniform:M, random:K[:seed] or full")
+    parser.add_argument("--schedule", default="uniform:8", help=SCHEDULE_HELP + " (default uniform:8)")
     parser.add_argument("--batch", type=int, default=1)
     args = parser.parse_args(argv)
     try:
