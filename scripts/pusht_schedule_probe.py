@@ -41,7 +41,7 @@ def systematic(weights: np.ndarray, n: int, rng) -> list[int]:
 def schedules(prior: np.ndarray, rng) -> dict[str, Schedule]:
     units, T = prior.shape
     L = units // 3
-    together = lambda steps: Schedule([(u, t) for u in range(units) for t in steps], L, T)  # noqa: E731
+    together = lambda steps: Schedule.together(steps, L, T)  # noqa: E731
     out = {"uniform (all units together)": Schedule.uniform(L, T, 8),
            "late-dense, together": together([0, 30, 55, 72, 84, 92, 96, 99]),
            "early-dense, together": together([0, 4, 8, 16, 28, 45, 70, 99])}

@@ -74,6 +74,8 @@ CASES = [
     ("malformed schedule JSON", lambda ws: evaluate_cli(ws, "malformed.json"), "malformed JSON"),
     ("truncated schedule file", lambda ws: evaluate_cli(ws, "truncated.json"), "malformed JSON"),
     ("K outside its valid range", lambda ws: evaluate_cli(ws, "random:3"), "K=3 outside its valid range [6, 60]"),
+    ("steps that are not integers", lambda ws: evaluate_cli(ws, "steps:0,a"), "steps:0,a: expected comma-separated step indices"),
+    ("steps beyond the last step", lambda ws: evaluate_cli(ws, "steps:0,10"), "step 10 of unit layers.0.SA out of range [0, 10)"),
     ("schedule K differs from its 'k' field", lambda ws: evaluate_cli(ws, "wrong_k.json"), "expected K=99"),
     ("unknown unit name", lambda ws: evaluate_cli(ws, "unit.txt"), "unknown unit name 'layers.0.MLP'"),
     ("step out of range", lambda ws: evaluate_cli(ws, "step_range.json"), "step 10 of unit layers.0.SA out of range [0, 10)"),
