@@ -120,8 +120,10 @@ class ProgressPrinter:
 
     def __call__(self, study: optuna.Study, trial) -> None:
         from objectives.early_stopping import Q_BASE, VERIFICATIONS
+        from samplers.fixed_cardinality import trial_generation
 
-        gen = next((v for k, v in trial.system_attrs.items() if k.endswith(":generation")), "-")
+        gen = trial_generation(trial)
+        gen = "-" if gen is None else gen
         value = "pruned (duplicate)" if trial.value is None else f"{trial.value:.3f}"
         try:
             best = f"{study.best_value:.3f}"

@@ -224,6 +224,11 @@ def _set_user_attr(study, trial: FrozenTrial, key: str, value) -> None:
     trial.user_attrs[key] = value  # the Trial handed to the objective caches this FrozenTrial
 
 
+def trial_generation(trial: FrozenTrial) -> int | None:
+    """The generation a GA sampler (this one, Optuna's NSGA-II, ...) gave ``trial``; ``None`` for others."""
+    return next((v for k, v in trial.system_attrs.items() if k.endswith(":generation")), None)
+
+
 def proposed_items(trial: optuna.Trial) -> list[int] | None:
     """The candidate a sampler wrote for ``trial`` (``None`` when the sampler proposes none)."""
     items = trial.user_attrs.get(ITEMS_KEY)

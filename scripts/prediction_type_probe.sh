@@ -7,15 +7,11 @@ set -euo pipefail
 checkpoints=("$@")
 [ ${#checkpoints[@]} -gt 0 ] || checkpoints=(checkpoints/pusht checkpoints/pusht_sample checkpoints/pusht_v)
 schedules=(full uniform:1 uniform:2 random:48:0 uniform:8 random:192:0 random:192:1)
-score() {  # checkpoint schedule -> mean score
-    local extra=(); [ "$2" = full ] || extra=(--schedule "$2")
-    OMP_NUM_THREADS=1 python -m evo_opt.evaluate --checkpoint "$1" "${extra[@]}" --episodes 20 --groups 1 \
-        --seed-start 300000 2>&1 | tr '\r' '\n' | sed -n 's/.*mean score \([0-9.]*\).*/\1/p' | tail -1
-}
+. "$(dirname "$0")/eval_lib.sh"
 printf '| schedule |'; for c in "${checkpoints[@]}"; do printf ' `%s` |' "$c"; done; echo
 printf '|---|'; for c in "${checkpoints[@]}"; do printf -- '---|'; done; echo
 for s in "${schedules[@]}"; do
     printf '| %s |' "$s"
-    for c in "${checkpoints[@]}"; do printf ' %s |' "$(score "$c" "$s")"; done
+    for c in "${checkpoints[@]}"; do printf ' %s |' "$(mean_score "$c" "$s" 20 300000)"; done
     echo
 done

@@ -7,14 +7,10 @@ set -euo pipefail
 checkpoint=$1; shift
 episodes=${EPISODES:-50}; seed_start=${SEED_START:-200000}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
-score() {  # index schedule -> writes the mean score to $tmp/index
-    local extra=(); [ "$2" = full ] || extra=(--schedule "$2")
-    OMP_NUM_THREADS=1 python -m evo_opt.evaluate --checkpoint "$checkpoint" "${extra[@]}" --episodes "$episodes" \
-        --groups 1 --seed-start "$seed_start" 2>&1 | tr '\r' '\n' | sed -n 's/.*mean score \([0-9.]*\).*/\1/p' | tail -1 > "$tmp/$1"
-}
+. "$(dirname "$0")/eval_lib.sh"
 i=0
 for s in "$@"; do
-    score $i "$s" &
+    mean_score "$checkpoint" "$s" "$episodes" "$seed_start" > "$tmp/$i" &
     i=$((i + 1))
     (( i % 2 == 0 )) && wait
 done

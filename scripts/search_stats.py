@@ -12,20 +12,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import optuna
 
-GENERATION_KEY = "FixedCardinalityGASampler:generation"  # BaseGASampler's system attribute
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from samplers.fixed_cardinality import trial_generation  # noqa: E402
 
 
 def trials_of(run_dir: Path) -> list[dict]:
     study = optuna.load_study(study_name=run_dir.name, storage=f"sqlite:///{run_dir / 'study.db'}")
     rows = []
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
-        rows.append({"number": t.number, "generation": t.system_attrs.get(GENERATION_KEY),
+        rows.append({"number": t.number, "generation": trial_generation(t),
                      "origin": t.user_attrs.get("origin"), "quick": t.value})
     return rows
 
