@@ -7,6 +7,7 @@
 # policy from here is its first one, checkpoints/square_base; scripts/square_policy.sh fine-tunes
 # it into the shipped checkpoints/square.
 set -euo pipefail
+. "$(dirname "$0")/eval_lib.sh"
 task=${1:?task: lift, can or square}; steps=${2:?training steps}
 export OMP_NUM_THREADS=1
 demos=data/${task}_demos.npz
@@ -16,9 +17,4 @@ ship=$task
 [ -f "$demos" ] || python -m evo_opt.demos --task "$task" --episodes 200 --seed 0 --workers 2 --out "$demos"
 python -m evo_opt.train --demos "$demos" --out "$run" --preset cpu --steps "$steps" --lr 5e-4 --warmup 300 \
     --p-drop-attn 0.1 --threads 1 --eval-every 2000 --eval-episodes 0
-# ship the EMA policy and its training state (optimizer, EMA, rng: training resumes from it)
-mkdir -p "checkpoints/$ship" "checkpoints/${ship}_train"
-cp "$run"/ema/* "checkpoints/$ship/"
-cp "$run"/state.pt "$run"/log.jsonl "checkpoints/${ship}_train/"
-python -m evo_opt.evaluate --checkpoint "checkpoints/$ship" --episodes 50 --groups 3 --workers 2 \
-    --out "docs/results/${ship}_full.json"
+ship_policy "$run" "$ship"

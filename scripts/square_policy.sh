@@ -5,6 +5,7 @@
 # when rerun (docs/robosuite.md, "The shipped Square policy").
 #   bash scripts/square_policy.sh
 set -euo pipefail
+. "$(dirname "$0")/eval_lib.sh"
 export OMP_NUM_THREADS=1
 train() { python -m evo_opt.train --eval-episodes 0 --p-drop-attn 0.0 "$@"; }
 demos=data/square_demos.npz
@@ -17,20 +18,14 @@ for steps in 4000 8000; do
         --steps $steps --lr 3e-4 --warmup 200 --threads 1 --eval-every 2000
 done
 # 3. recovery demonstrations (DART): the expert under a small action offset, clean labels
-for seed in 4 6; do
-    out=data/square_demos_dart$([ $seed = 4 ] || echo _s$seed).npz
-    [ -f "$out" ] || python -m evo_opt.demos --task square --episodes 400 --seed $seed --action-noise 0.05 \
-        --noisy-fraction 0.7 --workers 2 --out "$out"
-done
+dart() { [ -f "$2" ] || python -m evo_opt.demos --task square --episodes 400 --seed "$1" --action-noise 0.05 \
+    --noisy-fraction 0.7 --workers 2 --out "$2"; }
+dart 4 data/square_demos_dart.npz
+dart 6 data/square_demos_dart_s6.npz
 # 4. on the demonstrations plus the first DART set, then on both DART sets
 train --demos $demos data/square_demos_dart.npz --out runs/train/square_vdart --init-from runs/train/square_v/ema \
     --prediction-type v_prediction --steps 5000 --lr 2e-4 --warmup 200 --threads 2 --eval-every 2500
 train --demos $demos data/square_demos_dart.npz data/square_demos_dart_s6.npz --out runs/train/square_vdart2 \
     --init-from runs/train/square_vdart/ema --prediction-type v_prediction --steps 4000 --lr 1.5e-4 --warmup 200 \
     --threads 2 --eval-every 2000
-# ship the EMA policy and its training state, then the full-precision 3 x 50
-mkdir -p checkpoints/square checkpoints/square_train
-cp runs/train/square_vdart2/ema/* checkpoints/square/
-cp runs/train/square_vdart2/state.pt runs/train/square_vdart2/log.jsonl checkpoints/square_train/
-python -m evo_opt.evaluate --checkpoint checkpoints/square --episodes 50 --groups 3 --workers 2 \
-    --out docs/results/square_full.json
+ship_policy runs/train/square_vdart2 square
