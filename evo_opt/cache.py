@@ -10,8 +10,12 @@ checked equal to the reference path in the tests:
 * the time token's memory and its cross-attention keys/values depend only on the timestep:
   computed once per schedule for all timesteps;
 * the observation tokens' memory and keys/values are computed once per query;
-* the DDPM update uses coefficients precomputed from diffusers' ``DDPMScheduler`` with the same
-  float32 arithmetic, and draws its noise from the caller's generator in the same order.
+* the sampler update uses coefficients precomputed from diffusers' ``DDPMScheduler`` (or, for a
+  policy sampled with DDIM, its ``DDIMScheduler``, eta 0) with the same float32 arithmetic, and
+  draws its noise from the caller's generator in the same order.
+
+On a DDIM policy (``DiffusionPolicy.with_ddim(N)``) the lattice is B x N: a schedule there caches
+across the DDIM steps exactly as across DDPM steps.
 
 Example:
     >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
@@ -29,6 +33,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
+from diffusers import DDIMScheduler
 from torch.nn import functional as F
 
 from evo_opt.policy import PREDICTION_TYPES
@@ -71,18 +76,72 @@ class DDPMCoefficients:
                    prediction_type=cfg.prediction_type)
 
     def step(self, k: int, out: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
-        if self.prediction_type == "epsilon":
-            x0 = (sample - self.sqrt_beta_prod[k] * out) / self.sqrt_alpha_prod[k]
-        elif self.prediction_type == "sample":
-            x0 = out
-        else:  # v_prediction
-            x0 = self.sqrt_alpha_prod[k] * sample - self.sqrt_beta_prod[k] * out
-        if self.clip_range is not None:
-            x0 = x0.clamp(-self.clip_range, self.clip_range)
+        x0 = _clean_estimate(self, k, out, sample)
         prev = self.orig_coeff[k] * x0 + self.sample_coeff[k] * sample
         if self.noise_std[k] is not None:
             prev = prev + self.noise_std[k] * torch.randn(out.shape, generator=generator, dtype=out.dtype, device=out.device)
         return prev
+
+
+@dataclass(frozen=True)
+class DDIMCoefficients:
+    """Per-step constants of ``DDIMScheduler.step`` with eta 0 (deterministic), in loop order."""
+
+    sqrt_beta_prod: tuple
+    sqrt_alpha_prod: tuple
+    sqrt_alpha_prod_prev: tuple
+    direction_coeff: tuple  # (1 - alpha_prod_prev - std**2) ** 0.5 with std = 0
+    clip_range: float | None
+    prediction_type: str = "epsilon"
+
+    @classmethod
+    def from_scheduler(cls, scheduler, num_inference_steps: int) -> "DDIMCoefficients":
+        cfg = scheduler.config
+        if cfg.prediction_type not in PREDICTION_TYPES or cfg.thresholding:
+            raise NotImplementedError("the cached sampler supports epsilon, sample or v prediction without thresholding")
+        scheduler.set_timesteps(num_inference_steps)
+        rows = []
+        for t in scheduler.timesteps.tolist():
+            prev_t = t - cfg.num_train_timesteps // num_inference_steps
+            alpha_prod = scheduler.alphas_cumprod[t]
+            alpha_prod_prev = scheduler.alphas_cumprod[prev_t] if prev_t >= 0 else scheduler.final_alpha_cumprod
+            std = 0.0 * scheduler._get_variance(t, prev_t) ** 0.5
+            rows.append(((1 - alpha_prod) ** 0.5, alpha_prod ** 0.5, alpha_prod_prev ** 0.5,
+                         (1 - alpha_prod_prev - std ** 2) ** 0.5))
+        return cls(*map(tuple, zip(*rows)), clip_range=cfg.clip_sample_range if cfg.clip_sample else None,
+                   prediction_type=cfg.prediction_type)
+
+    def step(self, k: int, out: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
+        x0 = _clean_estimate(self, k, out, sample, clip=False)
+        if self.prediction_type == "epsilon":
+            eps = out
+        elif self.prediction_type == "sample":
+            eps = (sample - self.sqrt_alpha_prod[k] * x0) / self.sqrt_beta_prod[k]
+        else:  # v_prediction
+            eps = self.sqrt_alpha_prod[k] * out + self.sqrt_beta_prod[k] * sample
+        if self.clip_range is not None:
+            x0 = x0.clamp(-self.clip_range, self.clip_range)
+        return self.sqrt_alpha_prod_prev[k] * x0 + self.direction_coeff[k] * eps
+
+
+def sampler_coefficients(scheduler, num_inference_steps: int):
+    """The cached loop's update for the policy's scheduler: DDPM, or DDIM (eta 0)."""
+    if isinstance(scheduler, DDIMScheduler):
+        return DDIMCoefficients.from_scheduler(scheduler, num_inference_steps)
+    return DDPMCoefficients.from_scheduler(scheduler, num_inference_steps)
+
+
+def _clean_estimate(coeffs, k: int, out: torch.Tensor, sample: torch.Tensor, clip: bool = True) -> torch.Tensor:
+    """The clean-action estimate x0 from the model output, as diffusers' schedulers compute it."""
+    if coeffs.prediction_type == "epsilon":
+        x0 = (sample - coeffs.sqrt_beta_prod[k] * out) / coeffs.sqrt_alpha_prod[k]
+    elif coeffs.prediction_type == "sample":
+        x0 = out
+    else:  # v_prediction
+        x0 = coeffs.sqrt_alpha_prod[k] * sample - coeffs.sqrt_beta_prod[k] * out
+    if clip and coeffs.clip_range is not None:
+        x0 = x0.clamp(-coeffs.clip_range, coeffs.clip_range)
+    return x0
 
 
 class CachedDenoiser:
@@ -95,7 +154,7 @@ class CachedDenoiser:
         if model.training:
             raise RuntimeError("apply_schedule needs the policy in eval mode (call policy.eval())")
         self.model, self.schedule = model, schedule
-        self.coeffs = DDPMCoefficients.from_scheduler(policy.noise_scheduler, schedule.n_steps)
+        self.coeffs = sampler_coefficients(policy.noise_scheduler, schedule.n_steps)
         self.timesteps = policy.noise_scheduler.timesteps.clone()
         grid = schedule.mask()
         self.computed = [tuple(int(b) for b in grid[:, k].nonzero()[0]) for k in range(schedule.n_steps)]

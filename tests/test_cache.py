@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from evo_opt.cache import CachedDenoiser, DDPMCoefficients, apply_schedule, remove_schedule
+from evo_opt.cache import CachedDenoiser, DDIMCoefficients, DDPMCoefficients, apply_schedule, remove_schedule
 from evo_opt.schedule import Schedule, ScheduleError
 
 OBS = torch.randn(3, 2, 18, generator=torch.Generator().manual_seed(7))
@@ -67,6 +67,39 @@ def test_ddpm_coefficients_match_diffusers(tiny_policy, prediction_type):
         ours = coeffs.step(k, out, sample, torch.Generator().manual_seed(k))
         theirs = scheduler.step(out, t, sample, generator=torch.Generator().manual_seed(k)).prev_sample
         assert torch.equal(ours, theirs)
+
+
+@EACH_PREDICTION_TYPE
+def test_ddim_coefficients_match_diffusers(tiny_policy, prediction_type):
+    scheduler = read_as(tiny_policy, prediction_type).with_ddim(4).noise_scheduler
+    coeffs = DDIMCoefficients.from_scheduler(scheduler, 4)
+    sample, out = torch.randn(2, 16, 2), 3 * torch.randn(2, 16, 2)  # large outputs: the clip matters
+    for k, t in enumerate(scheduler.timesteps):
+        ours = coeffs.step(k, out, sample, None)
+        assert torch.equal(ours, scheduler.step(out, t, sample).prev_sample)
+
+
+@EACH_PREDICTION_TYPE
+def test_full_schedule_on_a_ddim_lattice_reproduces_plain_ddim(tiny_policy, prediction_type):
+    """The lattice is B x N on a policy sampled with DDIM at N steps; the full schedule is plain DDIM-N."""
+    policy = read_as(tiny_policy, prediction_type).with_ddim(4)
+    reference = predict(policy)["action_pred"]
+    assert (reference - predict(tiny_policy)["action_pred"]).abs().max().item() > 1e-3  # DDIM-4 is not DDPM-10
+    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=4)):
+        cached = predict(policy)["action_pred"]
+    assert (cached - reference).abs().max().item() <= 1e-6
+    with pytest.raises(ScheduleError, match="2 layers x 10 steps does not match the policy"):
+        apply_schedule(policy, Schedule.full(n_layers=2, n_steps=10))
+
+
+def test_sparse_schedule_on_a_ddim_lattice_follows_eq1(tiny_policy):
+    policy = tiny_policy.with_ddim(5)
+    schedule = Schedule.random(17, np.random.default_rng(3), n_layers=2, n_steps=5)
+    with torch.no_grad():
+        expected = cached_by_definition(policy, schedule, OBS, torch.Generator().manual_seed(5))
+    with apply_schedule(policy, schedule):
+        got = predict(policy, seed=5)["action_pred"]
+    assert (got - expected).abs().max().item() <= 1e-5
 
 
 @EACH_PREDICTION_TYPE

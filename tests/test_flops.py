@@ -29,6 +29,17 @@ def test_analytic_flops_match_flop_counter(tiny_policy, batch):
         assert counted(lambda: tiny_policy.predict_action(obs)) == schedule_flops(cfg, schedule, batch)
 
 
+def test_flops_on_a_ddim_lattice_match_flop_counter(tiny_policy):
+    """A DDIM-N policy: uncached it costs N steps of the reference loop; a schedule counts on B x N."""
+    from dataclasses import replace
+
+    policy, obs = tiny_policy.with_ddim(4), {"obs": torch.randn(2, 2, 18)}
+    assert counted(lambda: policy.predict_action(obs)) == reference_flops(replace(tiny_policy.config, num_inference_steps=4), 2)
+    for schedule in (Schedule.full(n_layers=2, n_steps=4), Schedule.random(11, np.random.default_rng(0), n_layers=2, n_steps=4)):
+        apply_schedule(policy, schedule)
+        assert counted(lambda: policy.predict_action(obs)) == schedule_flops(policy.config, schedule, 2)
+
+
 def test_branch_kinds_cost_differently():
     u = unit_flops(PolicyConfig(obs_dim=18, action_dim=2))
     assert u.ffn > u.sa > u.ca > 0
