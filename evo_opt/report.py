@@ -83,8 +83,12 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
             if full_result is None:
                 log(f"final evaluation of the uncached policy ({size}) ...")
             study.set_user_attr("final_uncached", _brief(full_result or objective.final(None)))
-        log(f"final evaluation of trial {trial.number}'s schedule ({size}) ...")
-        summary["final"] = _brief(objective.final(schedule))
+        stored = study.user_attrs.get("final")
+        if stored is None or stored.get("signature") != schedule.signature():  # a rerun does not evaluate it again
+            log(f"final evaluation of trial {trial.number}'s schedule ({size}) ...")
+            stored = {"signature": schedule.signature(), "trial": trial.number, **_brief(objective.final(schedule))}
+            study.set_user_attr("final", stored)
+        summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
         summary["final_uncached"] = study.user_attrs["final_uncached"]
         summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

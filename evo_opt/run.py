@@ -146,7 +146,12 @@ def search(cfg: DictConfig, log=print) -> dict:
         import torch
 
         torch.set_num_threads(cfg.threads)
-    policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
+    policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
+    ddim_steps = cfg.study.get("ddim_steps")
+    if ddim_steps is not None:
+        if not isinstance(ddim_steps, int) or not 1 <= ddim_steps <= policy.config.num_inference_steps:
+            raise ValueError(f"study.ddim_steps={ddim_steps} is outside its valid range [1, {policy.config.num_inference_steps}]")
+        policy = policy.with_ddim(ddim_steps)
     pc = policy.config
     n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps
     m = cfg.study.refreshes_per_unit
@@ -173,6 +178,7 @@ def search(cfg: DictConfig, log=print) -> dict:
         check_resumable(study.user_attrs["settings"], settings, f"study {cfg.study_name!r} in {storage_url}", cfg.study.checkpoint)
 
     enqueue_seeds(study, seeds)
+    adopt_shared_evaluations(study, storage, settings, log)
     prior = None
     if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:
         if "prior" not in study.user_attrs:
@@ -187,6 +193,9 @@ def search(cfg: DictConfig, log=print) -> dict:
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
     stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
+    if ddim_steps is not None:  # the target stays the score of the policy as trained, not of its DDIM sampling
+        uncached = RolloutObjective(trained, cfg.study.task, k, protocol)
+        TargetEarlyStopping(uncached, log=log).q_base(study)
     q_base = stopper.q_base(study)
     log(f"q_base = {q_base:.3f}")
     if q_base <= cfg.study.delta_acc:
@@ -201,7 +210,47 @@ def search(cfg: DictConfig, log=print) -> dict:
         callbacks = [ProgressPrinter(log), stopper] if cfg.progress else [stopper]
         study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
     log(f"search stopped: {stop_record(study)}")
+    if ddim_steps is not None and cfg.final_eval and full_result is None and "final_uncached" not in study.user_attrs:
+        log("final evaluation of the policy as trained (uncached, its own sampler) ...")
+        full_result = uncached.final(None)
     return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
+
+
+# what a study computes of the uncached policy alone, keyed by what it depends on (paths in the settings):
+# q_base and the uncached final are the policy as trained (its own sampler), the prior is of the lattice
+_UNCACHED = (("weights_sha256",), ("study", "task"), ("study", "protocol"))
+_PRIOR = (("weights_sha256",), ("study", "task"), ("study", "ddim_steps"), ("study", "prior"))
+SHARED_EVALUATIONS = {"q_base": _UNCACHED, "q_base_eval": _UNCACHED, "final_uncached": _UNCACHED,
+                      "prior": _PRIOR, "prior_metric": _PRIOR}
+
+
+def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=print) -> None:
+    """Copy q_base, the prior and the uncached final evaluation from another study in the same storage
+    that computed them for the same weights, task, sampler steps and protocol (or prior settings), so
+    comparing samplers or descending a frontier ladder pays for them once."""
+    def key(s: dict, paths) -> list:
+        return [_get(s, path) for path in paths]
+
+    missing = [name for name in SHARED_EVALUATIONS if name not in study.user_attrs]
+    if not missing:
+        return
+    for other in optuna.get_all_study_summaries(storage, include_best_trial=False):
+        theirs = other.user_attrs.get("settings")
+        if other.study_name == study.study_name or theirs is None:
+            continue
+        for name in list(missing):
+            paths = SHARED_EVALUATIONS[name]
+            if name in other.user_attrs and key(theirs, paths) == key(settings, paths):
+                study.set_user_attr(name, other.user_attrs[name])
+                missing.remove(name)
+                if name in ("q_base", "prior", "final_uncached"):
+                    log(f"{name} taken from study {other.study_name} (same weights and protocol)")
+
+
+def _get(d: dict, path: tuple):
+    for part in path:
+        d = d.get(part) if isinstance(d, dict) else None
+    return d
 
 
 def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -> None:

@@ -176,6 +176,34 @@ class Schedule:
         chosen = free[rng.choice(len(free), size=k - n_units, replace=False)]
         return cls([(b, 0) for b in range(n_units)] + [tuple(p) for p in chosen], n_layers, n_steps)
 
+    def cut_to(self, k: int, weights=None) -> "Schedule":
+        """This schedule with ``k`` of its positions (step 0 of every unit kept): the next rung of a
+        budget ladder, seeded from the schedule accepted on the rung above.
+
+        Without ``weights`` each unit keeps its share of the positions beyond step 0 (largest
+        remainder), evenly spread over its own steps, so the schedule's density profile is kept;
+        with ``weights`` (a lattice-shaped redundancy prior) the least informative positions go.
+
+            >>> s = Schedule.together([0, 10, 20, 30, 40, 50], n_layers=1, n_steps=60)
+            >>> s.cut_to(9).steps_of(0), s.cut_to(9).k
+            ([0, 20, 40], 9)
+        """
+        B = self.n_units
+        if not B <= k <= self.k:
+            raise ScheduleError(f"cannot cut a K={self.k} schedule to K={k}: K must be in [{B}, {self.k}]")
+        later = [[t for t in self.steps_of(b) if t > 0] for b in range(B)]
+        if weights is not None:
+            w = np.asarray(weights, dtype=float).reshape(B, self.n_steps)
+            ranked = sorted(((w[b, t], b, t) for b in range(B) for t in later[b]), reverse=True)
+            kept = [(b, t) for _, b, t in ranked[: k - B]]
+        else:
+            share = np.array([len(steps) for steps in later], dtype=float) * (k - B) / max(self.k - B, 1)
+            keep = np.floor(share).astype(int)
+            for b in sorted(range(B), key=lambda b: (keep[b] - share[b], b))[: k - B - int(keep.sum())]:
+                keep[b] += 1
+            kept = [(b, later[b][(2 * i + 1) * len(later[b]) // (2 * n)]) for b, n in enumerate(keep) for i in range(n)]
+        return Schedule([(b, 0) for b in range(B)] + kept, self.n_layers, self.n_steps, k=k)
+
     # ---- formats -----------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {

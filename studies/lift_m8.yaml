@@ -2,6 +2,8 @@
 name: lift_m8
 task: lift
 checkpoint: checkpoints/lift
+# sample with DDIM at this many steps (the lattice is then B x N), as the frontier's "EVO on a DDIM lattice"; null: the policy's own DDPM steps
+ddim_steps: null
 refreshes_per_unit: 8
 delta_acc: 0.02
 # hard cap on evaluated schedules (10 generations of 30)

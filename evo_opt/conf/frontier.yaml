@@ -1,0 +1,24 @@
+# Primary config of `python -m evo_opt.frontier`: every option of `python -m evo_opt.run` (config.yaml),
+# plus the ladder. The preset's refreshes_per_unit and max_evaluations are replaced by each rung's.
+defaults:
+  - config
+  - _self_
+
+frontier:
+  # the methods to run: evo (the ladder of searches), efficientvla, bac, ddim, evo_ddim (EVO on a DDIM lattice)
+  methods: [efficientvla, bac, ddim, evo, evo_ddim]
+  # budgets M (refreshes per unit on average, K = B * M), searched from the most expensive down
+  rungs: [32, 24, 16, 12, 10, 8]
+  # evaluated schedules per rung; the ladder stops at the first rung that reaches it without an accepted schedule
+  cap: 150
+  # how an accepted schedule is cut down to the next rung's K: thin (each unit keeps its share, evenly
+  # spaced among its own steps) or prior (drop the most redundant positions by the study's prior)
+  descent: thin
+  # DDIM step counts of the "fewer steps" method
+  ddim_steps: [32, 24, 16, 12, 10, 8]
+  # EVO on a DDIM lattice: the policy sampled with DDIM at lattice_steps, searched at M in lattice_rungs
+  # (K = B * M there costs about as much as DDIM with M steps)
+  lattice_steps: 16
+  lattice_rungs: [12, 10, 8]
+  # BAC's bubbling union on the most volatile units, as in the methods table
+  bubble_units: 3

@@ -1,0 +1,331 @@
+"""``python -m evo_opt.frontier study=<preset>``: how fast the policy runs while keeping its score.
+
+The speed–quality frontier of one policy: for every method, the formal score (50 episodes on the
+formal seeds) against GFLOP per query over a ladder of budgets, the target ``q_base - delta_acc``,
+and each method's cheapest accepted point with its final 3 × 50.
+
+* ``evo`` — one EVO search per rung M (K = B·M), from the most expensive down, each its own Optuna
+  study ``<study>-M<m>`` in one storage (resumable like every study here). A rung is seeded with
+  the schedule accepted on the rung above, cut down to the new K (``Schedule.cut_to``), plus the
+  sampler's usual initial population. The ladder stops at the first rung that reaches its cap
+  without an accepted schedule; that rung's best schedule still gets a formal evaluation.
+* ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
+  with DDIM at N steps, uncached.
+* ``evo_ddim`` — EVO on a DDIM lattice: the policy sampled with DDIM at ``lattice_steps`` and
+  searched as above on the B × N lattice at M in ``lattice_rungs`` (studies ``<study>-ddim<N>-M<m>``).
+
+q_base, the redundancy prior and the uncached final evaluation are computed once and shared by
+every study of the storage. Every point is kept in the storage (the ``<study>-frontier`` study),
+so a rerun evaluates nothing twice. Outputs in ``runs/<study>-frontier/``: ``frontier.json``,
+``frontier.html`` (and ``.png``), also an artifact of the frontier study and of each rung's study.
+
+    python -m evo_opt.frontier study=pusht_v_m8
+    python -m evo_opt.frontier study=pusht_v_m8 frontier.methods=[evo] frontier.cap=60 threads=1
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import hydra
+import numpy as np
+import optuna
+import plotly.graph_objects as go
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from evo_opt.run import _check_groups, adopt_shared_evaluations, open_storage, search
+
+FORMAT = "evo_opt.frontier/1"
+METHODS = ("evo", "efficientvla", "bac", "ddim", "evo_ddim")
+LABELS = {"evo": "EVO", "efficientvla": "EfficientVLA", "bac": "BAC", "ddim": "DDIM (fewer steps)",
+          "evo_ddim": "EVO on a DDIM lattice", "full": "Full precision"}
+
+
+def frontier(cfg: DictConfig, command: str, log=print) -> dict:
+    from evo_opt.checkpoint import load_any_policy, weights_digest
+    from objectives.early_stopping import TargetEarlyStopping
+    from objectives.rollout import Protocol, RolloutObjective
+
+    f = cfg.frontier
+    unknown = sorted(set(f.methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"frontier.methods: unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    for name in ("rungs", "ddim_steps", "lattice_rungs"):
+        if not f[name] or any(not isinstance(m, int) or m < 1 for m in f[name]):
+            raise ValueError(f"frontier.{name}={list(f[name])}: expected a list of positive integers")
+    if not isinstance(f.cap, int) or f.cap < 1:
+        raise ValueError(f"frontier.cap={f.cap}: expected a positive integer")
+    if f.descent not in ("thin", "prior"):
+        raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
+    if cfg.threads:
+        import torch
+
+        torch.set_num_threads(cfg.threads)
+    folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"
+    folder.mkdir(parents=True, exist_ok=True)
+    storage_url = cfg.storage or f"sqlite:///{folder / 'study.db'}"
+    storage = open_storage(storage_url)
+    policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
+    pc, task = policy.config, cfg.study.task
+    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    points_study = optuna.create_study(study_name=f"{cfg.study_name}-frontier", storage=storage,
+                                       direction="maximize", load_if_exists=True)
+    settings = {"study": OmegaConf.to_container(cfg.study) | {"ddim_steps": None}, "sampler": None, "seed": cfg.seed,
+                "k": None, "weights_sha256": weights_digest(cfg.study.checkpoint)}
+    points_study.set_user_attr("settings", settings)
+    adopt_shared_evaluations(points_study, storage, settings, log)
+    objective = RolloutObjective(policy, task, 3 * pc.n_layer * pc.num_inference_steps, protocol)
+    q_base = TargetEarlyStopping(objective, log=log).q_base(points_study)
+    target = q_base - cfg.study.delta_acc
+    log(f"frontier of {cfg.study.checkpoint} on {task}: q_base {q_base:.3f}, target {target:.3f}, storage {storage_url}")
+
+    point = Points(points_study, target, log)
+    points = []
+    if {"efficientvla", "bac"} & set(f.methods):
+        points += baseline_points(cfg, policy, objective, point, folder, log)
+    if "ddim" in f.methods:
+        for n in sorted(set(f.ddim_steps), reverse=True):
+            points.append(point(f"ddim:N{n}", lambda n=n: _uncached_record(policy, task, protocol, n)))
+    if "evo" in f.methods:
+        points += ladder(cfg, policy, "evo", None, f.rungs, storage_url, folder, point, log)
+    if "evo_ddim" in f.methods:
+        points += ladder(cfg, policy, "evo_ddim", f.lattice_steps, f.lattice_rungs, storage_url, folder, point, log)
+
+    cheapest = {}
+    for method in f.methods:
+        accepted = [p for p in points if p["method"] == method and p["accepted"]]
+        if accepted:
+            best = min(accepted, key=lambda p: p["gflops"])
+            if best.get("final") is None:  # the baselines' final 3 x 50, once (the searches made their own)
+                log(f"final evaluation of {method}'s cheapest accepted point ({best['key']}) ...")
+                best = _with_final(best, policy, task, protocol, points_study)
+                points = [best if p["key"] == best["key"] else p for p in points]
+            cheapest[method] = best["key"]
+    full = _full_point(policy, points_study)
+    result = {
+        "format": FORMAT, "task": task, "checkpoint": cfg.study.checkpoint, "weights_sha256": settings["weights_sha256"],
+        "study": cfg.study_name, "storage": storage_url, "protocol": OmegaConf.to_container(cfg.study.protocol),
+        "q_base": q_base, "delta_acc": cfg.study.delta_acc, "target": target, "full": full,
+        "points": points, "cheapest_accepted": cheapest, "command": command,
+        "date": datetime.date.today().isoformat(),
+    }
+    write_frontier(result, folder, [points_study] + [optuna.load_study(study_name=p["study"], storage=storage)
+                                                     for p in points if p.get("study")])
+    log(f"frontier: {folder / 'frontier.json'}")
+    for method, key in cheapest.items():
+        p = next(p for p in points if p["key"] == key)
+        log(f"  {LABELS[method]}: cheapest accepted {key}, {p['gflops']:.4f} GFLOP/query "
+            f"({full['gflops'] / p['gflops']:.2f}x), formal {p['formal']:.3f}")
+    for method in set(f.methods) - set(cheapest):
+        log(f"  {LABELS[method]}: no accepted point")
+    return result
+
+
+class Points:
+    """The frontier's points, each evaluated once and kept in the storage (user attributes of the frontier study)."""
+
+    def __init__(self, study: optuna.Study, target: float, log=print):
+        self.study, self.target, self.log = study, target, log
+
+    def __contains__(self, key: str) -> bool:
+        return f"point:{key}" in self.study.user_attrs
+
+    def __call__(self, key: str, make) -> dict:
+        if key not in self:
+            record = make()
+            record["accepted"] = record["formal"] is not None and record["formal"] >= self.target
+            self.study.set_user_attr(f"point:{key}", record)
+            self.log(f"{key}: formal {_fmt(record['formal'])} at {record['gflops']:.4f} GFLOP -> "
+                     f"{'accepted' if record['accepted'] else 'not accepted'}")
+        return self.study.user_attrs[f"point:{key}"]
+
+
+def baseline_points(cfg, policy, objective, point: Points, folder: Path, log) -> list[dict]:
+    """EfficientVLA and BAC at every rung, formal protocol."""
+    from evo_opt.baselines import bac, efficientvla
+    from evo_opt.checkpoint import weights_digest
+
+    pc, f, points = policy.config, cfg.frontier, []
+    similarity_file = folder / f"similarity-{weights_digest(cfg.study.checkpoint)[:12]}.npy"
+    for m in sorted(set(f.rungs), reverse=True):
+        if "efficientvla" in f.methods:
+            schedule = efficientvla(pc.n_layer, pc.num_inference_steps, m)
+            points.append(point(f"efficientvla:M{m}", lambda s=schedule, m=m: _schedule_record(objective, s, "efficientvla", m)))
+        if "bac" in f.methods:
+            points.append(point(f"bac:M{m}", lambda m=m: _schedule_record(
+                objective, bac(_step_similarity(policy, cfg.study.task, similarity_file, log), m, f.bubble_units), "bac", m)))
+    return points
+
+
+def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_url: str, folder: Path, point: Points,
+           log) -> list[dict]:
+    """One EVO search per rung, most expensive first, each seeded from the rung above; stops at the first
+    rung whose search reaches the cap without an accepted schedule."""
+    from evo_opt.schedule import Schedule
+    from objectives.rollout import Protocol, RolloutObjective
+
+    peer = policy if lattice_steps is None else policy.with_ddim(lattice_steps)
+    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    base = cfg.study_name if lattice_steps is None else f"{cfg.study_name}-ddim{lattice_steps}"
+    points, above = [], None
+    for m in sorted(set(rungs), reverse=True):
+        rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        name = f"{base}-M{m}"
+        with open_dict(rung):
+            rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
+            rung.study.ddim_steps = lattice_steps
+            rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), True
+            rung.full_result = None
+            if above is not None:
+                schedule, prior = above
+                seed = folder / name / f"descended_{cfg.frontier.descent}.json"
+                seed.parent.mkdir(parents=True, exist_ok=True)
+                weights = prior if cfg.frontier.descent == "prior" else None
+                schedule.cut_to(3 * schedule.n_layers * m, weights).save(seed)
+                rung.study.seed_schedules = [*(cfg.study.seed_schedules or []), str(seed)]
+        log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
+        summary = search(rung, log=log)
+        study = optuna.load_study(study_name=name, storage=open_storage(storage_url))
+        accepted = summary["stop"]["reason"] == "accepted"
+        best = Schedule.load(folder / name / "best_schedule.json")
+        formal = (lambda: next(v["formal"] for v in summary["verifications"] if v["accepted"])) if accepted else (
+            lambda: RolloutObjective(peer, cfg.study.task, best.k, protocol).formal(best)["mean_score"])  # the best's, for the figure
+        points.append(point(f"{method}:M{m}", lambda: _search_record(summary, study, method, m, lattice_steps, best, formal())))
+        if not accepted:
+            break
+        prior = np.asarray(study.user_attrs["prior"]) if "prior" in study.user_attrs else None
+        above = (best, prior)
+    return points
+
+
+def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
+    """A rung of a ladder: the accepted schedule's formal score, or (cap reached) its best schedule's."""
+    return {"key": f"{method}:M{m}", "method": method, "m": m, "n": lattice_steps, "k": summary["k"],
+            "lattice": f"{3 * best.n_layers} x {best.n_steps}", "gflops": summary["gflops_cached"], "formal": formal,
+            "evaluations": summary["evaluated_schedules"], "stop": summary["stop"], "study": study.study_name,
+            "schedule_signature": best.signature(), "final": summary.get("final"),
+            "search_wall_time_s": summary["search_wall_time_s"]}
+
+
+def _schedule_record(objective, schedule, method: str, m: int) -> dict:
+    from evo_opt.flops import flops_report
+
+    result = objective.formal(schedule)
+    return {"key": f"{method}:M{m}", "method": method, "m": m, "n": None, "k": schedule.k,
+            "lattice": f"{schedule.n_units} x {schedule.n_steps}", "gflops": flops_report(objective.policy.config, schedule)["gflops_cached"],
+            "formal": result["mean_score"], "formal_ci95": result["ci95"], "schedule": schedule.to_dict(), "final": None}
+
+
+def _uncached_record(policy, task, protocol, n: int) -> dict:
+    from evo_opt.flops import reference_flops
+    from objectives.rollout import RolloutObjective
+
+    peer = policy.with_ddim(n)
+    result = RolloutObjective(peer, task, 0, protocol).formal(None)
+    return {"key": f"ddim:N{n}", "method": "ddim", "m": None, "n": n, "k": None, "lattice": None,
+            "gflops": reference_flops(peer.config) / 1e9, "formal": result["mean_score"], "formal_ci95": result["ci95"],
+            "final": None}
+
+
+def _with_final(p: dict, policy, task, protocol, points_study) -> dict:
+    from evo_opt.report import _brief
+    from evo_opt.schedule import Schedule
+    from objectives.rollout import RolloutObjective
+
+    peer = policy.with_ddim(p["n"]) if p["method"] == "ddim" else policy
+    schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None
+    record = p | {"final": _brief(RolloutObjective(peer, task, 0, protocol).final(schedule))}
+    points_study.set_user_attr(f"point:{p['key']}", record)
+    return record
+
+
+def _full_point(policy, points_study) -> dict:
+    from evo_opt.flops import reference_flops
+
+    return {"method": "full", "gflops": reference_flops(policy.config) / 1e9, "formal": points_study.user_attrs["q_base"],
+            "final": points_study.user_attrs.get("final_uncached")}
+
+
+def _step_similarity(policy, task, path: Path, log) -> np.ndarray:
+    """BAC's input, recorded once per weights (a file beside the storage)."""
+    from evo_opt.report import step_similarity
+
+    if not path.exists():
+        log("recording each unit's step similarity for BAC (uncached rollouts) ...")
+        np.save(path, step_similarity(policy, task))
+    return np.load(path)
+
+
+def figure(result: dict) -> go.Figure:
+    """Score against GFLOP per query, one line per method, the target, each method's cheapest accepted point."""
+    fig = go.Figure()
+    for method in METHODS:
+        pts = sorted((p for p in result["points"] if p["method"] == method and p["formal"] is not None),
+                     key=lambda p: p["gflops"])
+        if not pts:
+            continue
+        fig.add_trace(go.Scatter(x=[p["gflops"] for p in pts], y=[p["formal"] for p in pts], mode="lines+markers",
+                                 name=LABELS[method], text=[p["key"] for p in pts],
+                                 hovertemplate="%{text}: %{y:.3f} at %{x:.4f} GFLOP<extra></extra>"))
+        key = result["cheapest_accepted"].get(method)
+        if key:
+            p = next(p for p in pts if p["key"] == key)
+            fig.add_trace(go.Scatter(x=[p["gflops"]], y=[p["formal"]], mode="markers", showlegend=False,
+                                     marker=dict(symbol="star", size=16, line=dict(width=1, color="black"),
+                                                 color=fig.data[-1].line.color),
+                                     hovertemplate=f"{LABELS[method]}: cheapest accepted ({key})<extra></extra>"))
+    full = result["full"]
+    fig.add_trace(go.Scatter(x=[full["gflops"]], y=[full["formal"]], mode="markers", name=LABELS["full"],
+                             marker=dict(symbol="diamond", size=12, color="black")))
+    fig.add_hline(y=result["target"], line_dash="dash", annotation_text=f"target {result['target']:.3f} (q_base − δ)")
+    fig.update_layout(title=f"Speed–quality frontier: {result['checkpoint']} ({result['task']}), formal protocol",
+                      xaxis=dict(title="GFLOP per action query", type="log"), yaxis_title="score (50 formal episodes)",
+                      template="plotly_white")
+    return fig
+
+
+def write_frontier(result: dict, folder: Path, studies: list) -> None:
+    from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
+
+    from evo_opt.report import write_figure
+
+    (folder / "frontier.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
+    written = write_figure(figure(result), folder / "frontier")
+    store = FileSystemArtifactStore(str(folder / "artifacts"))
+    (folder / "artifacts").mkdir(exist_ok=True)
+    for study in {s.study_name: s for s in studies}.values():
+        names = {meta.filename for meta in get_all_artifact_meta(study)}
+        for path in written:
+            if Path(path).name not in names:  # a rerun rewrites the files, not the artifacts
+                upload_artifact(artifact_store=store, file_path=path, study_or_trial=study)
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+@hydra.main(version_base=None, config_path="conf", config_name="frontier")
+def main(cfg: DictConfig) -> None:
+    import warnings
+
+    from evo_opt.checkpoint import CheckpointError
+    from evo_opt.schedule import ScheduleError
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    if cfg.progress:
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+    command = "python -m evo_opt.frontier " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        frontier(cfg, command.strip())
+    except (CheckpointError, ScheduleError, ValueError, optuna.exceptions.StorageInternalError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    _check_groups(sys.argv[1:])
+    main()
