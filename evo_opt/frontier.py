@@ -6,8 +6,8 @@ and each method's cheapest accepted point with its final 3 × 50.
 
 * ``evo`` — one EVO search per rung M (K = B·M), from the most expensive down, each its own Optuna
   study ``<study>-M<m>`` in one storage (resumable like every study here). A rung is seeded with
-  the schedule accepted on the rung above, cut down to the new K (``Schedule.cut_to``), plus the
-  sampler's usual initial population. The ladder stops at the first rung that reaches its cap
+  the schedule accepted on the rung above, cut down to the new K (``Schedule.cut_to``; the top rung
+  cuts down the full schedule), plus the sampler's usual initial population. The ladder stops at the first rung that reaches its cap
   without an accepted schedule; that rung's best schedule still gets a formal evaluation.
 * ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
   with DDIM at N steps, uncached.
@@ -169,9 +169,11 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     from objectives.rollout import Protocol, RolloutObjective
 
     peer = policy if lattice_steps is None else policy.with_ddim(lattice_steps)
+    pc = policy.config
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     base = cfg.study_name if lattice_steps is None else f"{cfg.study_name}-ddim{lattice_steps}"
-    points, above = [], None
+    points = []
+    above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps), None)  # the ladder starts at full precision
     for m in sorted(set(rungs), reverse=True):
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         name = f"{base}-M{m}"
@@ -180,13 +182,12 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             rung.study.ddim_steps = lattice_steps
             rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), True
             rung.full_result = None
-            if above is not None:
-                schedule, prior = above
-                seed = folder / name / f"descended_{cfg.frontier.descent}.json"
-                seed.parent.mkdir(parents=True, exist_ok=True)
-                weights = prior if cfg.frontier.descent == "prior" else None
-                schedule.cut_to(3 * schedule.n_layers * m, weights).save(seed)
-                rung.study.seed_schedules = [*(cfg.study.seed_schedules or []), str(seed)]
+            schedule, prior = above
+            seed = folder / name / f"descended_{cfg.frontier.descent}.json"
+            seed.parent.mkdir(parents=True, exist_ok=True)
+            weights = prior if cfg.frontier.descent == "prior" else None
+            schedule.cut_to(3 * schedule.n_layers * m, weights).save(seed)
+            rung.study.seed_schedules = [*(cfg.study.seed_schedules or []), str(seed)]
         log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
         summary = search(rung, log=log)
         study = optuna.load_study(study_name=name, storage=open_storage(storage_url))

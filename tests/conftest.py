@@ -33,3 +33,15 @@ def toy_demos(tmp_path):
     np.savez(path, obs=obs, action=action, episode_ends=np.array([200, 400, 600]), seeds=np.arange(3),
              meta=json.dumps({"task": "pusht"}))
     return path
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A saved tiny Push-T policy (2 layers, 10 steps, untrained) for the CLI tests."""
+    from evo_opt.checkpoint import save_policy
+
+    torch.manual_seed(0)
+    policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10))
+    folder = tmp_path_factory.mktemp("ckpt") / "tiny"
+    save_policy(policy.eval(), folder, metadata={"task": "pusht"})
+    return folder

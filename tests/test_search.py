@@ -104,19 +104,6 @@ def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
     assert stop_record(capped) == {"reason": "cap", "evaluations": 3}
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    import torch
-
-    from evo_opt.policy import DiffusionPolicy, PolicyConfig
-
-    torch.manual_seed(0)
-    policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10))
-    folder = tmp_path_factory.mktemp("ckpt") / "tiny"
-    save_policy(policy.eval(), folder, metadata={"task": "pusht"})
-    return folder
-
-
 def run_cli(runs, ckpt, *overrides):
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
             "study.refreshes_per_unit=2", "study.max_evaluations=6", "study.protocol.quick_episodes=2",

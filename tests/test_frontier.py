@@ -1,0 +1,148 @@
+"""The speed–quality frontier: the ladder's descent, the CLI end to end, resume, the frontier JSON's schema.
+
+The CLI runs on a tiny untrained Push-T policy with 2-episode protocols; the searches themselves
+(real policies, real protocols) are in docs/RESULTS.md, not here.
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import optuna
+import pytest
+
+from evo_opt.frontier import FORMAT, METHODS
+from evo_opt.schedule import Schedule, ScheduleError
+from samplers.fixed_cardinality import ITEMS_KEY
+
+
+@pytest.mark.parametrize("weights", [None, "prior"])
+def test_descent_keeps_exactly_k_unique_valid_positions_of_the_rung_above(weights):
+    rng = np.random.default_rng(0)
+    prior = rng.random((24, 100)) if weights else None
+    above = Schedule.random(768, rng)
+    for k in (576, 384, 288, 240, 192, 24):
+        below = above.cut_to(k, prior)  # the constructor validates: unique positions, step 0 of every unit, K
+        assert below.k == k and set(below.positions) <= set(above.positions)
+        assert all((b, 0) in below.positions for b in range(24))
+        if weights is None:  # each unit keeps its share of the refreshes beyond step 0
+            share = (above.mask().sum(1) - 1) * (k - 24) / (above.k - 24)
+            assert np.abs((below.mask().sum(1) - 1) - share).max() < 1
+        else:  # the least informative positions go first
+            dropped = set(above.positions) - set(below.positions)
+            kept_later = [p for p in below.positions if p[1] > 0]
+            if dropped and kept_later:
+                assert max(prior[p] for p in dropped) <= min(prior[p] for p in kept_later)
+        above = below
+    with pytest.raises(ScheduleError, match="cannot cut a K=24 schedule to K=48"):
+        above.cut_to(48)
+
+
+def test_thin_descent_keeps_a_units_steps_evenly_spread():
+    s = Schedule.together(range(0, 100, 5), n_layers=1)  # 20 steps per unit
+    assert s.cut_to(3 * 5).steps_of(0) == [0, 15, 40, 60, 85]
+
+
+def frontier_cli(runs, ckpt, *overrides):
+    args = [sys.executable, "-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
+            "frontier.rungs=[4,2]", "frontier.cap=3", "frontier.ddim_steps=[2]", "frontier.lattice_steps=5",
+            "frontier.lattice_rungs=[3,2]", "study.protocol.quick_episodes=1", "study.protocol.formal_episodes=1",
+            "study.protocol.final_groups=2", "study.protocol.final_episodes=1", "study.prior.episodes=1",
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", *overrides]
+    return subprocess.run(args, capture_output=True, text=True, timeout=600)
+
+
+def given_q_base(folder, ckpt, q_base):
+    """Stands in for the uncached formal evaluation: a study in the frontier's storage that holds
+    ``q_base`` for these weights and this protocol, which every study of the ladder then adopts, so
+    the test decides whether schedules trigger (quick >= q_base) instead of the untrained policy."""
+    from omegaconf import OmegaConf
+
+    from evo_opt.checkpoint import weights_digest
+
+    protocol = OmegaConf.to_container(OmegaConf.load("studies/pusht_m8.yaml").protocol)
+    protocol.update(quick_episodes=1, formal_episodes=1, final_groups=2, final_episodes=1)
+    folder.mkdir(parents=True)
+    study = optuna.create_study(study_name="given-q_base", storage=f"sqlite:///{folder / 'study.db'}")
+    study.set_user_attr("settings", {"weights_sha256": weights_digest(ckpt), "study": {"task": "pusht", "protocol": protocol}})
+    study.set_user_attr("q_base", q_base)
+    study.set_user_attr("q_base_eval", {"mean_score": q_base})
+
+
+def no_nan(constant):
+    raise ValueError(f"non-standard JSON constant {constant}")
+
+
+def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
+    # q_base 0, delta_acc 1: every schedule triggers and is accepted, so every ladder descends to its last rung
+    folder = tmp_path / "pusht_m8-evo-frontier"
+    storage = f"sqlite:///{folder / 'study.db'}"
+    given_q_base(folder, tiny_checkpoint, 0.0)
+    first = frontier_cli(tmp_path, tiny_checkpoint, "study.delta_acc=1", "frontier.rungs=[4]", "frontier.lattice_rungs=[3]")
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert "computing q_base" not in first.stdout and "q_base taken from study given-q_base" in first.stdout
+    assert first.stdout.count("computing the redundancy prior") == 2  # one per lattice
+    # the ladder goes on one rung lower: the finished rungs are not evaluated again
+    proc = frontier_cli(tmp_path, tiny_checkpoint, "study.delta_acc=1")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "computing q_base" not in proc.stdout and "computing the redundancy prior" not in proc.stdout
+    assert "efficientvla:M4: formal" not in proc.stdout and "efficientvla:M2: formal" in proc.stdout
+    for name, above, k in (("pusht_m8-evo-M2", "pusht_m8-evo-M4", 12), ("pusht_m8-evo-ddim5-M2", "pusht_m8-evo-ddim5-M3", 12)):
+        study, upper = (optuna.load_study(study_name=n, storage=storage) for n in (name, above))
+        assert len(upper.trials) == 1 and upper.user_attrs["stop"]["reason"] == "accepted"
+        # the rung is seeded with the accepted schedule above, cut down to its K (after the preset's uniform seed)
+        lattice = (2, 10) if "ddim" not in name else (2, 5)
+        accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
+        seeded = [t for t in study.trials if t.user_attrs.get("origin", "").startswith("seed") and "descended" in t.user_attrs["origin"]]
+        assert len(seeded) == 1 and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
+        assert all(len(set(t.user_attrs[ITEMS_KEY])) == k for t in study.trials)
+    result = json.loads((folder / "frontier.json").read_text(), parse_constant=no_nan)
+    assert result["format"] == FORMAT and result["task"] == "pusht"
+    assert result["q_base"] == 0.0 and result["target"] == -1.0
+    keys = {p["key"] for p in result["points"]}
+    assert keys == {"efficientvla:M4", "efficientvla:M2", "bac:M4", "bac:M2", "ddim:N2", "evo:M4", "evo:M2",
+                    "evo_ddim:M3", "evo_ddim:M2"}
+    for p in result["points"]:
+        assert p["method"] in METHODS and p["accepted"] is True and p["gflops"] > 0 and 0 <= p["formal"] <= 1
+        assert (p["k"] is None) == (p["method"] == "ddim")
+    assert result["cheapest_accepted"] == {"efficientvla": "efficientvla:M2", "bac": "bac:M2", "ddim": "ddim:N2",
+                                           "evo": "evo:M2", "evo_ddim": "evo_ddim:M2"}
+    cheapest = {p["key"]: p for p in result["points"]}
+    assert all(cheapest[key]["final"]["n_episodes"] == 2 for key in result["cheapest_accepted"].values())
+    assert result["full"]["formal"] == 0.0 and result["full"]["final"]["n_episodes"] == 2
+    assert {"frontier.html", "frontier.png"} <= {p.name for p in folder.iterdir()}
+    points_study = optuna.load_study(study_name="pusht_m8-evo-frontier", storage=storage)
+    assert "frontier.html" in {m.filename for m in optuna.artifacts.get_all_artifact_meta(points_study)}
+    # the same command once more evaluates nothing and writes the same frontier
+    trials = {s.study_name: s.n_trials for s in optuna.get_all_study_summaries(storage)}
+    again = frontier_cli(tmp_path, tiny_checkpoint, "study.delta_acc=1")
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "formal evaluation" not in again.stdout and "computing" not in again.stdout
+    assert "final evaluation" not in again.stdout and ": formal " not in again.stdout
+    assert {s.study_name: s.n_trials for s in optuna.get_all_study_summaries(storage)} == trials
+    assert json.loads((folder / "frontier.json").read_text())["points"] == result["points"]
+
+
+def test_ladder_stops_at_the_first_rung_without_an_accepted_schedule(tmp_path, tiny_checkpoint):
+    given_q_base(tmp_path / "pusht_m8-evo-frontier", tiny_checkpoint, 2.0)  # no schedule triggers
+    proc = frontier_cli(tmp_path, tiny_checkpoint, "frontier.methods=[evo]")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    storage = f"sqlite:///{tmp_path / 'pusht_m8-evo-frontier' / 'study.db'}"
+    names = {s.study_name for s in optuna.get_all_study_summaries(storage)}
+    assert names == {"given-q_base", "pusht_m8-evo-frontier", "pusht_m8-evo-M4"}  # M2 never started
+    result = json.loads((tmp_path / "pusht_m8-evo-frontier" / "frontier.json").read_text())
+    [rung] = result["points"]
+    assert rung["key"] == "evo:M4" and rung["stop"]["reason"] == "cap" and rung["evaluations"] == 3
+    assert rung["accepted"] is False and rung["formal"] is not None and result["cheapest_accepted"] == {}
+    assert "EVO: no accepted point" in proc.stdout
+
+
+def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
+    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, evo_ddim"),
+                            ("frontier.rungs=[8,0]", "frontier.rungs=[8, 0]: expected a list of positive integers"),
+                            ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
+                            ("frontier.descent=half", "frontier.descent='half': choose thin or prior")):
+        proc = frontier_cli(tmp_path, tiny_checkpoint, option)
+        assert proc.returncode == 2 and proc.stderr.strip() == f"error: {message}"
+        assert not (tmp_path / "pusht_m8-evo-frontier").exists()
