@@ -7,7 +7,8 @@ and each method's cheapest accepted point with its final 3 × 50.
 * ``evo`` — one EVO search per rung M (K = B·M), from the most expensive down, each its own Optuna
   study ``<study>-M<m>`` in one storage (resumable like every study here). A rung is seeded with
   the schedule accepted on the rung above, cut down to the new K (``Schedule.cut_to``; the top rung
-  cuts down the full schedule), plus the sampler's usual initial population. The ladder stops at the first rung that reaches its cap
+  cuts down the full schedule), plus the sampler's usual initial population; the seed gets a formal
+  evaluation at once, so a rung where it still holds costs one quick and one formal evaluation. The ladder stops at the first rung that reaches its cap
   without an accepted schedule; that rung's best schedule still gets a formal evaluation.
 * ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
   with DDIM at N steps, uncached.
@@ -181,7 +182,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
             rung.study.ddim_steps = lattice_steps
             rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), True
-            rung.full_result = None
+            rung.full_result, rung.verify_seeds = None, True
             schedule, prior = above
             seed = folder / name / f"descended_{cfg.frontier.descent}.json"
             seed.parent.mkdir(parents=True, exist_ok=True)

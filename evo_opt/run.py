@@ -191,7 +191,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler)
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
-    stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
+    stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log,
+                                  verify_seeds=cfg.verify_seeds)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
     if ddim_steps is not None:  # the target stays the score of the policy as trained, not of its DDIM sampling
         uncached = RolloutObjective(trained, cfg.study.task, k, protocol)

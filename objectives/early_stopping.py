@@ -15,7 +15,7 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from evo_opt.schedule import Schedule
-from samplers.fixed_cardinality import ITEMS_KEY
+from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
 Q_BASE = "q_base"
 VERIFICATIONS = "verifications"
@@ -27,8 +27,18 @@ def stop_record(study: optuna.Study) -> dict | None:
 
 
 class TargetEarlyStopping:
-    def __init__(self, objective, delta_acc: float = 0.02, max_evaluations: int | None = None, log=print):
+    """``verify_seeds``: also verify every enqueued seed schedule whatever its quick score (a frontier rung's
+    seed is the schedule accepted one rung up, cut down: one formal evaluation tells whether it still holds)."""
+
+    def __init__(self, objective, delta_acc: float = 0.02, max_evaluations: int | None = None, log=print,
+                 verify_seeds: bool = False):
         self.objective, self.delta_acc, self.max_evaluations, self.log = objective, delta_acc, max_evaluations, log
+        self.verify_seeds = verify_seeds
+
+    def _triggers(self, trial: FrozenTrial, q_base: float) -> bool:
+        """Paper Eq. 8 (quick >= q_base), or a seed schedule when ``verify_seeds``."""
+        seeded = self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed")
+        return trial.value >= q_base or seeded
 
     def q_base(self, study: optuna.Study) -> float:
         if Q_BASE not in study.user_attrs:
@@ -42,7 +52,7 @@ class TargetEarlyStopping:
         if stop_record(study) is not None:
             _stop_this_worker(study)
             return
-        if trial.state == TrialState.COMPLETE and trial.value >= self.q_base(study):
+        if trial.state == TrialState.COMPLETE and self._triggers(trial, self.q_base(study)):
             self._verify(study, trial)
         if stop_record(study) is None and self.max_evaluations is not None:
             evaluated = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
@@ -65,7 +75,7 @@ class TargetEarlyStopping:
         for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
             if stop_record(study) is not None:
                 return
-            if trial.value >= q_base and trial.number not in done:
+            if self._triggers(trial, q_base) and trial.number not in done:
                 self._verify(study, trial)
 
     def _verify(self, study: optuna.Study, trial: FrozenTrial) -> None:
@@ -73,7 +83,8 @@ class TargetEarlyStopping:
         verified = study.user_attrs.get(VERIFICATIONS, [])
         if any(v["signature"] == trial.user_attrs.get("signature") for v in verified):
             return
-        self.log(f"trial {trial.number}: quick {trial.value:.3f} >= q_base {q_base:.3f} -> formal evaluation")
+        why = f">= q_base {q_base:.3f}" if trial.value >= q_base else "(a seed schedule)"
+        self.log(f"trial {trial.number}: quick {trial.value:.3f} {why} -> formal evaluation")
         schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], self.objective.n_layers, self.objective.n_steps)
         result = self.objective.formal(schedule)
         accepted = result["mean_score"] >= q_base - self.delta_acc

@@ -82,6 +82,22 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
     assert len(study.user_attrs[VERIFICATIONS]) == 2
 
 
+def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_path):
+    study = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", direction="maximize")
+    s = Schedule.random(12, np.random.default_rng(0), n_layers=2, n_steps=10)
+    study.add_trial(optuna.trial.create_trial(value=0.1, user_attrs={ITEMS_KEY: s.items(), "signature": s.signature(),
+                                                                      "origin": "seed descended.json"}))
+    sig_low, low = add_trial(study, 0.2, 1)  # a sampled schedule below q_base: never verified
+    objective = StandInObjective({None: 0.8, s.signature(): 0.79})
+    TargetEarlyStopping(objective, delta_acc=0.02)(study, study.trials[0])  # the paper's rule: 0.1 < q_base, no check
+    assert objective.formal_calls == [None] and VERIFICATIONS not in study.user_attrs
+    stopper = TargetEarlyStopping(objective, delta_acc=0.02, verify_seeds=True)
+    stopper(study, low)
+    assert objective.formal_calls == [None]
+    stopper.verify_pending(study)  # the seed is verified (formal 0.79 >= 0.78) and accepted
+    assert objective.formal_calls == [None, s.signature()] and stop_record(study)["trial"] == 0
+
+
 def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
     study = optuna.create_study(direction="maximize")
     sig, trial = add_trial(study, 0.9, 0)
