@@ -255,7 +255,7 @@ def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
     scores = np.array([e.score for e in episodes])
     group_means = [float(np.mean([e.score for e in g])) for g in groups]
     n = len(scores)
-    half = 1.96 * float(scores.std(ddof=1)) / math.sqrt(n) if n > 1 else float("nan")
+    half = 1.96 * float(scores.std(ddof=1)) / math.sqrt(n) if n > 1 else None  # one episode: no interval (strict JSON)
     return {
         "n_episodes": n,
         "n_groups": len(groups),
@@ -264,7 +264,7 @@ def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
         "group_mean_scores": group_means,
         "group_success_rates": [float(np.mean([e.success for e in g])) for g in groups],
         "std_across_groups": float(statistics.stdev(group_means)) if len(groups) > 1 else 0.0,
-        "ci95": [float(scores.mean()) - half, float(scores.mean()) + half],
+        "ci95": None if half is None else [float(scores.mean()) - half, float(scores.mean()) + half],
         "mean_steps": float(np.mean([e.steps for e in episodes])),
         "wall_time_s": wall_time_s,
     }

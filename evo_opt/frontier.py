@@ -18,7 +18,7 @@ and each method's cheapest accepted point with its final 3 × 50.
 q_base, the redundancy prior and the uncached final evaluation are computed once and shared by
 every study of the storage. Every point is kept in the storage (the ``<study>-frontier`` study),
 so a rerun evaluates nothing twice. Outputs in ``runs/<study>-frontier/``: ``frontier.json``,
-``frontier.html`` (and ``.png``), also an artifact of the frontier study and of each rung's study.
+``frontier.md`` (its table), ``frontier.html`` (and ``.png``), also an artifact of the frontier study and of each rung's study.
 
     python -m evo_opt.frontier study=pusht_v_m8
     python -m evo_opt.frontier study=pusht_v_m8 frontier.methods=[evo] frontier.cap=60 threads=1
@@ -80,17 +80,20 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     points_study.set_user_attr("settings", settings)
     adopt_shared_evaluations(points_study, storage, settings, log)
     objective = RolloutObjective(policy, task, 3 * pc.n_layer * pc.num_inference_steps, protocol)
+    if f.report_only and "q_base" not in points_study.user_attrs:
+        raise ValueError(f"frontier.report_only: {storage_url} holds no frontier of {cfg.study_name} yet")
     q_base = TargetEarlyStopping(objective, log=log).q_base(points_study)
     target = q_base - cfg.study.delta_acc
     log(f"frontier of {cfg.study.checkpoint} on {task}: q_base {q_base:.3f}, target {target:.3f}, storage {storage_url}")
 
-    point = Points(points_study, target, log)
+    point = Points(points_study, target, command, log, report_only=f.report_only)
     points = []
     if {"efficientvla", "bac"} & set(f.methods):
         points += baseline_points(cfg, policy, objective, point, folder, log)
     if "ddim" in f.methods:
         for n in sorted(set(f.ddim_steps), reverse=True):
             points.append(point(f"ddim:N{n}", lambda n=n: _uncached_record(policy, task, protocol, n)))
+    points = [p for p in points if p is not None]  # report_only: the points not evaluated yet
     if "evo" in f.methods:
         points += ladder(cfg, policy, "evo", None, f.rungs, storage_url, folder, point, log)
     if "evo_ddim" in f.methods:
@@ -101,7 +104,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         accepted = [p for p in points if p["method"] == method and p["accepted"]]
         if accepted:
             best = min(accepted, key=lambda p: p["gflops"])
-            if best.get("final") is None:  # the baselines' final 3 x 50, once (the searches made their own)
+            if best.get("final") is None and not f.report_only:  # the baselines' final 3 x 50, once (searches made their own)
                 log(f"final evaluation of {method}'s cheapest accepted point ({best['key']}) ...")
                 best = _with_final(best, policy, task, protocol, points_study)
                 points = [best if p["key"] == best["key"] else p for p in points]
@@ -129,16 +132,20 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
 class Points:
     """The frontier's points, each evaluated once and kept in the storage (user attributes of the frontier study)."""
 
-    def __init__(self, study: optuna.Study, target: float, log=print):
-        self.study, self.target, self.log = study, target, log
+    def __init__(self, study: optuna.Study, target: float, command: str, log=print, report_only: bool = False):
+        self.study, self.target, self.command, self.log, self.report_only = study, target, command, log, report_only
 
     def __contains__(self, key: str) -> bool:
         return f"point:{key}" in self.study.user_attrs
 
-    def __call__(self, key: str, make) -> dict:
+    def __call__(self, key: str, make) -> dict | None:
+        """The stored point, else ``make()`` evaluated and stored (``None`` if only reporting)."""
+        if key not in self and self.report_only:
+            return None
         if key not in self:
             record = make()
             record["accepted"] = record["formal"] is not None and record["formal"] >= self.target
+            record |= {"command": self.command, "date": datetime.date.today().isoformat()}  # who evaluated it, when
             self.study.set_user_attr(f"point:{key}", record)
             self.log(f"{key}: formal {_fmt(record['formal'])} at {record['gflops']:.4f} GFLOP -> "
                      f"{'accepted' if record['accepted'] else 'not accepted'}")
@@ -176,8 +183,16 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     points = []
     above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps), None)  # the ladder starts at full precision
     for m in sorted(set(rungs), reverse=True):
-        rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         name = f"{base}-M{m}"
+        if point.report_only:  # the rungs finished so far
+            done = point(f"{method}:M{m}", None)
+            if done is None:
+                break
+            points.append(done)
+            if not done["accepted"]:
+                break
+            continue
+        rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
             rung.study.ddim_steps = lattice_steps
@@ -188,7 +203,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             seed.parent.mkdir(parents=True, exist_ok=True)
             weights = prior if cfg.frontier.descent == "prior" else None
             schedule.cut_to(3 * schedule.n_layers * m, weights).save(seed)
-            rung.study.seed_schedules = [*(cfg.study.seed_schedules or []), str(seed)]
+            rung.study.seed_schedules = [str(seed), *(cfg.study.seed_schedules or [])]  # the descended seed first
         log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
         summary = search(rung, log=log)
         study = optuna.load_study(study_name=name, storage=open_storage(storage_url))
@@ -290,12 +305,33 @@ def figure(result: dict) -> go.Figure:
     return fig
 
 
+def markdown(result: dict) -> str:
+    """Every point of one frontier, then each method's cheapest accepted point against full precision."""
+    full = result["full"]
+
+    def final(p):
+        f = p.get("final")
+        return "-" if not f else f"{f['mean_score']:.3f} ± {f['std_across_groups']:.3f}"
+
+    lines = [f"Frontier of `{result['checkpoint']}` ({result['task']}): q_base {result['q_base']:.3f}, "
+             f"target {result['target']:.3f} (δ_acc {result['delta_acc']}); `{result['command']}`, {result['date']}.", "",
+             "| point | K | lattice | GFLOP / query | speed-up | formal (50) | accepted | final (3 × 50) | evaluated schedules |",
+             "|---|---|---|---|---|---|---|---|---|",
+             f"| full precision | - | - | {full['gflops']:.4f} | 1.00× | {full['formal']:.3f} | - | {final(full)} | - |"]
+    for p in sorted(result["points"], key=lambda p: (METHODS.index(p["method"]), -p["gflops"])):
+        lines.append(f"| {p['key']} | {p['k'] or '-'} | {p['lattice'] or '-'} | {p['gflops']:.4f} | "
+                     f"{full['gflops'] / p['gflops']:.2f}× | {_fmt(p['formal'])} | {'yes' if p['accepted'] else 'no'} | "
+                     f"{final(p)} | {p.get('evaluations', '-')} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_frontier(result: dict, folder: Path, studies: list) -> None:
     from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 
     from evo_opt.report import write_figure
 
     (folder / "frontier.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
+    (folder / "frontier.md").write_text(markdown(result))
     written = write_figure(figure(result), folder / "frontier")
     store = FileSystemArtifactStore(str(folder / "artifacts"))
     (folder / "artifacts").mkdir(exist_ok=True)

@@ -90,8 +90,11 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
     assert "efficientvla:M4: formal" not in proc.stdout and "efficientvla:M2: formal" in proc.stdout
     for name, above, k in (("pusht_m8-evo-M2", "pusht_m8-evo-M4", 12), ("pusht_m8-evo-ddim5-M2", "pusht_m8-evo-ddim5-M3", 12)):
         study, upper = (optuna.load_study(study_name=n, storage=storage) for n in (name, above))
-        assert len(upper.trials) == 1 and upper.user_attrs["stop"]["reason"] == "accepted"
-        # the rung is seeded with the accepted schedule above, cut down to its K (after the preset's uniform seed)
+        # the descended seed is the first trial, verified at once and accepted (the preset's uniform seed never ran)
+        assert upper.user_attrs["stop"] == {"reason": "accepted", "trial": 0, "formal": upper.user_attrs["verifications"][0]["formal"]}
+        assert [t.number for t in upper.trials if t.state == optuna.trial.TrialState.COMPLETE] == [0]
+        assert "descended" in upper.trials[0].user_attrs["origin"]
+        # the rung is seeded with the accepted schedule above, cut down to its K
         lattice = (2, 10) if "ddim" not in name else (2, 5)
         accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
         seeded = [t for t in study.trials if t.user_attrs.get("origin", "").startswith("seed") and "descended" in t.user_attrs["origin"]]

@@ -22,3 +22,6 @@ frontier:
   lattice_rungs: [12, 10, 8]
   # BAC's bubbling union on the most volatile units, as in the methods table
   bubble_units: 3
+  # write frontier.json and the figure from the points already in the storage, evaluating nothing
+  # (e.g. to look at a ladder while it runs)
+  report_only: false
