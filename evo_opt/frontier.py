@@ -7,8 +7,9 @@ and each method's cheapest accepted point with its final 3 × 50.
 * ``evo`` — one EVO search per rung M (K = B·M), from the most expensive down, each its own Optuna
   study ``<study>-M<m>`` in one storage (resumable like every study here). A rung is seeded with
   the schedule accepted on the rung above, cut down to the new K (``Schedule.cut_to``; the top rung
-  cuts down the full schedule), plus the sampler's usual initial population; the seed gets a formal
-  evaluation at once, so a rung where it still holds costs one quick and one formal evaluation. The ladder stops at the first rung that reaches its cap
+  cuts down the full schedule) and random cuts of it, plus the sampler's usual initial population;
+  the first seed gets a formal evaluation at once, so a rung where it still holds costs one quick and
+  one formal evaluation. The ladder stops at the first rung that reaches its cap
   without an accepted schedule; that rung's best schedule still gets a formal evaluation.
 * ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
   with DDIM at N steps, uncached.
@@ -38,7 +39,7 @@ import optuna
 import plotly.graph_objects as go
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from evo_opt.run import _check_groups, adopt_shared_evaluations, open_storage, search
+from evo_opt.run import _check_groups, adopt_shared_evaluations, open_storage, run_job, search
 
 FORMAT = "evo_opt.frontier/1"
 METHODS = ("evo", "efficientvla", "bac", "ddim", "evo_ddim")
@@ -60,6 +61,8 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
             raise ValueError(f"frontier.{name}={list(f[name])}: expected a list of positive integers")
     if not isinstance(f.cap, int) or f.cap < 1:
         raise ValueError(f"frontier.cap={f.cap}: expected a positive integer")
+    if not isinstance(f.descent_seeds, int) or f.descent_seeds < 1:
+        raise ValueError(f"frontier.descent_seeds={f.descent_seeds}: expected a positive integer")
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
     if cfg.threads:
@@ -197,13 +200,9 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
             rung.study.ddim_steps = lattice_steps
             rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), True
-            rung.full_result, rung.verify_seeds = None, True
-            schedule, prior = above
-            seed = folder / name / f"descended_{cfg.frontier.descent}.json"
-            seed.parent.mkdir(parents=True, exist_ok=True)
-            weights = prior if cfg.frontier.descent == "prior" else None
-            schedule.cut_to(3 * schedule.n_layers * m, weights).save(seed)
-            rung.study.seed_schedules = [str(seed), *(cfg.study.seed_schedules or [])]  # the descended seed first
+            rung.full_result, rung.verify_seeds = None, 1
+            rung.study.seed_schedules = [*descended_seeds(*above, cfg.frontier, m, folder / name),
+                                         *(cfg.study.seed_schedules or [])]
         log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
         summary = search(rung, log=log)
         study = optuna.load_study(study_name=name, storage=open_storage(storage_url))
@@ -217,6 +216,27 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         prior = np.asarray(study.user_attrs["prior"]) if "prior" in study.user_attrs else None
         above = (best, prior)
     return points
+
+
+def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
+    """Seed files of a rung from the schedule accepted above: its cut by ``f.descent`` (verified at once),
+    then ``f.descent_seeds - 1`` random cuts of it (seeded), so the GA's first generation starts near it."""
+    from evo_opt.schedule import Schedule
+
+    folder.mkdir(parents=True, exist_ok=True)
+    k = 3 * schedule.n_layers * m
+    cuts = [schedule.cut_to(k, prior if f.descent == "prior" else None)]
+    later = [p for p in schedule.positions if p[1] > 0]
+    rng = np.random.default_rng(m)
+    for _ in range(f.descent_seeds - 1):
+        kept = [later[i] for i in rng.choice(len(later), size=k - schedule.n_units, replace=False)]
+        cuts.append(Schedule([(b, 0) for b in range(schedule.n_units)] + kept, schedule.n_layers, schedule.n_steps))
+    paths = []
+    for i, cut in enumerate(cuts):
+        path = folder / (f"descended_{f.descent}.json" if i == 0 else f"descended_random{i}.json")
+        cut.save(path)
+        paths.append(str(path))
+    return paths
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
@@ -348,20 +368,8 @@ def _fmt(value) -> str:
 
 @hydra.main(version_base=None, config_path="conf", config_name="frontier")
 def main(cfg: DictConfig) -> None:
-    import warnings
-
-    from evo_opt.checkpoint import CheckpointError
-    from evo_opt.schedule import ScheduleError
-
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    if cfg.progress:
-        optuna.logging.set_verbosity(optuna.logging.WARNING)
     command = "python -m evo_opt.frontier " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    try:
-        frontier(cfg, command.strip())
-    except (CheckpointError, ScheduleError, ValueError, optuna.exceptions.StorageInternalError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    run_job(lambda: frontier(cfg, command.strip()), cfg)
 
 
 if __name__ == "__main__":

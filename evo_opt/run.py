@@ -282,8 +282,9 @@ def _check_groups(argv: list[str]) -> None:
                 sys.exit(f"error: unknown {group} {name!r}; choose one of: {', '.join(names)}")
 
 
-@hydra.main(version_base=None, config_path="conf", config_name="config")
-def main(cfg: DictConfig) -> None:
+def run_job(job, cfg: DictConfig) -> None:
+    """What the Hydra CLIs (run, frontier) do around their job: Optuna's per-trial logging off where
+    ours reports progress, bad input as one line on stderr and exit status 2."""
     from evo_opt.checkpoint import CheckpointError
     from evo_opt.schedule import ScheduleError
 
@@ -291,10 +292,15 @@ def main(cfg: DictConfig) -> None:
     if cfg.progress:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # ProgressPrinter reports each trial
     try:
-        search(cfg)
+        job()
     except (CheckpointError, ScheduleError, ValueError, optuna.exceptions.StorageInternalError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+
+
+@hydra.main(version_base=None, config_path="conf", config_name="config")
+def main(cfg: DictConfig) -> None:
+    run_job(lambda: search(cfg), cfg)
 
 
 if __name__ == "__main__":

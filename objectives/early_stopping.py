@@ -27,17 +27,18 @@ def stop_record(study: optuna.Study) -> dict | None:
 
 
 class TargetEarlyStopping:
-    """``verify_seeds``: also verify every enqueued seed schedule whatever its quick score (a frontier rung's
-    seed is the schedule accepted one rung up, cut down: one formal evaluation tells whether it still holds)."""
+    """``verify_seeds``: also verify the first ``verify_seeds`` seed schedules (the study's first trials)
+    whatever their quick score (a frontier rung's first seed is the schedule accepted one rung up, cut
+    down: one formal evaluation tells whether it still holds)."""
 
     def __init__(self, objective, delta_acc: float = 0.02, max_evaluations: int | None = None, log=print,
-                 verify_seeds: bool = False):
+                 verify_seeds: int = 0):
         self.objective, self.delta_acc, self.max_evaluations, self.log = objective, delta_acc, max_evaluations, log
         self.verify_seeds = verify_seeds
 
     def _triggers(self, trial: FrozenTrial, q_base: float) -> bool:
-        """Paper Eq. 8 (quick >= q_base), or a seed schedule when ``verify_seeds``."""
-        seeded = self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed")
+        """Paper Eq. 8 (quick >= q_base), or one of the first ``verify_seeds`` seed schedules."""
+        seeded = trial.number < self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed")
         return trial.value >= q_base or seeded
 
     def q_base(self, study: optuna.Study) -> float:

@@ -49,7 +49,7 @@ def frontier_cli(runs, ckpt, *overrides):
             "frontier.rungs=[4,2]", "frontier.cap=3", "frontier.ddim_steps=[2]", "frontier.lattice_steps=5",
             "frontier.lattice_rungs=[3,2]", "study.protocol.quick_episodes=1", "study.protocol.formal_episodes=1",
             "study.protocol.final_groups=2", "study.protocol.final_episodes=1", "study.prior.episodes=1",
-            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", *overrides]
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "frontier.descent_seeds=2", *overrides]
     return subprocess.run(args, capture_output=True, text=True, timeout=600)
 
 
@@ -93,12 +93,14 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
         # the descended seed is the first trial, verified at once and accepted (the preset's uniform seed never ran)
         assert upper.user_attrs["stop"] == {"reason": "accepted", "trial": 0, "formal": upper.user_attrs["verifications"][0]["formal"]}
         assert [t.number for t in upper.trials if t.state == optuna.trial.TrialState.COMPLETE] == [0]
-        assert "descended" in upper.trials[0].user_attrs["origin"]
+        assert upper.trials[0].user_attrs["origin"].endswith("descended_thin.json")
         # the rung is seeded with the accepted schedule above, cut down to its K
         lattice = (2, 10) if "ddim" not in name else (2, 5)
         accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
-        seeded = [t for t in study.trials if t.user_attrs.get("origin", "").startswith("seed") and "descended" in t.user_attrs["origin"]]
-        assert len(seeded) == 1 and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
+        seeded = [t for t in study.trials if "descended" in t.user_attrs.get("origin", "")]
+        assert [t.number for t in seeded] == [0, 1] and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
+        assert "descended_random1" in seeded[1].user_attrs["origin"]  # a random cut of the same schedule
+        assert set(seeded[1].user_attrs[ITEMS_KEY]) <= set(accepted.items()) and len(seeded[1].user_attrs[ITEMS_KEY]) == k
         assert all(len(set(t.user_attrs[ITEMS_KEY])) == k for t in study.trials)
     result = json.loads((folder / "frontier.json").read_text(), parse_constant=no_nan)
     assert result["format"] == FORMAT and result["task"] == "pusht"
@@ -145,6 +147,7 @@ def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_ch
     for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, evo_ddim"),
                             ("frontier.rungs=[8,0]", "frontier.rungs=[8, 0]: expected a list of positive integers"),
                             ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
+                            ("frontier.descent_seeds=0", "frontier.descent_seeds=0: expected a positive integer"),
                             ("frontier.descent=half", "frontier.descent='half': choose thin or prior")):
         proc = frontier_cli(tmp_path, tiny_checkpoint, option)
         assert proc.returncode == 2 and proc.stderr.strip() == f"error: {message}"

@@ -91,7 +91,7 @@ def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_p
     objective = StandInObjective({None: 0.8, s.signature(): 0.79})
     TargetEarlyStopping(objective, delta_acc=0.02)(study, study.trials[0])  # the paper's rule: 0.1 < q_base, no check
     assert objective.formal_calls == [None] and VERIFICATIONS not in study.user_attrs
-    stopper = TargetEarlyStopping(objective, delta_acc=0.02, verify_seeds=True)
+    stopper = TargetEarlyStopping(objective, delta_acc=0.02, verify_seeds=1)
     stopper(study, low)
     assert objective.formal_calls == [None]
     stopper.verify_pending(study)  # the seed is verified (formal 0.79 >= 0.78) and accepted

@@ -21,9 +21,9 @@ full_result: null
 progress: true
 # allow a Diffusion Policy .ckpt (a pickle: loading it runs code from the file)
 trust_pickle: false
-# verify every seed schedule formally, whatever its quick score (the frontier's rungs do, for the seed
-# descended from the rung above)
-verify_seeds: false
+# verify the first N seed schedules formally, whatever their quick score (the frontier's rungs do, for
+# the seed descended from the rung above)
+verify_seeds: 0
 # only create the study, q_base and the prior, then exit (run once before parallel workers)
 init_only: false
 

@@ -14,6 +14,9 @@ frontier:
   # how an accepted schedule is cut down to the next rung's K: thin (each unit keeps its share, evenly
   # spaced among its own steps) or prior (drop the most redundant positions by the study's prior)
   descent: thin
+  # seeds of a rung from the schedule accepted above: its cut by `descent` (verified formally at once)
+  # and descent_seeds - 1 random cuts of it, so the GA's first generation starts near it
+  descent_seeds: 10
   # DDIM step counts of the "fewer steps" method
   ddim_steps: [32, 24, 16, 12, 10, 8]
   # EVO on a DDIM lattice: the policy sampled with DDIM at lattice_steps, searched at M in lattice_rungs
