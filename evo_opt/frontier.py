@@ -187,13 +187,14 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps), None)  # the ladder starts at full precision
     for m in sorted(set(rungs), reverse=True):
         name = f"{base}-M{m}"
-        if point.report_only:  # the rungs finished so far
+        if f"{method}:M{m}" in point or point.report_only:  # a finished rung: nothing to run
             done = point(f"{method}:M{m}", None)
             if done is None:
                 break
             points.append(done)
-            if not done["accepted"]:
+            if done["stop"]["reason"] != "accepted":
                 break
+            above = _accepted(folder / name, name, storage_url)
             continue
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
@@ -213,8 +214,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         points.append(point(f"{method}:M{m}", lambda: _search_record(summary, study, method, m, lattice_steps, best, formal())))
         if not accepted:
             break
-        prior = np.asarray(study.user_attrs["prior"]) if "prior" in study.user_attrs else None
-        above = (best, prior)
+        above = _accepted(folder / name, name, storage_url)
     return points
 
 
@@ -237,6 +237,14 @@ def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
         cut.save(path)
         paths.append(str(path))
     return paths
+
+
+def _accepted(run_dir: Path, name: str, storage_url: str) -> tuple:
+    """A finished rung's accepted schedule and its study's redundancy prior (the next rung's descent)."""
+    from evo_opt.schedule import Schedule
+
+    attrs = optuna.load_study(study_name=name, storage=open_storage(storage_url)).user_attrs
+    return Schedule.load(run_dir / "best_schedule.json"), np.asarray(attrs["prior"]) if "prior" in attrs else None
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
