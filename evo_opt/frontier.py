@@ -39,10 +39,12 @@ import optuna
 import plotly.graph_objects as go
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from evo_opt.run import _check_groups, adopt_shared_evaluations, open_storage, run_job, search
+from evo_opt.run import _UNCACHED, _check_groups, _get, adopt_shared_evaluations, open_storage, run_job, search
 
 FORMAT = "evo_opt.frontier/1"
 METHODS = ("evo", "efficientvla", "bac", "ddim", "evo_ddim")
+# what a stored point depends on: a frontier resumed with other values would mix incomparable points
+_SAME = (*_UNCACHED, ("study", "delta_acc"))
 LABELS = {"evo": "EVO", "efficientvla": "EfficientVLA", "bac": "BAC", "ddim": "DDIM (fewer steps)",
           "evo_ddim": "EVO on a DDIM lattice", "full": "Full precision"}
 
@@ -80,7 +82,12 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
                                        direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study) | {"ddim_steps": None}, "sampler": None, "seed": cfg.seed,
                 "k": None, "weights_sha256": weights_digest(cfg.study.checkpoint)}
-    points_study.set_user_attr("settings", settings)
+    stored = points_study.user_attrs.get("settings")
+    if stored is None:
+        points_study.set_user_attr("settings", settings)
+    elif [_get(stored, path) for path in _SAME] != [_get(settings, path) for path in _SAME]:
+        raise ValueError(f"the frontier {points_study.study_name!r} in {storage_url} was made with other weights, task, "
+                         "protocol or delta_acc; use another study_name or the original options")
     adopt_shared_evaluations(points_study, storage, settings, log)
     objective = RolloutObjective(policy, task, 3 * pc.n_layer * pc.num_inference_steps, protocol)
     if f.report_only and "q_base" not in points_study.user_attrs:

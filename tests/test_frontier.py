@@ -127,6 +127,9 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
     assert "final evaluation" not in again.stdout and ": formal " not in again.stdout
     assert {s.study_name: s.n_trials for s in optuna.get_all_study_summaries(storage)} == trials
     assert json.loads((folder / "frontier.json").read_text())["points"] == result["points"]
+    # its stored points hold for this protocol and target only
+    other = frontier_cli(tmp_path, tiny_checkpoint, "study.delta_acc=0.5")
+    assert other.returncode == 2 and "was made with other weights, task, protocol or delta_acc" in other.stderr
 
 
 def test_ladder_stops_at_the_first_rung_without_an_accepted_schedule(tmp_path, tiny_checkpoint):
