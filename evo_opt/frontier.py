@@ -45,6 +45,7 @@ FORMAT = "evo_opt.frontier/1"
 METHODS = ("evo", "efficientvla", "bac", "ddim", "evo_ddim")
 # what a stored point depends on: a frontier resumed with other values would mix incomparable points
 _SAME = (*_UNCACHED, ("study", "delta_acc"))
+COLORS = dict(zip(METHODS, ("#d62728", "#2ca02c", "#ff7f0e", "#17becf", "#9467bd")))
 LABELS = {"evo": "EVO", "efficientvla": "EfficientVLA", "bac": "BAC", "ddim": "DDIM (fewer steps)",
           "evo_ddim": "EVO on a DDIM lattice", "full": "Full precision"}
 
@@ -321,21 +322,23 @@ def figure(result: dict) -> go.Figure:
         if not pts:
             continue
         fig.add_trace(go.Scatter(x=[p["gflops"] for p in pts], y=[p["formal"] for p in pts], mode="lines+markers",
-                                 name=LABELS[method], text=[p["key"] for p in pts],
+                                 name=LABELS[method], text=[p["key"] for p in pts], line=dict(color=COLORS[method]),
                                  hovertemplate="%{text}: %{y:.3f} at %{x:.4f} GFLOP<extra></extra>"))
         key = result["cheapest_accepted"].get(method)
         if key:
             p = next(p for p in pts if p["key"] == key)
             fig.add_trace(go.Scatter(x=[p["gflops"]], y=[p["formal"]], mode="markers", showlegend=False,
                                      marker=dict(symbol="star", size=16, line=dict(width=1, color="black"),
-                                                 color=fig.data[-1].line.color),
+                                                 color=COLORS[method]),
                                      hovertemplate=f"{LABELS[method]}: cheapest accepted ({key})<extra></extra>"))
     full = result["full"]
     fig.add_trace(go.Scatter(x=[full["gflops"]], y=[full["formal"]], mode="markers", name=LABELS["full"],
                              marker=dict(symbol="diamond", size=12, color="black")))
     fig.add_hline(y=result["target"], line_dash="dash", annotation_text=f"target {result['target']:.3f} (q_base − δ)")
     fig.update_layout(title=f"Speed–quality frontier: {result['checkpoint']} ({result['task']}), formal protocol",
-                      xaxis=dict(title="GFLOP per action query", type="log"), yaxis_title="score (50 formal episodes)",
+                      xaxis=dict(title="GFLOP per action query (log scale)", type="log",
+                                 tickvals=[0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 1, 2, 5, 10, 20, 50]),
+                      yaxis_title="score (50 formal episodes)",
                       template="plotly_white")
     return fig
 
