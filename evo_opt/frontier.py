@@ -7,9 +7,9 @@ and each method's cheapest accepted point with its final 3 × 50.
 * ``evo`` — one EVO search per rung M (K = B·M), from the most expensive down, each its own Optuna
   study ``<study>-M<m>`` in one storage (resumable like every study here). A rung is seeded with
   the schedule accepted on the rung above, cut down to the new K (``Schedule.cut_to``; the top rung
-  cuts down the full schedule) and random cuts of it, plus the sampler's usual initial population;
-  the first seed gets a formal evaluation at once, so a rung where it still holds costs one quick and
-  one formal evaluation. The ladder stops at the first rung that reaches its cap
+  cuts down the full schedule), the preset's seed schedules, and random cuts of the accepted one,
+  plus the sampler's usual initial population. The cut and the preset's seeds get a formal evaluation
+  at once, so a rung where one of them still holds costs a quick and a formal evaluation each. The ladder stops at the first rung that reaches its cap
   without an accepted schedule; that rung's best schedule still gets a formal evaluation.
 * ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
   with DDIM at N steps, uncached.
@@ -209,9 +209,11 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
             rung.study.ddim_steps = lattice_steps
             rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), True
-            rung.full_result, rung.verify_seeds = None, 1
-            rung.study.seed_schedules = [*descended_seeds(*above, cfg.frontier, m, folder / name),
-                                         *(cfg.study.seed_schedules or [])]
+            # seeds: the cut of the schedule accepted above and the preset's own (each verified at once), random cuts
+            thin, *cuts = descended_seeds(*above, cfg.frontier, m, folder / name)
+            preset = list(cfg.study.seed_schedules or [])
+            rung.study.seed_schedules = [thin, *preset, *cuts]
+            rung.full_result, rung.verify_seeds = None, 1 + len(preset)
         log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
         summary = search(rung, log=log)
         study = optuna.load_study(study_name=name, storage=open_storage(storage_url))

@@ -98,7 +98,8 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
         lattice = (2, 10) if "ddim" not in name else (2, 5)
         accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
         seeded = [t for t in study.trials if "descended" in t.user_attrs.get("origin", "")]
-        assert [t.number for t in seeded] == [0, 1] and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
+        assert [t.number for t in seeded] == [0, 2] and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
+        assert study.trials[1].user_attrs["origin"] == "seed uniform"  # the preset's seed, also verified at once
         assert "descended_random1" in seeded[1].user_attrs["origin"]  # a random cut of the same schedule
         assert set(seeded[1].user_attrs[ITEMS_KEY]) <= set(accepted.items()) and len(seeded[1].user_attrs[ITEMS_KEY]) == k
         assert all(len(set(t.user_attrs[ITEMS_KEY])) == k for t in study.trials)
