@@ -54,7 +54,9 @@ def _load(args):
     if args.ddim_steps:
         return policy, None
     if args.schedule:
-        schedule = Schedule.load(args.schedule)
+        from evo_opt.evaluate import parse_schedule_arg
+
+        schedule = parse_schedule_arg(args.schedule, c)
     else:
         schedule = Schedule.random(args.random_k, np.random.default_rng(args.seed), c.n_layer, c.num_inference_steps)
     return policy, schedule
@@ -108,7 +110,7 @@ def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T, random weights)")
-    parser.add_argument("--schedule", help="schedule file (JSON or per-unit table)")
+    parser.add_argument("--schedule", help="schedule file (JSON or per-unit table), or a generated one as for evaluate: uniform:M, ...")
     parser.add_argument("--random-k", type=int, default=192, help="K of a random valid schedule (if no --schedule)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random schedule")
     parser.add_argument("--ddim-steps", type=int, default=0, help="time DDIM with this many steps (uncached) instead of a schedule")
