@@ -19,15 +19,6 @@ import optuna
 import torch
 
 
-def random_cut(schedule, k: int, seed: int = 0):
-    from evo_opt.schedule import Schedule
-
-    rng = np.random.default_rng(seed)
-    later = [p for p in schedule.positions if p[1] > 0]
-    kept = [later[i] for i in sorted(rng.choice(len(later), size=k - schedule.n_units, replace=False))]
-    return Schedule([(b, 0) for b in range(schedule.n_units)] + kept, schedule.n_layers, schedule.n_steps, k=k)
-
-
 def main(argv=None) -> int:
     from evo_opt.checkpoint import load_any_policy
     from evo_opt.schedule import Schedule
@@ -53,7 +44,7 @@ def main(argv=None) -> int:
         accepted = Schedule.load(folder / upper["study"] / "best_schedule.json")
         prior = np.asarray(study.user_attrs["prior"])
         k = lower["k"]
-        for rule, cut in (("thin", accepted.cut_to(k)), ("prior", accepted.cut_to(k, prior)), ("random", random_cut(accepted, k))):
+        for rule, cut in (("thin", accepted.cut_to(k)), ("prior", accepted.cut_to(k, prior)), ("random", accepted.random_subset(k, np.random.default_rng(0)))):
             formal = objective.formal(cut)["mean_score"]
             rows.append({"from": upper["key"], "to_k": k, "rule": rule, "formal": formal,
                          "accepted": formal >= result["target"], "signature": cut.signature()})

@@ -38,7 +38,7 @@ import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, fmt, write_frontier
-from evo_opt.run import _UNCACHED, _check_groups, _get, adopt_shared_evaluations, open_storage, run_job, search
+from evo_opt.run import _UNCACHED, _check_groups, adopt_shared_evaluations, open_storage, run_job, search, settings_key
 
 # what a stored point depends on: a frontier resumed with other values would mix incomparable points
 _SAME = (*_UNCACHED, ("study", "delta_acc"))
@@ -80,7 +80,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     stored = points_study.user_attrs.get("settings")
     if stored is None:
         points_study.set_user_attr("settings", settings)
-    elif [_get(stored, path) for path in _SAME] != [_get(settings, path) for path in _SAME]:
+    elif settings_key(stored, _SAME) != settings_key(settings, _SAME):
         raise ValueError(f"the frontier {points_study.study_name!r} in {storage_url} was made with other weights, task, "
                          "protocol or delta_acc; use another study_name or the original options")
     adopt_shared_evaluations(points_study, storage, settings, log)
@@ -182,7 +182,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     from objectives.rollout import Protocol, RolloutObjective
 
     peer = policy if lattice_steps is None else policy.with_ddim(lattice_steps)
-    pc = policy.config
+    pc, storage = policy.config, open_storage(storage_url)
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     base = cfg.study_name if lattice_steps is None else f"{cfg.study_name}-ddim{lattice_steps}"
     points = []
@@ -196,7 +196,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             points.append(done)
             if done["stop"]["reason"] != "accepted":
                 break
-            above = _accepted(folder / name, name, storage_url)
+            above = _accepted(folder / name, optuna.load_study(study_name=name, storage=storage))
             continue
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
@@ -210,7 +210,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             rung.full_result, rung.verify_seeds = None, 1 + len(preset)
         log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
         summary = search(rung, log=log)
-        study = optuna.load_study(study_name=name, storage=open_storage(storage_url))
+        study = optuna.load_study(study_name=name, storage=storage)
         accepted = summary["stop"]["reason"] == "accepted"
         best = Schedule.load(folder / name / "best_schedule.json")
         formal = (lambda: next(v["formal"] for v in summary["verifications"] if v["accepted"])) if accepted else (
@@ -218,23 +218,18 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         points.append(point(f"{method}:M{m}", lambda: _search_record(summary, study, method, m, lattice_steps, best, formal())))
         if not accepted:
             break
-        above = _accepted(folder / name, name, storage_url)
+        above = _accepted(folder / name, study)
     return points
 
 
 def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
     """Seed files of a rung from the schedule accepted above: its cut by ``f.descent`` (verified at once),
     then ``f.descent_seeds - 1`` random cuts of it (seeded), so the GA's first generation starts near it."""
-    from evo_opt.schedule import Schedule
-
     folder.mkdir(parents=True, exist_ok=True)
     k = 3 * schedule.n_layers * m
-    cuts = [schedule.cut_to(k, prior if f.descent == "prior" else None)]
-    later = [p for p in schedule.positions if p[1] > 0]
     rng = np.random.default_rng(m)
-    for _ in range(f.descent_seeds - 1):
-        kept = [later[i] for i in rng.choice(len(later), size=k - schedule.n_units, replace=False)]
-        cuts.append(Schedule([(b, 0) for b in range(schedule.n_units)] + kept, schedule.n_layers, schedule.n_steps))
+    cuts = [schedule.cut_to(k, prior if f.descent == "prior" else None),
+            *(schedule.random_subset(k, rng) for _ in range(f.descent_seeds - 1))]
     paths = []
     for i, cut in enumerate(cuts):
         path = folder / (f"descended_{f.descent}.json" if i == 0 else f"descended_random{i}.json")
@@ -243,11 +238,11 @@ def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
     return paths
 
 
-def _accepted(run_dir: Path, name: str, storage_url: str) -> tuple:
+def _accepted(run_dir: Path, study: optuna.Study) -> tuple:
     """A finished rung's accepted schedule and its study's redundancy prior (the next rung's descent)."""
     from evo_opt.schedule import Schedule
 
-    attrs = optuna.load_study(study_name=name, storage=open_storage(storage_url)).user_attrs
+    attrs = study.user_attrs
     return Schedule.load(run_dir / "best_schedule.json"), np.asarray(attrs["prior"]) if "prior" in attrs else None
 
 

@@ -227,11 +227,8 @@ SHARED_EVALUATIONS = {"q_base": _UNCACHED, "q_base_eval": _UNCACHED, "final_unca
 
 def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=print) -> None:
     """Copy q_base, the prior and the uncached final evaluation from another study in the same storage
-    that computed them for the same weights, task, sampler steps and protocol (or prior settings), so
-    comparing samplers or descending a frontier ladder pays for them once."""
-    def key(s: dict, paths) -> list:
-        return [_get(s, path) for path in paths]
-
+    that computed them for the same weights, task and protocol (the prior: the same lattice and prior
+    settings), so comparing samplers or descending a frontier ladder pays for them once."""
     missing = [name for name in SHARED_EVALUATIONS if name not in study.user_attrs]
     if not missing:
         return
@@ -241,17 +238,22 @@ def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=p
             continue
         for name in list(missing):
             paths = SHARED_EVALUATIONS[name]
-            if name in other.user_attrs and key(theirs, paths) == key(settings, paths):
+            if name in other.user_attrs and settings_key(theirs, paths) == settings_key(settings, paths):
                 study.set_user_attr(name, other.user_attrs[name])
                 missing.remove(name)
                 if name in ("q_base", "prior", "final_uncached"):
                     log(f"{name} taken from study {other.study_name} (same weights and protocol)")
 
 
-def _get(d: dict, path: tuple):
-    for part in path:
-        d = d.get(part) if isinstance(d, dict) else None
-    return d
+def settings_key(settings: dict, paths) -> list:
+    """The values of a study's settings at ``paths`` (tuples of keys; None where one is missing)."""
+    values = []
+    for path in paths:
+        d = settings
+        for part in path:
+            d = d.get(part) if isinstance(d, dict) else None
+        values.append(d)
+    return values
 
 
 def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -> None:

@@ -204,6 +204,14 @@ class Schedule:
             kept = [(b, later[b][(2 * i + 1) * len(later[b]) // (2 * n)]) for b, n in enumerate(keep) for i in range(n)]
         return Schedule([(b, 0) for b in range(B)] + kept, self.n_layers, self.n_steps, k=k)
 
+    def random_subset(self, k: int, rng: np.random.Generator) -> "Schedule":
+        """``k`` of this schedule's positions: step 0 of every unit plus a uniform draw of the rest."""
+        if not self.n_units <= k <= self.k:
+            raise ScheduleError(f"cannot cut a K={self.k} schedule to K={k}: K must be in [{self.n_units}, {self.k}]")
+        later = [p for p in self.positions if p[1] > 0]
+        kept = [later[i] for i in rng.choice(len(later), size=k - self.n_units, replace=False)]
+        return Schedule([(b, 0) for b in range(self.n_units)] + kept, self.n_layers, self.n_steps, k=k)
+
     # ---- formats -----------------------------------------------------------------------
     def to_dict(self) -> dict:
         return {
