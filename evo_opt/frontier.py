@@ -28,6 +28,7 @@ so a rerun evaluates nothing twice. Outputs in ``runs/<study>-frontier/``: ``fro
 from __future__ import annotations
 
 import datetime
+import json
 import shlex
 import sys
 from pathlib import Path
@@ -62,6 +63,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         raise ValueError(f"frontier.descent_seeds={f.descent_seeds}: expected a positive integer")
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
+    earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
     if cfg.threads:
         import torch
 
@@ -83,6 +85,8 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     elif settings_key(stored, _SAME) != settings_key(settings, _SAME):
         raise ValueError(f"the frontier {points_study.study_name!r} in {storage_url} was made with other weights, task, "
                          "protocol or delta_acc; use another study_name or the original options")
+    if earlier:
+        adopt_frontier(points_study, earlier, f.resume_from, log)
     adopt_shared_evaluations(points_study, storage, settings, log)
     objective = RolloutObjective(policy, task, 3 * pc.n_layer * pc.num_inference_steps, protocol)
     if f.report_only and "q_base" not in points_study.user_attrs:
@@ -118,12 +122,13 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     result = {
         "format": FORMAT, "task": task, "checkpoint": cfg.study.checkpoint, "weights_sha256": settings["weights_sha256"],
         "study": cfg.study_name, "storage": storage_url, "protocol": OmegaConf.to_container(cfg.study.protocol),
-        "q_base": q_base, "delta_acc": cfg.study.delta_acc, "target": target, "full": full,
+        "q_base": q_base, "q_base_eval": points_study.user_attrs.get("q_base_eval"), "delta_acc": cfg.study.delta_acc, "target": target, "full": full,
         "points": points, "cheapest_accepted": cheapest, "command": command,
         "date": datetime.date.today().isoformat(),
     }
+    here = set(optuna.get_all_study_names(storage))  # a point adopted from another machine has no study here
     write_frontier(result, folder, [points_study] + [optuna.load_study(study_name=p["study"], storage=storage)
-                                                     for p in points if p.get("study")])
+                                                     for p in points if p.get("study") in here])
     log(f"frontier: {folder / 'frontier.json'}")
     for method, key in cheapest.items():
         p = next(p for p in points if p["key"] == key)
@@ -155,6 +160,40 @@ class Points:
             self.log(f"{key}: formal {fmt(record['formal'])} at {record['gflops']:.4f} GFLOP -> "
                      f"{'accepted' if record['accepted'] else 'not accepted'}")
         return self.study.user_attrs[f"point:{key}"]
+
+
+def earlier_frontier(path: str, cfg, weights_sha256: str) -> dict:
+    """An earlier ``frontier.json`` (e.g. the committed ``docs/results/<policy>_frontier/frontier.json``)
+    checked to be of the same weights, task, protocol and delta_acc; ValueError (one line) otherwise."""
+    try:
+        earlier = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as error:
+        raise ValueError(f"frontier.resume_from={path}: {error}") from None
+    if not isinstance(earlier, dict) or earlier.get("format") != FORMAT:
+        raise ValueError(f"frontier.resume_from={path}: not a {FORMAT} file")
+    mine = {"weights_sha256": weights_sha256, "task": cfg.study.task,
+            "protocol": OmegaConf.to_container(cfg.study.protocol), "delta_acc": cfg.study.delta_acc}
+    other = [name for name, value in mine.items() if earlier.get(name) != value]
+    if other:
+        raise ValueError(f"frontier.resume_from={path} was made with other {', '.join(other)}; it cannot be continued here")
+    return earlier
+
+
+def adopt_frontier(study: optuna.Study, earlier: dict, path: str, log=print) -> None:
+    """The points, q_base and uncached final of an earlier frontier, so it goes on from another machine's
+    results without evaluating them again. A point already in the storage is kept; each adopted one keeps
+    the command and date that evaluated it."""
+    attrs, adopted = study.user_attrs, []
+    for name, value in (("q_base", earlier["q_base"]), ("q_base_eval", earlier.get("q_base_eval")),
+                        ("final_uncached", earlier["full"].get("final"))):
+        if name not in attrs and value is not None:
+            study.set_user_attr(name, value)
+            adopted.append(name)
+    for p in earlier["points"]:
+        if f"point:{p['key']}" not in attrs:
+            study.set_user_attr(f"point:{p['key']}", p | {"adopted_from": str(path)})
+            adopted.append(p["key"])
+    log(f"adopted from {path}: {', '.join(adopted) or 'nothing (all already here)'}")
 
 
 def baseline_points(cfg, policy, objective, point: Points, folder: Path, log) -> list[dict]:
@@ -196,7 +235,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             points.append(done)
             if done["stop"]["reason"] != "accepted":
                 break
-            above = _accepted(folder / name, optuna.load_study(study_name=name, storage=storage))
+            above = _accepted(done, storage)
             continue
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
@@ -218,7 +257,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         points.append(point(f"{method}:M{m}", lambda: _search_record(summary, study, method, m, lattice_steps, best, formal())))
         if not accepted:
             break
-        above = _accepted(folder / name, study)
+        above = _accepted(points[-1], storage)
     return points
 
 
@@ -228,6 +267,9 @@ def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
     folder.mkdir(parents=True, exist_ok=True)
     k = 3 * schedule.n_layers * m
     rng = np.random.default_rng(m)
+    if f.descent == "prior" and prior is None:
+        raise ValueError(f"frontier.descent=prior: the rung above M={m} was adopted without its study, so its "
+                         "redundancy prior is not here; use frontier.descent=thin")
     cuts = [schedule.cut_to(k, prior if f.descent == "prior" else None),
             *(schedule.random_subset(k, rng) for _ in range(f.descent_seeds - 1))]
     paths = []
@@ -238,12 +280,17 @@ def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
     return paths
 
 
-def _accepted(run_dir: Path, study: optuna.Study) -> tuple:
-    """A finished rung's accepted schedule and its study's redundancy prior (the next rung's descent)."""
+def _accepted(point: dict, storage) -> tuple:
+    """A finished rung's accepted schedule and, where its study is in this storage, the study's redundancy
+    prior (the next rung's descent by ``prior``)."""
     from evo_opt.schedule import Schedule
 
-    attrs = study.user_attrs
-    return Schedule.load(run_dir / "best_schedule.json"), np.asarray(attrs["prior"]) if "prior" in attrs else None
+    if "schedule" not in point:
+        raise ValueError(f"the point {point['key']} holds no schedule (a frontier.json written before 2026-12-17); "
+                         "rerun that rung here instead of adopting it")
+    here = point["study"] in optuna.get_all_study_names(storage)
+    attrs = optuna.load_study(study_name=point["study"], storage=storage).user_attrs if here else {}
+    return Schedule.from_dict(point["schedule"]), np.asarray(attrs["prior"]) if "prior" in attrs else None
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
@@ -251,7 +298,7 @@ def _search_record(summary: dict, study: optuna.Study, method: str, m: int, latt
     return {"key": f"{method}:M{m}", "method": method, "m": m, "n": lattice_steps, "k": summary["k"],
             "lattice": f"{3 * best.n_layers} x {best.n_steps}", "gflops": summary["gflops_cached"], "formal": formal,
             "evaluations": summary["evaluated_schedules"], "stop": summary["stop"], "study": study.study_name,
-            "schedule_signature": best.signature(), "final": summary.get("final"),
+            "schedule_signature": best.signature(), "schedule": best.to_dict(), "final": summary.get("final"),
             "search_wall_time_s": summary["search_wall_time_s"]}
 
 

@@ -28,3 +28,7 @@ frontier:
   # write frontier.json and the figure from the points already in the storage, evaluating nothing
   # (e.g. to look at a ladder while it runs)
   report_only: false
+  # an earlier frontier.json of the same weights, task, protocol and delta_acc (e.g. the committed
+  # docs/results/<policy>_frontier/frontier.json): its points, q_base and uncached final are taken over,
+  # so the frontier goes on from another machine's results without evaluating them again
+  resume_from: null
