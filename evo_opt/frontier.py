@@ -118,6 +118,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
                 best = _with_final(best, policy, task, protocol, points_study)
                 points = [best if p["key"] == best["key"] else p for p in points]
             cheapest[method] = best["key"]
+    adopt_shared_evaluations(points_study, storage, settings, log=lambda *_: None)  # a rung's search computed the final
     full = _full_point(policy, points_study)
     result = {
         "format": FORMAT, "task": task, "checkpoint": cfg.study.checkpoint, "weights_sha256": settings["weights_sha256"],

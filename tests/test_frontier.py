@@ -147,12 +147,45 @@ def test_ladder_stops_at_the_first_rung_without_an_accepted_schedule(tmp_path, t
     assert "EVO: no accepted point" in proc.stdout
 
 
+def test_a_frontier_goes_on_from_an_earlier_frontier_json_without_evaluating_it_again(tmp_path, tiny_checkpoint):
+    # machine A: q_base 0, delta_acc 1 (every schedule accepted), the top rung only
+    given_q_base(tmp_path / "a" / "pusht_m8-evo-frontier", tiny_checkpoint, 0.0)
+    methods = "frontier.methods=[efficientvla,evo]"
+    first = frontier_cli(tmp_path / "a", tiny_checkpoint, "study.delta_acc=1", methods, "frontier.rungs=[4]")
+    assert first.returncode == 0, first.stderr[-3000:]
+    earlier = tmp_path / "a" / "pusht_m8-evo-frontier" / "frontier.json"
+    adopted = {p["key"]: p for p in json.loads(earlier.read_text())["points"]}
+    # machine B, a new storage: the earlier points and q_base are taken over, the ladder goes on below them
+    proc = frontier_cli(tmp_path / "b", tiny_checkpoint, "study.delta_acc=1", methods, f"frontier.resume_from={earlier}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"adopted from {earlier}: q_base, q_base_eval, final_uncached, efficientvla:M4, evo:M4" in proc.stdout
+    assert "computing q_base" not in proc.stdout and "efficientvla:M4: formal" not in proc.stdout
+    assert "efficientvla:M2: formal" in proc.stdout and "rung M=4" not in proc.stdout
+    storage = f"sqlite:///{tmp_path / 'b' / 'pusht_m8-evo-frontier' / 'study.db'}"
+    assert {s.study_name for s in optuna.get_all_study_summaries(storage)} == {"pusht_m8-evo-frontier", "pusht_m8-evo-M2"}
+    rung = optuna.load_study(study_name="pusht_m8-evo-M2", storage=storage)
+    above = Schedule.from_dict(adopted["evo:M4"]["schedule"])
+    assert rung.trials[0].user_attrs[ITEMS_KEY] == above.cut_to(12).items()  # descended from the adopted schedule
+    result = json.loads((tmp_path / "b" / "pusht_m8-evo-frontier" / "frontier.json").read_text())
+    points = {p["key"]: p for p in result["points"]}
+    for key, p in adopted.items():  # unchanged, with who evaluated them and where they came from
+        assert points[key] == p | {"adopted_from": str(earlier)} and p["command"] == points[key]["command"]
+    assert result["q_base"] == 0.0 and result["full"]["final"] == json.loads(earlier.read_text())["full"]["final"]
+    # a frontier of another target is refused before any work
+    other = frontier_cli(tmp_path / "c", tiny_checkpoint, "study.delta_acc=0.5", f"frontier.resume_from={earlier}")
+    assert other.returncode == 2 and other.stderr.strip() == (
+        f"error: frontier.resume_from={earlier} was made with other delta_acc; it cannot be continued here")
+    assert not (tmp_path / "c").exists()
+
+
 def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
     for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, evo_ddim"),
                             ("frontier.rungs=[8,0]", "frontier.rungs=[8, 0]: expected a list of positive integers"),
                             ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
                             ("frontier.descent_seeds=0", "frontier.descent_seeds=0: expected a positive integer"),
-                            ("frontier.descent=half", "frontier.descent='half': choose thin or prior")):
+                            ("frontier.descent=half", "frontier.descent='half': choose thin or prior"),
+                            ("frontier.resume_from=nowhere.json", "frontier.resume_from=nowhere.json: [Errno 2] No such file or directory: 'nowhere.json'"),
+                            ("frontier.resume_from=studies/pusht_m8.yaml", "frontier.resume_from=studies/pusht_m8.yaml: Expecting value: line 1 column 1 (char 0)")):
         proc = frontier_cli(tmp_path, tiny_checkpoint, option)
         assert proc.returncode == 2 and proc.stderr.strip() == f"error: {message}"
         assert not (tmp_path / "pusht_m8-evo-frontier").exists()
