@@ -97,9 +97,16 @@ class EnvGroup:
 
 
 def _env_worker(conn, task_name: str, n_envs: int) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
     group = EnvGroup(task_name, n_envs)
     while True:
-        command, payload = conn.recv()
+        try:
+            command, payload = conn.recv()
+        except EOFError:  # the parent is gone
+            group.close()
+            return
         if command == "close":
             group.close()
             return
@@ -163,14 +170,15 @@ class LockstepEvaluator:
         except Exception:
             pass
 
-    def run(self, policy, seeds, noise_seed: int = 0, progress: bool = True, desc: str = "episodes") -> list[Episode]:
-        """Play one episode per reset seed; the episodes come back in the order of ``seeds``."""
+    def run(self, policy, seeds, noise_seed: int = 0, progress: bool | None = None, desc: str = "episodes") -> list[Episode]:
+        """Play one episode per reset seed; the episodes come back in the order of ``seeds``.
+        ``progress``: a bar of finished episodes (None: only on a terminal)."""
         seeds = [int(s) for s in seeds]
         generator = torch.Generator().manual_seed(noise_seed)
         queue = deque(enumerate(seeds))  # (position in seeds, seed)
         first = [queue.popleft() for _ in range(min(self.batch_size, len(seeds)))]
         finished: dict[int, Episode] = {}  # by position in seeds
-        with tqdm(total=len(seeds), desc=desc, disable=not progress, leave=False) as bar:
+        with tqdm(total=len(seeds), desc=desc, disable=None if progress is None else not progress, leave=False) as bar:
             runs = [_GroupRun(group, [first[i] for i in part], policy.config.n_obs_steps, queue, self.task, finished)
                     for group, part in zip(self.groups, np.array_split(np.arange(len(first)), len(self.groups)))
                     if len(part)]
@@ -271,12 +279,15 @@ def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
 
 
 def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: int | None = None,
-             schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool = True,
-             evaluator: LockstepEvaluator | None = None, workers: int = 0) -> dict:
+             schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool | None = None,
+             evaluator: LockstepEvaluator | None = None, workers: int = 0, desc: str = "episodes",
+             done_groups: list[list[Episode]] = (), on_group=None) -> dict:
     """Evaluate ``policy`` (under ``schedule`` if given) on ``n_groups`` × ``n_episodes`` seeds.
 
     Group g uses reset seeds ``seed_start + g * n_episodes + i`` (default start: the task's test
-    seeds) and noise seed ``noise_seed + g``.
+    seeds) and noise seed ``noise_seed + g``, so groups are independent: ``done_groups`` (the first
+    groups' episodes, from an interrupted evaluation) are not played again, and ``on_group(episodes)``
+    is called as each further group ends.
     """
     own_evaluator = evaluator is None
     if evaluator is None:
@@ -286,12 +297,14 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     if schedule is not None:
         apply_schedule(policy, schedule)
     start = time.perf_counter()
+    groups = list(done_groups)
     try:
-        groups = [
-            evaluator.run(policy, range(seed_start + g * n_episodes, seed_start + (g + 1) * n_episodes),
-                          noise_seed=noise_seed + g, progress=progress, desc=f"group {g + 1}/{n_groups}")
-            for g in range(n_groups)
-        ]
+        for g in range(len(groups), n_groups):
+            groups.append(evaluator.run(policy, range(seed_start + g * n_episodes, seed_start + (g + 1) * n_episodes),
+                                        noise_seed=noise_seed + g, progress=progress,
+                                        desc=desc if n_groups == 1 else f"{desc}, group {g + 1}/{n_groups}"))
+            if on_group is not None:
+                on_group(groups[-1])
     finally:
         if schedule is not None:
             remove_schedule(policy)

@@ -330,7 +330,7 @@ def _with_final(p: dict, policy, task, protocol, points_study) -> dict:
 
     peer = policy.with_ddim(p["n"]) if p["method"] == "ddim" else policy
     schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None
-    record = p | {"final": _brief(RolloutObjective(peer, task, 0, protocol).final(schedule))}
+    record = p | {"final": _brief(RolloutObjective(peer, task, 0, protocol).final(schedule, points_study))}
     points_study.set_user_attr(f"point:{p['key']}", record)
     return record
 

@@ -26,8 +26,8 @@ METRICS = ("cosine", "mse", "l1", "wasserstein")
 class ResidualRecorder:
     """Hooks on every layer's ``self_attn``, ``multihead_attn`` and ``linear2`` (the three residuals)."""
 
-    def __init__(self, policy, max_queries: int = 16):
-        self.model, self.max_queries = policy.model, max_queries
+    def __init__(self, policy, max_queries: int = 16, on_query=None):
+        self.model, self.max_queries, self.on_query = policy.model, max_queries, on_query
         self.steps = policy.config.num_inference_steps
         self.queries: list[np.ndarray] = []  # each (B units, T steps, features)
         self._current: list[list[torch.Tensor]] = []
@@ -48,6 +48,8 @@ class ResidualRecorder:
             if unit == len(self._current) - 1 and len(self._current[unit]) == self.steps:
                 if len(self.queries) < self.max_queries:
                     self.queries.append(torch.stack([torch.stack(u) for u in self._current]).numpy())
+                    if self.on_query:
+                        self.on_query()
                 for u in self._current:
                     u.clear()
         return record
@@ -97,10 +99,13 @@ def normalize(d: np.ndarray) -> np.ndarray:
 
 def collect(policy, task, n_episodes: int = 2, max_queries: int = 16, seed_start: int = 500000) -> np.ndarray:
     """Residual activations of the uncached policy over short rollouts: (R, B, T, F)."""
+    from tqdm import tqdm
+
     from evo_opt.evaluate import LockstepEvaluator
 
     evaluator = LockstepEvaluator(task, batch_size=1)
-    with ResidualRecorder(policy, max_queries) as rec:
+    with tqdm(total=max_queries, desc="prior: recorded queries", disable=None, leave=False) as bar, \
+            ResidualRecorder(policy, max_queries, on_query=lambda: bar.update()) as rec:  # bar: a TTY only
         for i in range(n_episodes):
             evaluator.run(policy, [seed_start + i], progress=False)
             if len(rec.queries) >= max_queries:

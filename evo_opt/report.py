@@ -82,11 +82,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         if "final_uncached" not in study.user_attrs:
             if full_result is None:
                 log(f"final evaluation of the uncached policy ({size}) ...")
-            study.set_user_attr("final_uncached", _brief(full_result or objective.final(None)))
+            study.set_user_attr("final_uncached", _brief(full_result or objective.final(None, study)))
         stored = study.user_attrs.get("final")
         if stored is None or stored.get("signature") != schedule.signature():  # a rerun does not evaluate it again
             log(f"final evaluation of trial {trial.number}'s schedule ({size}) ...")
-            stored = {"signature": schedule.signature(), "trial": trial.number, **_brief(objective.final(schedule))}
+            stored = {"signature": schedule.signature(), "trial": trial.number, **_brief(objective.final(schedule, study))}
             study.set_user_attr("final", stored)
         summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
         summary["final_uncached"] = study.user_attrs["final_uncached"]

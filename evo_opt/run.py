@@ -8,6 +8,7 @@ folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 import warnings
@@ -113,10 +114,12 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
 
 
 class ProgressPrinter:
-    """One line per finished trial: number, generation, score, best so far, triggers."""
+    """One line per finished trial: number, evaluated schedules against the cap, generation, score,
+    best so far, q_base and the target, formal checks, elapsed time and an estimate of the time left."""
 
-    def __init__(self, log):
-        self.log, self.start = log, time.perf_counter()
+    def __init__(self, log, cap: int | None, delta_acc: float):
+        self.log, self.cap, self.delta_acc, self.start = log, cap, delta_acc, time.perf_counter()
+        self.first_done: int | None = None  # evaluated schedules when this process finished its first trial
 
     def __call__(self, study: optuna.Study, trial) -> None:
         from objectives.early_stopping import Q_BASE, VERIFICATIONS
@@ -129,9 +132,44 @@ class ProgressPrinter:
             best = f"{study.best_value:.3f}"
         except ValueError:
             best = "-"
+        done = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+        elapsed = time.perf_counter() - self.start
+        left = ""
+        if self.first_done is None:
+            self.first_done = done - 1
+        if self.cap is not None and done > self.first_done:  # this process's pace so far, up to the cap at most
+            left = f", at most {_minutes(elapsed / (done - self.first_done) * max(self.cap - done, 0))} left"
+        q_base = study.user_attrs.get(Q_BASE, float("nan"))
         n_ver = len(study.user_attrs.get(VERIFICATIONS, []))
-        self.log(f"trial {trial.number:4d}  gen {gen}  quick {value}  best {best}  q_base {study.user_attrs.get(Q_BASE, float('nan')):.3f}"
-                 f"  formal checks {n_ver}  [{time.perf_counter() - self.start:.0f} s]")
+        self.log(f"trial {trial.number:4d}  {done}/{self.cap if self.cap is not None else '-'}  gen {gen}  quick {value}  "
+                 f"best {best}  q_base {q_base:.3f}  target {q_base - self.delta_acc:.3f}  formal checks {n_ver}  "
+                 f"[{_minutes(elapsed)}{left}]")
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+
+
+class Interrupted(Exception):
+    """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
+
+
+RETRY_OF_KEY = "retry_of"  # an interrupted trial's schedule, evaluated again
+
+
+def requeue_interrupted(study: optuna.Study, log=print) -> None:
+    """Enqueue once more the schedule of every trial that Ctrl-C interrupted (state FAIL, marked by the
+    objective) and that no later trial retries yet, so a resumed search loses no schedule."""
+    from objectives.rollout import INTERRUPTED_KEY
+    from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+
+    trials = study.get_trials(deepcopy=False)
+    retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
+    for t in trials:
+        if t.state == optuna.trial.TrialState.FAIL and t.user_attrs.get(INTERRUPTED_KEY) and t.number not in retried:
+            attrs = {ITEMS_KEY: t.user_attrs[ITEMS_KEY], RETRY_OF_KEY: t.number, ORIGIN_KEY: f"trial {t.number}, interrupted"}
+            study.enqueue_trial(t.params, user_attrs=attrs)
+            log(f"trial {t.number} was interrupted: its schedule is evaluated again")
 
 
 def search(cfg: DictConfig, log=print) -> dict:
@@ -208,12 +246,17 @@ def search(cfg: DictConfig, log=print) -> dict:
     stopper.reopen_if_cap_raised(study)
     stopper.verify_pending(study)
     if stop_record(study) is None:
-        callbacks = [ProgressPrinter(log), stopper] if cfg.progress else [stopper]
-        study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
+        requeue_interrupted(study, log)
+        printer = ProgressPrinter(log, cfg.study.max_evaluations, cfg.study.delta_acc)
+        try:
+            study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=[printer, stopper] if cfg.progress else [stopper], catch=())
+        except KeyboardInterrupt:
+            n = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+            raise Interrupted(f"stopped after {n} evaluated schedules of study {cfg.study_name}") from None
     log(f"search stopped: {stop_record(study)}")
     if ddim_steps is not None and cfg.final_eval and full_result is None and "final_uncached" not in study.user_attrs:
         log("final evaluation of the policy as trained (uncached, its own sampler) ...")
-        full_result = uncached.final(None)
+        full_result = uncached.final(None, study)
     return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
 
 
@@ -293,11 +336,30 @@ def run_job(job, cfg: DictConfig) -> None:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     if cfg.progress:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # ProgressPrinter reports each trial
+    quiet = _QuietInterrupts()
+    for handler in logging.getLogger("optuna").handlers + logging.getLogger().handlers:  # records of optuna.* reach these
+        handler.addFilter(quiet)
     try:
         job()
     except (CheckpointError, ScheduleError, ValueError, optuna.exceptions.StorageInternalError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    except (KeyboardInterrupt, Interrupted) as exc:
+        where = f"{exc}; " if isinstance(exc, Interrupted) else ""
+        print(f"interrupted: {where}rerun the same command to resume", file=sys.stderr)
+        sys.exit(130)
+
+
+class _QuietInterrupts(logging.Filter):
+    """Optuna logs a trial stopped by Ctrl-C as failed, with its traceback, then its value: the CLI says it in one line."""
+
+    interrupted = False
+
+    def filter(self, record) -> bool:
+        if record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt):
+            self.interrupted = True
+            return False
+        return not (self.interrupted and "failed with value" in record.getMessage())
 
 
 @hydra.main(version_base=None, config_path="conf", config_name="config")

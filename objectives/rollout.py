@@ -15,16 +15,19 @@ from __future__ import annotations
 
 import copy
 import threading
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import optuna
 from optuna.trial import TrialState
 
-from evo_opt.evaluate import LockstepEvaluator, default_batch_size, evaluate
+from evo_opt.evaluate import Episode, LockstepEvaluator, default_batch_size, evaluate
 from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
 from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
+
+
+INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
 
 
 @dataclass(frozen=True)
@@ -82,7 +85,11 @@ class RolloutObjective:
         trial.set_user_attr("k", schedule.k)
         trial.set_user_attr("gflops", report["gflops_cached"])
         trial.set_user_attr("unit_counts", list(schedule.unit_counts().values()))
-        result = self.quick(schedule)
+        try:
+            result = self.quick(schedule)
+        except KeyboardInterrupt:
+            trial.set_user_attr(INTERRUPTED_KEY, True)
+            raise
         trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
         trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
         return result["mean_score"]
@@ -94,19 +101,32 @@ class RolloutObjective:
                     return other.number
         return None
 
-    def _run(self, schedule, episodes: int, seed_start: int, groups: int = 1, evaluator=None) -> dict:
+    def _run(self, schedule, episodes: int, seed_start: int, desc: str, groups: int = 1, evaluator=None, **kw) -> dict:
+        desc = f"{desc} ({'uncached' if schedule is None else f'K={schedule.k}'})"  # the bar: a terminal only
         return evaluate(self._worker.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
-                        schedule=schedule, noise_seed=self.protocol.noise_seed, progress=False, evaluator=evaluator,
-                        batch_size=self.protocol.batch_size, workers=self.protocol.env_workers)
+                        schedule=schedule, noise_seed=self.protocol.noise_seed, evaluator=evaluator, desc=desc,
+                        batch_size=self.protocol.batch_size, workers=self.protocol.env_workers, **kw)
 
     def quick(self, schedule) -> dict:
         p = self.protocol
-        return self._run(schedule, p.quick_episodes, p.quick_seed_start, evaluator=self._worker.evaluator)
+        return self._run(schedule, p.quick_episodes, p.quick_seed_start, "quick", evaluator=self._worker.evaluator)
 
     def formal(self, schedule) -> dict:
         p = self.protocol
-        return self._run(schedule, p.formal_episodes, p.formal_seed_start)
+        return self._run(schedule, p.formal_episodes, p.formal_seed_start, "formal")
 
-    def final(self, schedule) -> dict:
+    def final(self, schedule, study: optuna.Study | None = None) -> dict:
+        """The final seed groups; with ``study``, each finished group is kept in it, so an interrupted
+        final evaluation goes on at its next group (the groups are independent: same scores)."""
         p = self.protocol
-        return self._run(schedule, p.final_episodes, None, groups=p.final_groups)
+        if study is None:
+            return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups)
+        key = f"final_groups:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"
+        kept = list(study.user_attrs.get(key, []))
+
+        def keep(episodes):
+            kept.append([asdict(e) for e in episodes])
+            study.set_user_attr(key, kept)
+
+        done = [[Episode(**e) for e in group] for group in kept]
+        return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups, done_groups=done, on_group=keep)

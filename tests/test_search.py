@@ -324,3 +324,83 @@ def test_study_presets_are_complete(path):
     assert preset.keys() == reference.keys() and preset["prior"].keys() == reference["prior"].keys()
     Protocol(**preset["protocol"])  # every protocol key is one the objective knows
     assert path.stem.endswith(f"_m{preset['refreshes_per_unit']}")
+
+
+def _interrupt_when(args, ready, delay=0.0, timeout=300):
+    """Starts the CLI, sends SIGINT (Ctrl-C) ``delay`` s after ``ready(stdout so far)`` holds; returns (rc, stdout, stderr)."""
+    import signal
+    import threading
+
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = [], []
+    readers = [threading.Thread(target=lambda s=s, b=b: b.extend(iter(s.readline, "")), daemon=True)
+               for s, b in ((proc.stdout, out), (proc.stderr, err))]
+    for r in readers:
+        r.start()
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None and not ready("".join(out)):
+        time.sleep(0.05)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=120)
+    for r in readers:
+        r.join(timeout=10)
+    return proc.returncode, "".join(out), "".join(err)
+
+
+def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=60",
+            "study.protocol.formal_episodes=30", "study.delta_acc=-1", "study.prior.episodes=1",
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
+    # during q_base (its formal evaluation of the uncached policy)
+    rc, out, err = _interrupt_when(args, lambda out: "computing q_base" in out)
+    assert rc == 130 and err.strip() == "interrupted: rerun the same command to resume", err
+    assert "Traceback" not in out + err
+    # during the first trial's rollouts
+    rc, out, err = _interrupt_when(args, lambda out: "q_base = " in out, delay=1.5)  # the quick evaluation takes longer
+    assert "computing q_base" in out  # the interrupted q_base was not kept: it is one noise stream (docs/search.md)
+    assert rc == 130 and "Traceback" not in out + err, err
+    assert err.strip() == ("interrupted: stopped after 0 evaluated schedules of study pusht_m8-evo; "
+                           "rerun the same command to resume")
+    storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
+    [interrupted] = optuna.load_study(study_name="pusht_m8-evo", storage=storage).trials
+    assert interrupted.state == optuna.trial.TrialState.FAIL and interrupted.user_attrs["interrupted"] is True
+    # the rerun evaluates that schedule (the cap: 1 evaluated schedule)
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "trial 0 was interrupted: its schedule is evaluated again" in again.stdout
+    trials = optuna.load_study(study_name="pusht_m8-evo", storage=storage).trials
+    assert [t.state for t in trials[1:]] == [optuna.trial.TrialState.COMPLETE]
+    assert trials[1].user_attrs["retry_of"] == 0 and trials[1].user_attrs[ITEMS_KEY] == interrupted.user_attrs[ITEMS_KEY]
+
+
+def test_a_second_sampler_in_the_same_storage_reuses_q_base_and_the_uncached_final(tmp_path, tiny_checkpoint):
+    storage = f"sqlite:///{tmp_path}/shared.db"
+    first = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL, f"storage={storage}", "study.max_evaluations=2")
+    assert first.returncode == 0, first.stderr[-2000:]
+    second = run_cli(tmp_path, tiny_checkpoint, "sampler=random", f"storage={storage}", "study.max_evaluations=2")
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "computing q_base" in first.stdout and "computing q_base" not in second.stdout
+    assert "q_base taken from study pusht_m8-evo" in second.stdout
+    assert "final_uncached taken from study pusht_m8-evo" in second.stdout
+    studies = {s.study_name: s.user_attrs for s in optuna.get_all_study_summaries(storage)}
+    assert studies["pusht_m8-random"]["q_base"] == studies["pusht_m8-evo"]["q_base"]
+
+
+def test_an_interrupted_final_evaluation_goes_on_at_its_next_seed_group(tiny_policy, monkeypatch):
+    from evo_opt.evaluate import LockstepEvaluator
+
+    objective = RolloutObjective(tiny_policy, "pusht", k=0, protocol=TINY_PROTOCOL)
+    whole = optuna.create_study()
+    uninterrupted = objective.final(None, whole)
+    [key] = [k for k in whole.user_attrs if k.startswith("final_groups:")]
+    assert len(whole.user_attrs[key]) == 2  # each finished group kept
+    resumed = optuna.create_study()
+    resumed.set_user_attr(key, whole.user_attrs[key][:1])  # stopped after its first group
+    played = []
+    run = LockstepEvaluator.run
+    monkeypatch.setattr(LockstepEvaluator, "run", lambda self, policy, seeds, **kw: played.append(list(seeds)) or run(self, policy, seeds, **kw))
+    result = objective.final(None, resumed)
+    assert played == [list(range(100002, 100004))]  # only the second group (Push-T's test seeds from 100000)
+    assert result["per_episode"] == uninterrupted["per_episode"] and result["mean_score"] == uninterrupted["mean_score"]
