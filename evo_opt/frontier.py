@@ -247,7 +247,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             thin, *cuts = descended_seeds(*above, cfg.frontier, m, folder / name)
             preset = list(cfg.study.seed_schedules or [])
             rung.study.seed_schedules = [thin, *preset, *cuts]
-            rung.full_result, rung.verify_seeds = None, 1 + len(preset)
+            rung.full_result, rung.study.verify_seeds = None, 1 + len(preset)
         log(f"--- {LABELS[method]}: rung M={m} (study {name}) ---")
         summary = search(rung, log=log)
         study = optuna.load_study(study_name=name, storage=storage)

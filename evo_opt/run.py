@@ -230,7 +230,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler)
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
     stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log,
-                                  verify_seeds=cfg.verify_seeds)
+                                  verify_seeds=cfg.study.verify_seeds)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
     if ddim_steps is not None:  # the target stays the score of the policy as trained, not of its DDIM sampling
         uncached = RolloutObjective(trained, cfg.study.task, k, protocol)
@@ -257,7 +257,22 @@ def search(cfg: DictConfig, log=print) -> dict:
     if ddim_steps is not None and cfg.final_eval and full_result is None and "final_uncached" not in study.user_attrs:
         log("final evaluation of the policy as trained (uncached, its own sampler) ...")
         full_result = uncached.final(None, study)
-    return write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
+    summary = write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
+    log(outcome(summary, run_dir))
+    return summary
+
+
+def outcome(s: dict, run_dir: Path) -> str:
+    """The run's last line: what it found and where the report is."""
+    where = f"report: {run_dir / 'summary.md'}"
+    found = (f"K={s['k']}, {s['flops_ratio']:.2f}x fewer FLOPs than full precision" +
+             (f", final {s['final']['mean_score']:.3f} ± {s['final']['std_across_groups']:.3f} "
+              f"({100 * s['retained']:.1f}% of full precision's {s['final_uncached']['mean_score']:.3f})" if "final" in s else ""))
+    if s["stop"] and s["stop"]["reason"] == "accepted":
+        v = next(v for v in s["verifications"] if v["accepted"])
+        return (f"accepted: trial {v['trial']}'s schedule (formal {v['formal']:.3f} >= target "
+                f"{v['q_base'] - v['delta_acc']:.3f}), {found}; {where}")
+    return f"no schedule accepted in {s['evaluated_schedules']} evaluations; best trial {s['best_trial']}: {found}; {where}"
 
 
 # what a study computes of the uncached policy alone, keyed by what it depends on (paths in the settings):

@@ -10,6 +10,9 @@ delta_acc: 0.02
 max_evaluations: 300
 # the EfficientVLA schedule at this M as the first trial, whatever the sampler
 seed_schedules: [uniform]
+# verify the first N seed schedules formally, whatever their quick score (the frontier's rungs do,
+# for the seed descended from the rung above)
+verify_seeds: 0
 protocol:
   quick_episodes: 20
   quick_seed_start: 300000

@@ -11,6 +11,9 @@ max_evaluations: 300
 # enqueued as the first trials, whatever the sampler: "uniform" is the EfficientVLA schedule at
 # this M (refreshes of all units together, every T/M steps), the best fixed-interval start
 seed_schedules: [uniform]
+# verify the first N seed schedules formally, whatever their quick score (the frontier's rungs do,
+# for the seed descended from the rung above)
+verify_seeds: 0
 protocol:
   quick_episodes: 20
   quick_seed_start: 300000

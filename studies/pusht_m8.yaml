@@ -1,4 +1,5 @@
-# Push-T, M = 8 refreshes per unit on average (K = 8 x 24 = 192), the embedded default.
+# Push-T, M = 8 refreshes per unit on average (K = 8 x 24 = 192): the paper's budget (a 300-evaluation search;
+# on the shipped policy no schedule reaches the target there, docs/search.md).
 name: pusht_m8
 task: pusht
 checkpoint: checkpoints/pusht
@@ -11,6 +12,9 @@ max_evaluations: 300
 # enqueued as the first trials, whatever the sampler: "uniform" is the EfficientVLA schedule at
 # this M (refreshes of all units together, every T/M steps), the best fixed-interval start
 seed_schedules: [uniform]
+# verify the first N seed schedules formally, whatever their quick score (the frontier's rungs do,
+# for the seed descended from the rung above)
+verify_seeds: 0
 protocol:
   quick_episodes: 20
   quick_seed_start: 300000

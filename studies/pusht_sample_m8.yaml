@@ -13,6 +13,9 @@ delta_acc: 0.02
 # hard cap on evaluated schedules (10 generations of 30)
 max_evaluations: 300
 seed_schedules: []
+# verify the first N seed schedules formally, whatever their quick score (the frontier's rungs do,
+# for the seed descended from the rung above)
+verify_seeds: 0
 protocol:
   quick_episodes: 20
   quick_seed_start: 300000

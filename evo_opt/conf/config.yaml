@@ -1,6 +1,6 @@
 # Primary config of `python -m evo_opt.run`. Groups: study (studies/*.yaml), sampler (samplers/*.yaml).
 defaults:
-  - study: pusht_m8
+  - study: pusht_m24
   - sampler: evo
   - override hydra/job_logging: stdout
   - _self_
@@ -21,9 +21,6 @@ full_result: null
 progress: true
 # allow a Diffusion Policy .ckpt (a pickle: loading it runs code from the file)
 trust_pickle: false
-# verify the first N seed schedules formally, whatever their quick score (the frontier's rungs do, for
-# the seed descended from the rung above)
-verify_seeds: 0
 # only create the study, q_base and the prior, then exit (run once before parallel workers)
 init_only: false
 
