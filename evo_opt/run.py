@@ -174,6 +174,7 @@ def requeue_interrupted(study: optuna.Study, log=print) -> None:
 
 def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
+    from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import redundancy_prior
     from evo_opt.report import matching_evaluation, write_study_report
     from objectives.early_stopping import TargetEarlyStopping, stop_record
@@ -245,11 +246,16 @@ def search(cfg: DictConfig, log=print) -> dict:
         return {}
     stopper.reopen_if_cap_raised(study)
     stopper.verify_pending(study)
+    live = LiveDashboard(title=cfg.study_name, policy=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"],
+                         task=cfg.study.task, n_layers=pc.n_layer, n_steps=n_steps, k=k, protocol=protocol,
+                         delta_acc=cfg.study.delta_acc, cap=cfg.study.max_evaluations)
+    live.describe(study)
     if stop_record(study) is None:
         requeue_interrupted(study, log)
         printer = ProgressPrinter(log, cfg.study.max_evaluations, cfg.study.delta_acc)
+        callbacks = [printer, stopper, live] if cfg.progress else [stopper, live]
         try:
-            study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=[printer, stopper] if cfg.progress else [stopper], catch=())
+            study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
         except KeyboardInterrupt:
             n = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
             raise Interrupted(f"stopped after {n} evaluated schedules of study {cfg.study_name}") from None

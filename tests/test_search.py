@@ -167,6 +167,16 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     t = optuna.load_study(study_name="pusht_m8-tpe", storage=f"sqlite:///{tmp_path}/pusht_m8-tpe/study.db").trials
     assert len(t) == 6 and all(len(x.user_attrs[ITEMS_KEY]) == 12 for x in t)
     assert t[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()  # seeded whatever the sampler
+    # the dashboard tells the story: the metric's name, the note (protocol, q_base, target, status), live figures
+    for name, folder, n in (("pusht_m8-evo", run_dir, 7), ("pusht_m8-tpe", tmp_path / "pusht_m8-tpe", 6)):
+        with Dashboard(f"sqlite:///{folder}/study.db") as dashboard:
+            [summary_] = dashboard.get("/api/studies")["study_summaries"]
+            detail = dashboard.get(f"/api/studies/{summary_['study_id']}")
+            assert detail["name"] == name and detail["objective_names"] == ["quick score"]
+            note = detail["note"]["body"]
+            assert f"## {name}" in note and "K = 12 refreshes" in note and "quick 2 episodes (seeds from 300000)" in note
+            assert "target 1." in note and f"status: {n}/{n} evaluated schedules" in note and "stopped (cap)" in note
+            assert {g["id"] for g in detail["plotly_graph_objects"]} == {"best-schedule", "trajectory"}
     # the ablation table of the report reads both finished searches
     from evo_opt.report import main as report_main
 
@@ -212,31 +222,42 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+class Dashboard:
+    """optuna-dashboard serving ``storage`` on a free port, for as long as the ``with`` block."""
+
+    def __init__(self, storage):
+        self.port = free_port()
+        dashboard = str(pathlib.Path(sys.executable).parent / "optuna-dashboard")
+        self.proc = subprocess.Popen([dashboard, storage, "--host", "127.0.0.1", "--port", str(self.port)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def get(self, path):
+        return json.load(urllib.request.urlopen(f"http://127.0.0.1:{self.port}{path}", timeout=10))
+
+    def __enter__(self):
+        deadline = time.time() + 60
+        while True:
+            try:
+                self.get("/api/studies")
+                return self
+            except OSError:
+                if time.time() > deadline or self.proc.poll() is not None:
+                    raise
+                time.sleep(0.5)
+
+    def __exit__(self, *exc):
+        self.proc.terminate()
+        self.proc.wait(timeout=30)
+
+
 def test_dashboard_serves_the_study(tmp_path):
     storage = f"sqlite:///{tmp_path}/dash.db"
     study = optuna.create_study(study_name="dash", storage=storage, direction="maximize")
     for seed in range(3):
         add_trial(study, 0.1 * seed, seed)
-    port = free_port()
-    dashboard = str(pathlib.Path(sys.executable).parent / "optuna-dashboard")
-    proc = subprocess.Popen([dashboard, storage, "--host", "127.0.0.1", "--port", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 60
-        while True:
-            try:
-                studies = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=2))
-                break
-            except OSError:
-                if time.time() > deadline or proc.poll() is not None:
-                    raise
-                time.sleep(0.5)
-        study_id = studies["study_summaries"][0]["study_id"]
-        detail = json.load(urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies/{study_id}", timeout=10))
-        assert len(detail["trials"]) == 3
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    with Dashboard(storage) as dashboard:
+        study_id = dashboard.get("/api/studies")["study_summaries"][0]["study_id"]
+        assert len(dashboard.get(f"/api/studies/{study_id}")["trials"]) == 3
 
 
 def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint):

@@ -1,0 +1,78 @@
+"""What optuna-dashboard shows of a search while it runs, through the dashboard's own API: the
+objective's name, a study note (policy, lattice, protocol, q_base, target, status) and two live
+figures (the best schedule so far as a unit × step heatmap, the search trajectory with the formal
+checks and the target), refreshed when a generation ends (every ``every`` trials for samplers
+without generations) and when the search stops."""
+
+from __future__ import annotations
+
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+METRIC = "quick score"
+
+
+class LiveDashboard:
+    """An Optuna callback; ``describe`` once before the search."""
+
+    def __init__(self, *, title: str, policy: str, weights_sha256: str, task: str, n_layers: int, n_steps: int,
+                 k: int, protocol, delta_acc: float, cap: int | None, every: int = 10):
+        self.title, self.policy, self.weights, self.task = title, policy, weights_sha256, task
+        self.n_layers, self.n_steps, self.k, self.protocol = n_layers, n_steps, k, protocol
+        self.delta_acc, self.cap, self.every = delta_acc, cap, every
+        self._generation = None
+
+    def describe(self, study: optuna.Study) -> None:
+        study.set_metric_names([METRIC])
+        self.refresh(study)
+
+    def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        from objectives.early_stopping import stop_record
+        from samplers.fixed_cardinality import trial_generation
+
+        generation = trial_generation(trial)
+        ended = generation is not None and self._generation is not None and generation != self._generation
+        self._generation = generation
+        if ended or stop_record(study) is not None or (generation is None and trial.number % self.every == 0):
+            self.refresh(study)
+
+    def refresh(self, study: optuna.Study) -> None:
+        from optuna_dashboard import save_note, save_plotly_graph_object
+
+        from evo_opt.report import schedule_heatmap, trajectory_figure
+        from evo_opt.schedule import Schedule
+        from samplers.fixed_cardinality import ITEMS_KEY
+
+        save_note(study, self.note(study))
+        done = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if ITEMS_KEY in t.user_attrs]
+        if done:
+            best = max(done, key=lambda t: t.value)
+            schedule = Schedule.from_items(best.user_attrs[ITEMS_KEY], self.n_layers, self.n_steps)
+            save_plotly_graph_object(study, schedule_heatmap(schedule, f"Best schedule so far (trial {best.number}, "
+                                                                       f"quick {best.value:.3f}, K={schedule.k})"),
+                                     graph_object_id="best-schedule")
+            save_plotly_graph_object(study, trajectory_figure(study), graph_object_id="trajectory")
+
+    def note(self, study: optuna.Study) -> str:
+        from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
+
+        p, attrs = self.protocol, study.user_attrs
+        q_base = attrs.get(Q_BASE)
+        done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        best = max(done, key=lambda t: t.value) if done else None
+        checks = [f"trial {v['trial']}: {v['formal']:.3f} ({'accepted' if v['accepted'] else 'rejected'})"
+                  for v in attrs.get(VERIFICATIONS, [])]
+        stop = stop_record(study)
+        return "\n".join([
+            f"## {self.title}",
+            f"- policy `{self.policy}` (SHA-256 {self.weights[:12]}…), task {self.task}; lattice "
+            f"{3 * self.n_layers} units × {self.n_steps} steps; K = {self.k} refreshes",
+            f"- protocol: quick {p.quick_episodes} episodes (seeds from {p.quick_seed_start}), formal "
+            f"{p.formal_episodes} (from {p.formal_seed_start}), final {p.final_groups} × {p.final_episodes} (test seeds)",
+            f"- q_base {q_base:.3f} (formal, uncached); target {q_base - self.delta_acc:.3f} (δ_acc {self.delta_acc}); "
+            "a quick score ≥ q_base is verified formally" if q_base is not None else "- q_base: not computed yet",
+            f"- status: {len(done)}/{self.cap if self.cap is not None else '-'} evaluated schedules"
+            + (f", best quick {best.value:.3f} (trial {best.number})" if best else "")
+            + f"; formal checks: {', '.join(checks) or 'none'}"
+            + (f"; stopped ({stop['reason']})" if stop else "; searching"),
+        ]) + "\n"
