@@ -154,21 +154,21 @@ class Interrupted(Exception):
     """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
 
 
-RETRY_OF_KEY = "retry_of"  # an interrupted trial's schedule, evaluated again
 
 
 def requeue_interrupted(study: optuna.Study, log=print) -> None:
     """Enqueue once more the schedule of every trial that Ctrl-C interrupted (state FAIL, marked by the
     objective) and that no later trial retries yet, so a resumed search loses no schedule."""
-    from objectives.rollout import INTERRUPTED_KEY
+    from objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY
     from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
     trials = study.get_trials(deepcopy=False)
     retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
     for t in trials:
         if t.state == optuna.trial.TrialState.FAIL and t.user_attrs.get(INTERRUPTED_KEY) and t.number not in retried:
-            attrs = {ITEMS_KEY: t.user_attrs[ITEMS_KEY], RETRY_OF_KEY: t.number, ORIGIN_KEY: f"trial {t.number}, interrupted"}
-            study.enqueue_trial(t.params, user_attrs=attrs)
+            attrs = {ITEMS_KEY: t.user_attrs[ITEMS_KEY], RETRY_OF_KEY: t.number,  # a seed stays a seed (verify_seeds)
+                     ORIGIN_KEY: t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")}
+            study.enqueue_trial({}, user_attrs=attrs)
             log(f"trial {t.number} was interrupted: its schedule is evaluated again")
 
 

@@ -15,6 +15,7 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from evo_opt.schedule import Schedule
+from objectives.rollout import RETRY_OF_KEY
 from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
 Q_BASE = "q_base"
@@ -38,7 +39,8 @@ class TargetEarlyStopping:
 
     def _triggers(self, trial: FrozenTrial, q_base: float) -> bool:
         """Paper Eq. 8 (quick >= q_base), or one of the first ``verify_seeds`` seed schedules."""
-        seeded = trial.number < self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed")
+        number = trial.user_attrs.get(RETRY_OF_KEY, trial.number)  # a retried seed is still that seed
+        seeded = number < self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed")
         return trial.value >= q_base or seeded
 
     def q_base(self, study: optuna.Study) -> float:

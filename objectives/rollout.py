@@ -28,6 +28,7 @@ from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
 
 
 INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
+RETRY_OF_KEY = "retry_of"  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
 
 
 @dataclass(frozen=True)

@@ -371,7 +371,7 @@ def _interrupt_when(args, ready, delay=0.0, timeout=300):
 
 def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
-            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=60",
+            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=60", "study.verify_seeds=1",
             "study.protocol.formal_episodes=30", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
     # during q_base (its formal evaluation of the uncached policy)
@@ -394,6 +394,8 @@ def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resum
     trials = optuna.load_study(study_name="pusht_m8-evo", storage=storage).trials
     assert [t.state for t in trials[1:]] == [optuna.trial.TrialState.COMPLETE]
     assert trials[1].user_attrs["retry_of"] == 0 and trials[1].user_attrs[ITEMS_KEY] == interrupted.user_attrs[ITEMS_KEY]
+    assert trials[1].user_attrs["origin"] == "seed uniform"  # still the preset's seed: verified at once (verify_seeds=1)
+    assert [v["trial"] for v in optuna.load_study(study_name="pusht_m8-evo", storage=storage).user_attrs[VERIFICATIONS]] == [1]
 
 
 def test_a_second_sampler_in_the_same_storage_reuses_q_base_and_the_uncached_final(tmp_path, tiny_checkpoint):
