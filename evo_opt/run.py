@@ -154,8 +154,6 @@ class Interrupted(Exception):
     """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
 
 
-
-
 def requeue_interrupted(study: optuna.Study, log=print) -> None:
     """Enqueue once more the schedule of every trial that Ctrl-C interrupted (state FAIL, marked by the
     objective) and that no later trial retries yet, so a resumed search loses no schedule."""
