@@ -28,7 +28,8 @@ from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
 
 
 INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
-RETRY_OF_KEY = "retry_of"  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
+RETRY_OF_KEY = "retry_of"
+REFRESHES_PARAM = "refreshes"  # the params every sampler's trials report: refreshes per unit  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,8 @@ class RolloutObjective:
         trial.set_user_attr("k", schedule.k)
         trial.set_user_attr("gflops", report["gflops_cached"])
         trial.set_user_attr("unit_counts", list(schedule.unit_counts().values()))
+        for unit, count in schedule.unit_counts().items():  # single-valued: recorded as is, whatever the sampler
+            trial.suggest_int(f"{REFRESHES_PARAM} {unit}", count, count)  # (the dashboard's params and importances)
         try:
             result = self.quick(schedule)
         except KeyboardInterrupt:

@@ -177,6 +177,11 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
             assert f"## {name}" in note and "K = 12 refreshes" in note and "quick 2 episodes (seeds from 300000)" in note
             assert "target 1." in note and f"status: {n}/{n} evaluated schedules" in note and "stopped (cap)" in note
             assert {g["id"] for g in detail["plotly_graph_objects"]} == {"best-schedule", "trajectory"}
+            # each trial reports its refreshes per unit as params, the same for every sampler, so the
+            # parameter-importance card has params to show (without any it answers HTTP 500)
+            evaluated = [t for t in detail["trials"] if t["state"] == "Complete"]
+            assert all({p["name"] for p in t["params"]} >= {"refreshes layers.0.SA", "refreshes layers.1.FFN"} for t in evaluated)
+            assert dashboard.get(f"/api/studies/{summary_['study_id']}/param_importances")["param_importances"]
     # the ablation table of the report reads both finished searches
     from evo_opt.report import main as report_main
 
