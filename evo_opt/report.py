@@ -81,11 +81,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         size = f"{objective.protocol.final_groups} x {objective.protocol.final_episodes}"
         if "final_uncached" not in study.user_attrs:
             if full_result is None:
-                log(f"final evaluation of the uncached policy ({size}) ...")
+                log(f"final evaluation of the uncached policy ({size}{_kept(objective, None, study)}) ...")
             study.set_user_attr("final_uncached", _brief(full_result or objective.final(None, study)))
         stored = study.user_attrs.get("final")
         if stored is None or stored.get("signature") != schedule.signature():  # a rerun does not evaluate it again
-            log(f"final evaluation of trial {trial.number}'s schedule ({size}) ...")
+            log(f"final evaluation of trial {trial.number}'s schedule ({size}{_kept(objective, schedule, study)}) ...")
             stored = {"signature": schedule.signature(), "trial": trial.number, **_brief(objective.final(schedule, study))}
             study.set_user_attr("final", stored)
         summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
@@ -113,6 +113,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
 def _brief(result: dict) -> dict:
     keys = ("mean_score", "std_across_groups", "success_rate", "group_mean_scores", "ci95", "n_episodes", "wall_time_s")
     return {k: result[k] for k in keys}
+
+
+def _kept(objective, schedule, study) -> str:
+    n = objective.kept_final_groups(schedule, study)
+    return f"; {n} seed group(s) kept from an interrupted run" if n else ""
 
 
 def _markdown(s: dict) -> str:

@@ -125,7 +125,7 @@ class RolloutObjective:
         p = self.protocol
         if study is None:
             return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups)
-        key = f"final_groups:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"
+        key = self._final_key(schedule)
         kept = list(study.user_attrs.get(key, []))
 
         def keep(episodes):
@@ -134,3 +134,10 @@ class RolloutObjective:
 
         done = [[Episode(**e) for e in group] for group in kept]
         return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups, done_groups=done, on_group=keep)
+
+    def kept_final_groups(self, schedule, study: optuna.Study) -> int:
+        """Seed groups of ``schedule``'s final evaluation already kept in ``study`` (an interrupted one)."""
+        return len(study.user_attrs.get(self._final_key(schedule), []))
+
+    def _final_key(self, schedule) -> str:
+        return f"final_groups:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"

@@ -431,4 +431,5 @@ def test_an_interrupted_final_evaluation_goes_on_at_its_next_seed_group(tiny_pol
     monkeypatch.setattr(LockstepEvaluator, "run", lambda self, policy, seeds, **kw: played.append(list(seeds)) or run(self, policy, seeds, **kw))
     result = objective.final(None, resumed)
     assert played == [list(range(100002, 100004))]  # only the second group (Push-T's test seeds from 100000)
+    assert objective.kept_final_groups(None, resumed) == 2 and objective.kept_final_groups(None, optuna.create_study()) == 0
     assert result["per_episode"] == uninterrupted["per_episode"] and result["mean_score"] == uninterrupted["mean_score"]
