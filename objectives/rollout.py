@@ -76,8 +76,15 @@ class RolloutObjective:
 
     def __call__(self, trial: optuna.Trial) -> float:
         schedule = self.schedule_of(trial)
-        signature = schedule.signature()
         trial.set_user_attr(ITEMS_KEY, schedule.items())
+        try:
+            return self._evaluate(trial, schedule)
+        except KeyboardInterrupt:
+            trial.set_user_attr(INTERRUPTED_KEY, True)
+            raise
+
+    def _evaluate(self, trial: optuna.Trial, schedule: Schedule) -> float:
+        signature = schedule.signature()
         trial.set_user_attr("signature", signature)
         duplicate = self._earlier_with(trial, signature)
         if duplicate is not None:
@@ -89,11 +96,7 @@ class RolloutObjective:
         trial.set_user_attr("unit_counts", list(schedule.unit_counts().values()))
         for unit, count in schedule.unit_counts().items():  # single-valued: recorded as is, whatever the sampler
             trial.suggest_int(f"{REFRESHES_PARAM} {unit}", count, count)  # (the dashboard's params and importances)
-        try:
-            result = self.quick(schedule)
-        except KeyboardInterrupt:
-            trial.set_user_attr(INTERRUPTED_KEY, True)
-            raise
+        result = self.quick(schedule)
         trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
         trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
         return result["mean_score"]

@@ -374,9 +374,15 @@ def _interrupt_when(args, ready, delay=0.0, timeout=300):
     return proc.returncode, "".join(out), "".join(err)
 
 
+def _running(storage) -> bool:
+    """A trial of the study is running (its objective has started)."""
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+    return bool(study.get_trials(states=(optuna.trial.TrialState.RUNNING,)))
+
+
 def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
-            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=60", "study.verify_seeds=1",
+            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=200", "study.verify_seeds=1",
             "study.protocol.formal_episodes=30", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
     # during q_base (its formal evaluation of the uncached policy)
@@ -384,12 +390,12 @@ def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resum
     assert rc == 130 and err.strip() == "interrupted: rerun the same command to resume", err
     assert "Traceback" not in out + err
     # during the first trial's rollouts
-    rc, out, err = _interrupt_when(args, lambda out: "q_base = " in out, delay=1.5)  # the quick evaluation takes longer
+    storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
+    rc, out, err = _interrupt_when(args, lambda out: "q_base = " in out and _running(storage), delay=0.5)
     assert "computing q_base" in out  # the interrupted q_base was not kept: it is one noise stream (docs/search.md)
     assert rc == 130 and "Traceback" not in out + err, err
     assert err.strip() == ("interrupted: stopped after 0 evaluated schedules of study pusht_m8-evo; "
                            "rerun the same command to resume")
-    storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
     [interrupted] = optuna.load_study(study_name="pusht_m8-evo", storage=storage).trials
     assert interrupted.state == optuna.trial.TrialState.FAIL and interrupted.user_attrs["interrupted"] is True
     # the rerun evaluates that schedule (the cap: 1 evaluated schedule)
