@@ -382,8 +382,8 @@ def _running(storage) -> bool:
 
 def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
-            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=200", "study.verify_seeds=1",
-            "study.protocol.formal_episodes=30", "study.delta_acc=-1", "study.prior.episodes=1",
+            "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=100", "study.verify_seeds=1",
+            "study.protocol.formal_episodes=20", "threads=1", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
     # during q_base (its formal evaluation of the uncached policy)
     rc, out, err = _interrupt_when(args, lambda out: "computing q_base" in out)
