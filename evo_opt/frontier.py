@@ -149,6 +149,11 @@ class Points:
     def __contains__(self, key: str) -> bool:
         return f"point:{key}" in self.study.user_attrs
 
+    def amend(self, record: dict) -> dict:
+        """Store ``record`` in place of its point (the same evaluation, more said about it)."""
+        self.study.set_user_attr(f"point:{record['key']}", record)
+        return record
+
     def __call__(self, key: str, make) -> dict | None:
         """The stored point, else ``make()`` evaluated and stored (``None`` if only reporting)."""
         if key not in self and self.report_only:
@@ -233,10 +238,13 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             done = point(f"{method}:M{m}", None)
             if done is None:
                 break
-            points.append(done)
             if done["stop"]["reason"] != "accepted":
+                points.append(done)
                 break
             above = _accepted(done, storage)
+            if "schedule" not in done:  # stored before points held their schedule: add it, for a later resume_from
+                done = point.amend(done | {"schedule": above[0].to_dict()})
+            points.append(done)
             continue
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
@@ -284,14 +292,24 @@ def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
 def _accepted(point: dict, storage) -> tuple:
     """A finished rung's accepted schedule and, where its study is in this storage, the study's redundancy
     prior (the next rung's descent by ``prior``)."""
-    from evo_opt.schedule import Schedule
-
-    if "schedule" not in point:
-        raise ValueError(f"the point {point['key']} holds no schedule (a frontier.json written before 2026-12-17); "
-                         "rerun that rung here instead of adopting it")
     here = point["study"] in optuna.get_all_study_names(storage)
-    attrs = optuna.load_study(study_name=point["study"], storage=storage).user_attrs if here else {}
-    return Schedule.from_dict(point["schedule"]), np.asarray(attrs["prior"]) if "prior" in attrs else None
+    study = optuna.load_study(study_name=point["study"], storage=storage) if here else None
+    attrs = study.user_attrs if here else {}
+    return _schedule_of(point, study), np.asarray(attrs["prior"]) if "prior" in attrs else None
+
+
+def _schedule_of(point: dict, study: optuna.Study | None):
+    """A rung's accepted schedule: in its point, else (points stored before they held it) its study's accepted trial."""
+    from evo_opt.schedule import Schedule
+    from samplers.fixed_cardinality import ITEMS_KEY
+
+    if "schedule" in point:
+        return Schedule.from_dict(point["schedule"])
+    if study is None:
+        raise ValueError(f"the point {point['key']} holds no schedule and its study is not here; "
+                         "rerun that rung here instead of adopting it")
+    n_layers, n_steps = (int(v) for v in point["lattice"].split(" x "))
+    return Schedule.from_items(study.trials[study.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], n_layers // 3, n_steps)
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
