@@ -43,22 +43,23 @@ class LiveDashboard:
         from evo_opt.schedule import Schedule
         from samplers.fixed_cardinality import ITEMS_KEY
 
-        save_note(study, self.note(study))
-        done = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if ITEMS_KEY in t.user_attrs]
-        if done:
-            best = max(done, key=lambda t: t.value)
+        done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        save_note(study, self.note(study, done))
+        proposed = [t for t in done if ITEMS_KEY in t.user_attrs]
+        if proposed:
+            best = max(proposed, key=lambda t: t.value)
             schedule = Schedule.from_items(best.user_attrs[ITEMS_KEY], self.n_layers, self.n_steps)
             save_plotly_graph_object(study, schedule_heatmap(schedule, f"Best schedule so far (trial {best.number}, "
                                                                        f"quick {best.value:.3f}, K={schedule.k})"),
                                      graph_object_id="best-schedule")
             save_plotly_graph_object(study, trajectory_figure(study), graph_object_id="trajectory")
 
-    def note(self, study: optuna.Study) -> str:
+    def note(self, study: optuna.Study, done: list[FrozenTrial]) -> str:
+        """The study's note; ``done``: its completed trials."""
         from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
 
         p, attrs = self.protocol, study.user_attrs
         q_base = attrs.get(Q_BASE)
-        done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         best = max(done, key=lambda t: t.value) if done else None
         checks = [f"trial {v['trial']}: {v['formal']:.3f} ({'accepted' if v['accepted'] else 'rejected'})"
                   for v in attrs.get(VERIFICATIONS, [])]

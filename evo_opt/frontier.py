@@ -115,7 +115,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
             best = min(accepted, key=lambda p: p["gflops"])
             if best.get("final") is None and not f.report_only:  # the baselines' final 3 x 50, once (searches made their own)
                 log(f"final evaluation of {method}'s cheapest accepted point ({best['key']}) ...")
-                best = _with_final(best, policy, task, protocol, points_study)
+                best = _with_final(best, policy, task, protocol, point)
                 points = [best if p["key"] == best["key"] else p for p in points]
             cheapest[method] = best["key"]
     adopt_shared_evaluations(points_study, storage, settings, log=lambda *_: None)  # a rung's search computed the final
@@ -147,11 +147,11 @@ class Points:
         self.study, self.target, self.command, self.log, self.report_only = study, target, command, log, report_only
 
     def __contains__(self, key: str) -> bool:
-        return f"point:{key}" in self.study.user_attrs
+        return _attr(key) in self.study.user_attrs
 
     def amend(self, record: dict) -> dict:
         """Store ``record`` in place of its point (the same evaluation, more said about it)."""
-        self.study.set_user_attr(f"point:{record['key']}", record)
+        self.study.set_user_attr(_attr(record["key"]), record)
         return record
 
     def __call__(self, key: str, make) -> dict | None:
@@ -162,10 +162,15 @@ class Points:
             record = make()
             record["accepted"] = record["formal"] is not None and record["formal"] >= self.target
             record |= {"command": self.command, "date": datetime.date.today().isoformat()}  # who evaluated it, when
-            self.study.set_user_attr(f"point:{key}", record)
+            self.amend(record)
             self.log(f"{key}: formal {fmt(record['formal'])} at {record['gflops']:.4f} GFLOP -> "
                      f"{'accepted' if record['accepted'] else 'not accepted'}")
-        return self.study.user_attrs[f"point:{key}"]
+        return self.study.user_attrs[_attr(key)]
+
+
+def _attr(key: str) -> str:
+    """The frontier study's user attribute that holds the point ``key``."""
+    return f"point:{key}"
 
 
 def earlier_frontier(path: str, cfg, weights_sha256: str) -> dict:
@@ -196,8 +201,8 @@ def adopt_frontier(study: optuna.Study, earlier: dict, path: str, log=print) -> 
             study.set_user_attr(name, value)
             adopted.append(name)
     for p in earlier["points"]:
-        if f"point:{p['key']}" not in attrs:
-            study.set_user_attr(f"point:{p['key']}", p | {"adopted_from": str(path)})
+        if _attr(p["key"]) not in attrs:
+            study.set_user_attr(_attr(p["key"]), p | {"adopted_from": str(path)})
             adopted.append(p["key"])
     log(f"adopted from {path}: {', '.join(adopted) or 'nothing (all already here)'}")
 
@@ -294,7 +299,7 @@ def _accepted(point: dict, storage) -> tuple:
     prior (the next rung's descent by ``prior``)."""
     here = point["study"] in optuna.get_all_study_names(storage)
     study = optuna.load_study(study_name=point["study"], storage=storage) if here else None
-    attrs = study.user_attrs if here else {}
+    attrs = study.user_attrs if study else {}
     return _schedule_of(point, study), np.asarray(attrs["prior"]) if "prior" in attrs else None
 
 
@@ -308,8 +313,8 @@ def _schedule_of(point: dict, study: optuna.Study | None):
     if study is None:
         raise ValueError(f"the point {point['key']} holds no schedule and its study is not here; "
                          "rerun that rung here instead of adopting it")
-    n_layers, n_steps = (int(v) for v in point["lattice"].split(" x "))
-    return Schedule.from_items(study.trials[study.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], n_layers // 3, n_steps)
+    n_units, n_steps = (int(v) for v in point["lattice"].split(" x "))
+    return Schedule.from_items(study.trials[study.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], n_units // 3, n_steps)
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
@@ -341,16 +346,14 @@ def _uncached_record(policy, task, protocol, n: int) -> dict:
             "final": None}
 
 
-def _with_final(p: dict, policy, task, protocol, points_study) -> dict:
+def _with_final(p: dict, policy, task, protocol, point: Points) -> dict:
     from evo_opt.report import _brief
     from evo_opt.schedule import Schedule
     from objectives.rollout import RolloutObjective
 
     peer = policy.with_ddim(p["n"]) if p["method"] == "ddim" else policy
     schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None
-    record = p | {"final": _brief(RolloutObjective(peer, task, 0, protocol).final(schedule, points_study))}
-    points_study.set_user_attr(f"point:{p['key']}", record)
-    return record
+    return point.amend(p | {"final": _brief(RolloutObjective(peer, task, 0, protocol).final(schedule, point.study))})
 
 
 def _full_point(policy, points_study) -> dict:

@@ -125,18 +125,16 @@ class RolloutObjective:
     def final(self, schedule, study: optuna.Study | None = None) -> dict:
         """The final seed groups; with ``study``, each finished group is kept in it, so an interrupted
         final evaluation goes on at its next group (the groups are independent: same scores)."""
-        p = self.protocol
-        if study is None:
-            return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups)
-        key = self._final_key(schedule)
-        kept = list(study.user_attrs.get(key, []))
+        p, key = self.protocol, self._final_key(schedule)
+        kept = list(study.user_attrs.get(key, [])) if study is not None else []
 
         def keep(episodes):
             kept.append([asdict(e) for e in episodes])
             study.set_user_attr(key, kept)
 
         done = [[Episode(**e) for e in group] for group in kept]
-        return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups, done_groups=done, on_group=keep)
+        return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups, done_groups=done,
+                         on_group=keep if study is not None else None)
 
     def kept_final_groups(self, schedule, study: optuna.Study) -> int:
         """Seed groups of ``schedule``'s final evaluation already kept in ``study`` (an interrupted one)."""
