@@ -21,6 +21,7 @@ import torch
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import load_any_policy
+    from evo_opt.redundancy import study_prior
     from evo_opt.schedule import Schedule
     from objectives.rollout import Protocol, RolloutObjective
 
@@ -42,7 +43,7 @@ def main(argv=None) -> int:
             break
         study = optuna.load_study(study_name=upper["study"], storage=storage)
         accepted = Schedule.load(folder / upper["study"] / "best_schedule.json")
-        prior = np.asarray(study.user_attrs["prior"])
+        prior = study_prior(study)[0]
         k = lower["k"]
         for rule, cut in (("thin", accepted.cut_to(k)), ("prior", accepted.cut_to(k, prior)), ("random", accepted.random_subset(k, np.random.default_rng(0)))):
             formal = objective.formal(cut)["mean_score"]

@@ -1,8 +1,9 @@
 """What optuna-dashboard shows of a search while it runs, through the dashboard's own API: the
-objective's name, a study note (policy, lattice, protocol, q_base, target, status) and two live
-figures (the best schedule so far as a unit × step heatmap, the search trajectory with the formal
-checks and the target), refreshed when a generation ends (every ``every`` trials for samplers
-without generations) and when the search stops."""
+objective's name, a study note (policy, lattice, protocol, q_base, target, status), the redundancy
+prior as a figure, two live figures (the best schedule so far as a unit × step heatmap, the search
+trajectory with the formal checks and the target), refreshed when a generation ends (every ``every``
+trials for samplers without generations) and when the search stops, and a note per trial with its
+schedule in a person's form (per unit: refreshes and steps)."""
 
 from __future__ import annotations
 
@@ -23,7 +24,14 @@ class LiveDashboard:
         self._generation = None
 
     def describe(self, study: optuna.Study) -> None:
+        from optuna_dashboard import save_plotly_graph_object
+
+        from evo_opt.redundancy import prior_heatmap, study_prior
+
         study.set_metric_names([METRIC])
+        prior = study_prior(study)
+        if prior is not None:
+            save_plotly_graph_object(study, prior_heatmap(*prior), graph_object_id="prior")
         self.refresh(study)
 
     def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
@@ -77,3 +85,14 @@ class LiveDashboard:
             + f"; formal checks: {', '.join(checks) or 'none'}"
             + (f"; stopped ({stop['reason']})" if stop else "; searching"),
         ]) + "\n"
+
+
+def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:
+    """The trial page's note: the schedule per unit, in the table format ``evaluate --schedule`` reads (.txt)."""
+    from optuna_dashboard import save_note
+
+    save_note(trial, f"### Schedule: K = {schedule.k}, {gflops:.3f} GFLOP per query\n\n"
+                     "Per unit, its refreshes and the steps it refreshes at (a `.txt` schedule file for "
+                     "`evo_opt.evaluate --schedule`):\n\n"
+                     "```\n" + "\n".join(f"{line}  # {count}" for line, count in
+                                         zip(schedule.to_table().splitlines(), schedule.unit_counts().values())) + "\n```\n")

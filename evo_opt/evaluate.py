@@ -365,7 +365,7 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
-    from evo_opt.schedule import Schedule, ScheduleError
+    from evo_opt.schedule import ScheduleError
 
     parser = argparse.ArgumentParser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
     parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json) or a Diffusion Policy .ckpt")

@@ -298,9 +298,11 @@ def _accepted(point: dict, storage) -> tuple:
     """A finished rung's accepted schedule and, where its study is in this storage, the study's redundancy
     prior (the next rung's descent by ``prior``)."""
     here = point["study"] in optuna.get_all_study_names(storage)
+    from evo_opt.redundancy import study_prior
+
     study = optuna.load_study(study_name=point["study"], storage=storage) if here else None
-    attrs = study.user_attrs if study else {}
-    return _schedule_of(point, study), np.asarray(attrs["prior"]) if "prior" in attrs else None
+    prior = study_prior(study) if study else None
+    return _schedule_of(point, study), None if prior is None else prior[0]
 
 
 def _schedule_of(point: dict, study: optuna.Study | None):

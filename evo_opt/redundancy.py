@@ -118,6 +118,32 @@ def redundancy_prior(policy, task, metrics=METRICS, **kw) -> dict:
     return {m: normalize(dissimilarity(acts, m)) for m in metrics} | {"n_queries": len(acts)}
 
 
+# a study's prior is a system attribute, not a user attribute: its B x T numbers would fill the
+# dashboard's attribute tables; the dashboard shows it as a figure and an artifact instead
+PRIOR_ATTR = "evo_opt:prior"
+
+
+def save_study_prior(study, weights: np.ndarray, metric: str) -> None:
+    """Store ``weights`` (B, T), normalised by ``metric``, as the study's redundancy prior."""
+    value = {"metric": metric, "weights": np.round(np.asarray(weights), 5).tolist()}
+    study._storage.set_study_system_attr(study._study_id, PRIOR_ATTR, value)
+
+
+def study_prior(study) -> tuple[np.ndarray, str] | None:
+    """The study's redundancy prior (B, T) and its metric, or None (studies made before 2026-12-17 kept
+    it as the user attributes ``prior`` and ``prior_metric``)."""
+    stored = study._storage.get_study_system_attrs(study._study_id).get(PRIOR_ATTR)
+    if stored is not None:
+        return np.asarray(stored["weights"]), stored["metric"]
+    if "prior" in study.user_attrs:
+        return np.asarray(study.user_attrs["prior"]), study.user_attrs.get("prior_metric")
+    return None
+
+
+def prior_heatmap(weights: np.ndarray, metric: str | None):
+    return heatmap(weights, f"Redundancy prior ({metric})")
+
+
 def heatmap(weights: np.ndarray, title: str):
     import plotly.graph_objects as go
 

@@ -53,6 +53,18 @@ def trajectory_figure(study: optuna.Study) -> go.Figure:
     return fig
 
 
+def publish_figures(study: optuna.Study, run_dir: Path, figures: dict) -> None:
+    """Write ``figures`` ({file name: figure}) as HTML into ``run_dir`` and upload each once as an artifact of
+    the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
+    store = FileSystemArtifactStore(str(run_dir / "artifacts"))
+    (run_dir / "artifacts").mkdir(parents=True, exist_ok=True)
+    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
+    for name, fig in figures.items():
+        fig.write_html(run_dir / name, include_plotlyjs="cdn")
+        if name not in uploaded:  # a rerun rewrites the files, not the artifacts
+            upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
+
+
 def best_trial(study: optuna.Study):
     stop = stop_record(study)
     if stop and stop.get("reason") == "accepted":
@@ -93,18 +105,9 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (run_dir / "summary.md").write_text(_markdown(summary))
-    store = FileSystemArtifactStore(str(run_dir / "artifacts"))
-    (run_dir / "artifacts").mkdir(exist_ok=True)
-    figures = {"schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
-               "trajectory.html": trajectory_figure(study)}
-    if "prior" in study.user_attrs:
-        prior = np.asarray(study.user_attrs["prior"]).reshape(3 * objective.n_layers, objective.n_steps)
-        figures["redundancy.html"] = heatmap(prior, f"Redundancy prior ({study.user_attrs.get('prior_metric')})")
-    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
-    for name, fig in figures.items():
-        fig.write_html(run_dir / name, include_plotlyjs="cdn")
-        if name not in uploaded:  # a rerun of a finished study rewrites the files, not the artifacts
-            upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
+    publish_figures(study, run_dir, {
+        "schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
+        "trajectory.html": trajectory_figure(study)})
     log(f"wrote {run_dir / 'summary.md'}")
     log(_markdown(summary))
     return summary
@@ -468,8 +471,7 @@ def main(argv=None) -> int:
     import argparse
     import sys
 
-    from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
-    from evo_opt.schedule import ScheduleError
+    from evo_opt.checkpoint import checkpoint_task, load_policy
 
     parser = argparse.ArgumentParser(description="Compare cache-schedule methods at one budget: tables and figures.")
     parser.add_argument("--checkpoint", default="checkpoints/pusht")

@@ -9,6 +9,8 @@ folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study
 from __future__ import annotations
 
 import logging
+import random
+import re
 import sys
 import time
 import warnings
@@ -19,6 +21,7 @@ import numpy as np
 import optuna
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
+from optuna.trial import TrialState
 
 import samplers as samplers_pkg
 import studies as studies_pkg
@@ -66,8 +69,8 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     raise ValueError(f"unknown sampler {s.name!r}")
 
 
-def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple[str, "Schedule"]]:
-    """The preset's seed schedules: ``uniform`` is the EfficientVLA schedule at the study's M;
+def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:
+    """The preset's seed schedules, as (spec, Schedule): ``uniform`` is the EfficientVLA schedule at the study's M;
     ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``.
     Each must have the study's K."""
     from evo_opt.evaluate import parse_schedule_arg
@@ -104,13 +107,22 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
             return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
         except OSError as exc:
             raise ValueError(f"cannot open storage {url!r}: {exc.strerror}") from None
-    try:
-        return optuna.storages.RDBStorage(
-            url, heartbeat_interval=60, grace_period=180,
-            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
-    except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
-        detail = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
-        raise ValueError(f"cannot open storage {url!r}: {detail}") from None
+    for attempt in range(_SCHEMA_RACE_ATTEMPTS):
+        try:
+            return optuna.storages.RDBStorage(
+                url, heartbeat_interval=60, grace_period=180,
+                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
+        except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
+            detail = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+            if attempt + 1 < _SCHEMA_RACE_ATTEMPTS and _SCHEMA_RACE.search(detail):
+                time.sleep(random.uniform(0.1, 0.5))  # another process is creating the tables: they are there next time
+                continue
+            raise ValueError(f"cannot open storage {url!r}: {detail}") from None
+
+
+# what a database says when two processes create Optuna's tables at the same moment (SQLite, PostgreSQL, MySQL)
+_SCHEMA_RACE = re.compile(r"already exists|unique constraint|duplicate (entry|key)", re.IGNORECASE)
+_SCHEMA_RACE_ATTEMPTS = 20
 
 
 class ProgressPrinter:
@@ -154,27 +166,61 @@ class Interrupted(Exception):
     """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
 
 
-def requeue_interrupted(study: optuna.Study, log=print) -> None:
-    """Enqueue once more the schedule of every trial that Ctrl-C interrupted (state FAIL, marked by the
-    objective) and that no later trial retries yet, so a resumed search loses no schedule."""
-    from objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY
+def recover_trials(study: optuna.Study, log=print) -> None:
+    """Fail every trial left RUNNING by a dead process of this host (killed, out of memory), then enqueue once more
+    the schedule of every trial so failed or stopped by Ctrl-C that no later trial retries yet, so a resumed search
+    loses no schedule and none stays RUNNING. (Another host's dead worker: Optuna's heartbeat fails its trial after
+    the storage's grace period and enqueues it again.)"""
+    from evo_opt.workers import worker_alive
+    from objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
     from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
+    storage = study._storage
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        worker = t.user_attrs.get(WORKER_KEY)
+        if worker is not None and worker_alive(worker) is False:
+            storage.set_trial_user_attr(t._trial_id, INTERRUPTED_KEY, True)
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+            log(f"trial {t.number} was left running by a process that has ended ({worker})")
     trials = study.get_trials(deepcopy=False)
     retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
     for t in trials:
-        if t.state == optuna.trial.TrialState.FAIL and t.user_attrs.get(INTERRUPTED_KEY) and t.number not in retried:
+        if t.state == TrialState.FAIL and t.user_attrs.get(INTERRUPTED_KEY) and t.number not in retried:
+            if ITEMS_KEY not in t.user_attrs:  # stopped before its schedule was drawn: nothing to evaluate again
+                continue
             attrs = {ITEMS_KEY: t.user_attrs[ITEMS_KEY], RETRY_OF_KEY: t.number,  # a seed stays a seed (verify_seeds)
                      ORIGIN_KEY: t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")}
             study.enqueue_trial({}, user_attrs=attrs)
             log(f"trial {t.number} was interrupted: its schedule is evaluated again")
 
 
+def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0) -> None:
+    """Before the report: wait while other workers still evaluate trials of the study (this host's: while their
+    process lives; another host's: until the trial ends or its heartbeat goes stale), failing dead ones."""
+    from evo_opt.workers import this_process
+    from objectives.rollout import WORKER_KEY
+
+    said = False
+    while True:
+        recover_trials(study, log)
+        if isinstance(study._storage, optuna.storages.RDBStorage):
+            optuna.storages.fail_stale_trials(study)
+        running = [t for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+                   if t.user_attrs.get(WORKER_KEY) != this_process()]
+        if not running:
+            return
+        if not said:
+            log(f"waiting for {len(running)} trial(s) other workers are evaluating (trial(s) "
+                f"{', '.join(str(t.number) for t in running)}) before the report ...")
+            said = True
+        time.sleep(poll_s)
+
+
 def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.dashboard import LiveDashboard
-    from evo_opt.redundancy import redundancy_prior
-    from evo_opt.report import matching_evaluation, write_study_report
+    from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
+    from evo_opt.report import matching_evaluation, publish_figures, write_study_report
     from objectives.early_stopping import TargetEarlyStopping, stop_record
     from objectives.rollout import Protocol, RolloutObjective
 
@@ -218,13 +264,13 @@ def search(cfg: DictConfig, log=print) -> dict:
     adopt_shared_evaluations(study, storage, settings, log)
     prior = None
     if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:
-        if "prior" not in study.user_attrs:
+        if study_prior(study) is None:
             log("computing the redundancy prior from uncached rollouts ...")
             p = cfg.study.prior
             weights = redundancy_prior(policy, cfg.study.task, metrics=(p.metric,), n_episodes=p.episodes, max_queries=p.max_queries)
-            study.set_user_attr("prior", np.round(weights[p.metric], 5).tolist())
-            study.set_user_attr("prior_metric", p.metric)
-        prior = np.asarray(study.user_attrs["prior"])
+            save_study_prior(study, weights[p.metric], p.metric)
+        prior, metric = study_prior(study)
+        publish_figures(study, run_dir, {"redundancy.html": prior_heatmap(prior, metric)})
     sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler)
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
@@ -249,15 +295,17 @@ def search(cfg: DictConfig, log=print) -> dict:
                          delta_acc=cfg.study.delta_acc, cap=cfg.study.max_evaluations)
     live.describe(study)
     if stop_record(study) is None:
-        requeue_interrupted(study, log)
+        recover_trials(study, log)
         printer = ProgressPrinter(log, cfg.study.max_evaluations, cfg.study.delta_acc)
-        callbacks = [printer, stopper, live] if cfg.progress else [stopper, live]
+        recover = lambda study, trial: recover_trials(study, log)  # a dead worker's trial, before the cap counts  # noqa: E731
+        callbacks = [recover, printer, stopper, live] if cfg.progress else [recover, stopper, live]
         try:
             study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
         except KeyboardInterrupt:
             n = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
             raise Interrupted(f"stopped after {n} evaluated schedules of study {cfg.study_name}") from None
     log(f"search stopped: {stop_record(study)}")
+    wait_for_running(study, log)
     if ddim_steps is not None and cfg.final_eval and full_result is None and "final_uncached" not in study.user_attrs:
         log("final evaluation of the policy as trained (uncached, its own sampler) ...")
         full_result = uncached.final(None, study)
@@ -283,15 +331,21 @@ def outcome(s: dict, run_dir: Path) -> str:
 # q_base and the uncached final are the policy as trained (its own sampler), the prior is of the lattice
 _UNCACHED = (("weights_sha256",), ("study", "task"), ("study", "protocol"))
 _PRIOR = (("weights_sha256",), ("study", "task"), ("study", "ddim_steps"), ("study", "prior"))
-SHARED_EVALUATIONS = {"q_base": _UNCACHED, "q_base_eval": _UNCACHED, "final_uncached": _UNCACHED,
-                      "prior": _PRIOR, "prior_metric": _PRIOR}
+SHARED_EVALUATIONS = {"q_base": _UNCACHED, "q_base_eval": _UNCACHED, "final_uncached": _UNCACHED, "prior": _PRIOR}
 
 
 def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=print) -> None:
     """Copy q_base, the prior and the uncached final evaluation from another study in the same storage
     that computed them for the same weights, task and protocol (the prior: the same lattice and prior
     settings), so comparing samplers or descending a frontier ladder pays for them once."""
-    missing = [name for name in SHARED_EVALUATIONS if name not in study.user_attrs]
+    from evo_opt.redundancy import PRIOR_ATTR
+
+    def stored(study_id: int, name: str):  # the prior is a system attribute, the rest user attributes
+        if name == "prior":
+            return storage.get_study_system_attrs(study_id).get(PRIOR_ATTR)
+        return storage.get_study_user_attrs(study_id).get(name)
+
+    missing = [name for name in SHARED_EVALUATIONS if stored(study._study_id, name) is None]
     if not missing:
         return
     for other in optuna.get_all_study_summaries(storage, include_best_trial=False):
@@ -300,10 +354,14 @@ def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=p
             continue
         for name in list(missing):
             paths = SHARED_EVALUATIONS[name]
-            if name in other.user_attrs and settings_key(theirs, paths) == settings_key(settings, paths):
-                study.set_user_attr(name, other.user_attrs[name])
+            value = stored(other._study_id, name)
+            if value is not None and settings_key(theirs, paths) == settings_key(settings, paths):
+                if name == "prior":
+                    storage.set_study_system_attr(study._study_id, PRIOR_ATTR, value)
+                else:
+                    study.set_user_attr(name, value)
                 missing.remove(name)
-                if name in ("q_base", "prior", "final_uncached"):
+                if name != "q_base_eval":
                     log(f"{name} taken from study {other.study_name} (same weights and protocol)")
 
 

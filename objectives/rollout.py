@@ -20,16 +20,19 @@ from dataclasses import asdict, dataclass
 import optuna
 from optuna.trial import TrialState
 
+from evo_opt.dashboard import save_trial_note
 from evo_opt.evaluate import Episode, LockstepEvaluator, default_batch_size, evaluate
 from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
+from evo_opt.workers import this_process
 from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
 
 
 INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
-RETRY_OF_KEY = "retry_of"
-REFRESHES_PARAM = "refreshes"  # the params every sampler's trials report: refreshes per unit  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
+RETRY_OF_KEY = "retry_of"  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
+REFRESHES_PARAM = "refreshes"  # the params every sampler's trials report: refreshes per unit
+WORKER_KEY = "worker"  # host:pid:start of the process evaluating the trial (evo_opt.workers.this_process)
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,7 @@ class RolloutObjective:
         return Schedule.from_items(items, self.n_layers, self.n_steps, k=self.k)
 
     def __call__(self, trial: optuna.Trial) -> float:
+        trial.set_user_attr(WORKER_KEY, this_process())
         schedule = self.schedule_of(trial)
         trial.set_user_attr(ITEMS_KEY, schedule.items())
         try:
@@ -96,6 +100,7 @@ class RolloutObjective:
         trial.set_user_attr("unit_counts", list(schedule.unit_counts().values()))
         for unit, count in schedule.unit_counts().items():  # single-valued: recorded as is, whatever the sampler
             trial.suggest_int(f"{REFRESHES_PARAM} {unit}", count, count)  # (the dashboard's params and importances)
+        save_trial_note(trial, schedule, report["gflops_cached"])
         result = self.quick(schedule)
         trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
         trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))

@@ -25,6 +25,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.checkpoint import load_policy  # noqa: E402
 from evo_opt.evaluate import evaluate  # noqa: E402
+from evo_opt.redundancy import study_prior  # noqa: E402
 from evo_opt.schedule import Schedule  # noqa: E402
 
 EPS = 0.005
@@ -77,7 +78,7 @@ def main() -> None:
     policy = load_policy(args.checkpoint)
     summary = Path(args.prior_study) / "study.db"
     study = optuna.load_study(study_name=Path(args.prior_study).name, storage=f"sqlite:///{summary}")
-    prior = np.asarray(study.user_attrs["prior"]).reshape(3 * policy.config.n_layer, policy.config.num_inference_steps)
+    prior = study_prior(study)[0].reshape(3 * policy.config.n_layer, policy.config.num_inference_steps)
     rows = []
     print("| schedule (K = 192) | quick score (20 episodes) |\n|---|---|")
     for name, schedule in schedules(prior, np.random.default_rng(0)).items():

@@ -1,4 +1,5 @@
 import json
+import os
 
 import numpy as np
 import pytest
@@ -45,3 +46,47 @@ def tiny_checkpoint(tmp_path_factory):
     folder = tmp_path_factory.mktemp("ckpt") / "tiny"
     save_policy(policy.eval(), folder, metadata={"task": "pusht"})
     return folder
+
+
+# the database servers of the machine (.ci/run sets both EVO_REQUIRE_* to 1: there a missing server fails)
+SERVERS = {
+    "postgresql": (os.environ.get("EVO_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test"), "EVO_REQUIRE_POSTGRES"),
+    "mysql": (os.environ.get("EVO_TEST_MYSQL_URL", "mysql+pymysql://root@127.0.0.1:3306/test"), "EVO_REQUIRE_MYSQL"),
+}
+
+
+def server_url(kind: str) -> str:
+    """The URL of database server ``kind`` (a key of SERVERS); skips the test with a reason where it does not
+    answer, unless its EVO_REQUIRE_* variable is 1, which turns the skip into a failure."""
+    import sqlalchemy
+
+    url, require = SERVERS[kind]
+    try:
+        with sqlalchemy.create_engine(url, connect_args={"connect_timeout": 3}).connect():
+            pass
+    except Exception as exc:  # any failure to connect means no usable server
+        reason = f"{kind} not reachable at {url}: {str(exc).splitlines()[0]}"
+        if os.environ.get(require) == "1":
+            pytest.fail(f"{reason} ({require}=1)")
+        pytest.skip(reason)
+    return url
+
+
+def fresh_database(kind: str) -> tuple[str, callable]:
+    """A new, empty database on server ``kind`` (no Optuna tables yet) and a function that drops it."""
+    import uuid
+
+    import sqlalchemy
+
+    url = sqlalchemy.engine.make_url(server_url(kind))
+    name = f"evo_{uuid.uuid4().hex[:10]}"
+    admin = sqlalchemy.create_engine(url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as c:
+        c.execute(sqlalchemy.text(f"CREATE DATABASE {name}"))
+
+    def drop():
+        sqlalchemy.create_engine(url.set(database=name)).dispose()
+        with admin.connect() as c:
+            c.execute(sqlalchemy.text(f"DROP DATABASE {name}" + (" WITH (FORCE)" if kind == "postgresql" else "")))
+
+    return url.set(database=name).render_as_string(hide_password=False), drop

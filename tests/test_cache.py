@@ -129,8 +129,8 @@ def cached_by_definition(policy, schedule, obs, generator):
     scheduler.set_timesteps(schedule.n_steps)
     cond = policy.obs_normalizer.normalize(obs)
     sample = torch.randn((obs.shape[0], 16, 2), generator=generator)
+    cache = {}
     for k, t in enumerate(scheduler.timesteps):
-        cache = {} if k == 0 else cache
         time_emb = model.time_embedding(t[None].expand(obs.shape[0])).unsqueeze(1)
         memory = model.encoder(torch.cat([time_emb, model.cond_obs_emb(cond)], 1) + model.cond_pos_emb)
         x = model.input_emb(sample) + model.pos_emb

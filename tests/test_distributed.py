@@ -6,7 +6,6 @@ EVO_REQUIRE_MYSQL=1 (both set by .ci/run), which turn the skip into a failure. T
 declared stand-in (tests/distributed_worker.py).
 """
 
-import os
 import signal
 import subprocess
 import sys
@@ -19,29 +18,15 @@ import pytest
 from optuna.trial import TrialState
 
 from samplers.fixed_cardinality import ITEMS_KEY
+from conftest import SERVERS, server_url
 
-SERVERS = {
-    "postgresql": (os.environ.get("EVO_TEST_POSTGRES_URL", "postgresql://postgres@127.0.0.1:5432/test"), "EVO_REQUIRE_POSTGRES"),
-    "mysql": (os.environ.get("EVO_TEST_MYSQL_URL", "mysql+pymysql://root@127.0.0.1:3306/test"), "EVO_REQUIRE_MYSQL"),
-}
 WORKER = str(Path(__file__).with_name("distributed_worker.py"))
 GEN_KEY = "FixedCardinalityGASampler:generation"
 
 
 @pytest.fixture(scope="module", params=sorted(SERVERS))
 def db_url(request):
-    import sqlalchemy
-
-    url, require = SERVERS[request.param]
-    try:
-        with sqlalchemy.create_engine(url, connect_args={"connect_timeout": 3}).connect():
-            pass
-    except Exception as exc:  # any failure to connect means no usable server
-        reason = f"{request.param} not reachable at {url}: {str(exc).splitlines()[0]}"
-        if os.environ.get(require) == "1":
-            pytest.fail(f"{reason} ({require}=1)")
-        pytest.skip(reason)
-    return url
+    return server_url(request.param)
 
 
 @pytest.fixture
@@ -93,3 +78,36 @@ def test_killed_worker_trial_is_retried(db_url, study_name):
     assert retried[0].user_attrs[ITEMS_KEY] == victim.user_attrs[ITEMS_KEY]  # the same schedule, evaluated once
     done = study.get_trials(states=(TrialState.COMPLETE,))
     assert len(done) >= 30 and len({t.user_attrs["signature"] for t in done}) == len(done)
+
+
+@pytest.mark.parametrize("storage_kind", ["sqlite", "journal", "postgresql", "mysql"])
+def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint, storage_kind):
+    """Four `python -m evo_opt.run` started in the same second on a study nobody created (for the servers, in a
+    new database without Optuna's tables): all four join it and evaluate trials, no schedule twice."""
+    from conftest import fresh_database
+
+    from evo_opt.run import open_storage
+
+    drop = lambda: None  # noqa: E731
+    if storage_kind == "sqlite":
+        storage = f"sqlite:///{tmp_path}/study.db"
+    elif storage_kind == "journal":
+        storage = f"journal:{tmp_path}/study.log"
+    else:
+        storage, drop = fresh_database(storage_kind)
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "sampler=random", f"runs_dir={tmp_path}",
+            f"study.checkpoint={tiny_checkpoint}", f"storage={storage}", "study.refreshes_per_unit=2",
+            "study.max_evaluations=24", "study.protocol.quick_episodes=1", "study.protocol.formal_episodes=1",
+            "study.delta_acc=-1", "final_eval=false", "threads=1"]
+    try:
+        procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(4)]
+        outputs = [p.communicate(timeout=600)[0] for p in procs]
+        assert [p.returncode for p in procs] == [0] * 4, "\n".join(o[-1500:] for o in outputs)
+        study = optuna.load_study(study_name="pusht_m8-random", storage=open_storage(storage))
+        done = study.get_trials(states=(TrialState.COMPLETE,))
+        assert len({t.user_attrs["signature"] for t in done}) == len(done) >= 24  # no schedule evaluated twice
+        workers = {t.user_attrs["worker"] for t in done}
+        assert len(workers) == 4  # each of the four evaluated trials
+        assert not study.get_trials(states=(TrialState.RUNNING,))
+    finally:
+        drop()

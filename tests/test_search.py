@@ -12,9 +12,9 @@ import numpy as np
 import optuna
 import pytest
 
-from evo_opt.checkpoint import save_policy
+from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
-from objectives.early_stopping import Q_BASE, STOP, VERIFICATIONS, TargetEarlyStopping, stop_record
+from objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
 from objectives.rollout import Protocol, RolloutObjective
 from samplers.fixed_cardinality import ITEMS_KEY
 
@@ -144,7 +144,8 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
     signatures = [t.user_attrs["signature"] for t in study.trials]
     assert len(signatures) == 6 and len(set(signatures)) == 6
-    assert np.asarray(study.user_attrs["prior"]).shape == (6, 10)
+    prior, metric = study_prior(study)
+    assert prior.shape == (6, 10) and metric == "cosine" and "prior" not in study.user_attrs  # not in the attribute table
     # the preset's seed schedule (EfficientVLA at the study's M) is the first trial
     assert study.trials[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()
     assert study.trials[0].user_attrs["origin"] == "seed uniform" and study.user_attrs["seed_schedules"] == ["uniform"]
@@ -169,19 +170,27 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert t[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()  # seeded whatever the sampler
     # the dashboard tells the story: the metric's name, the note (protocol, q_base, target, status), live figures
     for name, folder, n in (("pusht_m8-evo", run_dir, 7), ("pusht_m8-tpe", tmp_path / "pusht_m8-tpe", 6)):
-        with Dashboard(f"sqlite:///{folder}/study.db") as dashboard:
-            [summary_] = dashboard.get("/api/studies")["study_summaries"]
-            detail = dashboard.get(f"/api/studies/{summary_['study_id']}")
+        with Dashboard(f"sqlite:///{folder}/study.db", artifact_dir=folder / "artifacts") as dashboard:
+            detail, artifacts = dashboard.study_page()  # every request the study page makes answers 200
             assert detail["name"] == name and detail["objective_names"] == ["quick score"]
             note = detail["note"]["body"]
             assert f"## {name}" in note and "K = 12 refreshes" in note and "quick 2 episodes (seeds from 300000)" in note
             assert "target 1." in note and f"status: {n}/{n} evaluated schedules" in note and "stopped (cap)" in note
-            assert {g["id"] for g in detail["plotly_graph_objects"]} == {"best-schedule", "trajectory"}
+            # the prior: a figure and an artifact from the start (EVO's studies; TPE uses none)
+            with_prior = name.endswith("evo")
+            assert {g["id"] for g in detail["plotly_graph_objects"]} == {"best-schedule", "trajectory"} | ({"prior"} if with_prior else set())
+            assert "schedule.html" in artifacts and ("redundancy.html" in artifacts) == with_prior
             # each trial reports its refreshes per unit as params, the same for every sampler, so the
             # parameter-importance card has params to show (without any it answers HTTP 500)
             evaluated = [t for t in detail["trials"] if t["state"] == "Complete"]
             assert all({p["name"] for p in t["params"]} >= {"refreshes layers.0.SA", "refreshes layers.1.FFN"} for t in evaluated)
-            assert dashboard.get(f"/api/studies/{summary_['study_id']}/param_importances")["param_importances"]
+            # and its schedule as a note a person reads (and a .txt schedule file): per unit, its steps
+            for t in evaluated:
+                schedule = Schedule.from_items(study_of(folder, name).trials[t["number"]].user_attrs[ITEMS_KEY], 2, 10)
+                block = t["note"]["body"].split("```")[1]
+                assert Schedule.from_table(block, 2, 10) == schedule
+                assert all(int(line.split("#")[1]) == len(line.split(":")[1].split("#")[0].split(","))
+                           for line in block.strip().splitlines())  # each line ends with its unit's refreshes
     # the ablation table of the report reads both finished searches
     from evo_opt.report import main as report_main
 
@@ -227,17 +236,43 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def study_of(folder, name):
+    return optuna.load_study(study_name=name, storage=f"sqlite:///{folder}/study.db")
+
+
 class Dashboard:
     """optuna-dashboard serving ``storage`` on a free port, for as long as the ``with`` block."""
 
-    def __init__(self, storage):
+    # the server-side plots of the study page (its "Matplotlib" plot backend)
+    PLOTS = ("contour", "slice", "parallel_coordinate", "rank", "edf", "timeline")
+
+    def __init__(self, storage, artifact_dir=None):
         self.port = free_port()
         dashboard = str(pathlib.Path(sys.executable).parent / "optuna-dashboard")
-        self.proc = subprocess.Popen([dashboard, storage, "--host", "127.0.0.1", "--port", str(self.port)],
+        extra = ["--artifact-dir", str(artifact_dir)] if artifact_dir else []
+        self.proc = subprocess.Popen([dashboard, storage, "--host", "127.0.0.1", "--port", str(self.port), *extra],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
-    def get(self, path):
-        return json.load(urllib.request.urlopen(f"http://127.0.0.1:{self.port}{path}", timeout=10))
+    def get(self, path, raw=False):
+        with urllib.request.urlopen(f"http://127.0.0.1:{self.port}{path}", timeout=60) as response:
+            assert response.status == 200, path  # (urlopen raises on 4xx/5xx)
+            return response.read() if raw else json.load(response)
+
+    def study_page(self):
+        """Make every GET request of the study page of the only study: the page, the meta data, the study list,
+        the study (as first and as later polled), the parameter importances, the server-side plots and each
+        study artifact. Returns the study's detail and {artifact file name: bytes}."""
+        [summary] = self.get("/api/studies")["study_summaries"]
+        sid = summary["study_id"]
+        assert b"<html" in self.get(f"/dashboard/studies/{sid}", raw=True).lower()
+        self.get("/api/meta")
+        detail = self.get(f"/api/studies/{sid}")
+        assert self.get(f"/api/studies/{sid}?after={len(detail['trials'])}")["trials"] == []
+        assert self.get(f"/api/studies/{sid}/param_importances")["param_importances"]
+        for plot in self.PLOTS:
+            assert self.get(f"/api/studies/{sid}/plot/{plot}")
+        artifacts = {a["filename"]: self.get(f"/artifacts/{sid}/{a['artifact_id']}", raw=True) for a in detail["artifacts"]}
+        return detail, artifacts
 
     def __enter__(self):
         deadline = time.time() + 60
@@ -265,37 +300,55 @@ def test_dashboard_serves_the_study(tmp_path):
         assert len(dashboard.get(f"/api/studies/{study_id}")["trials"]) == 3
 
 
-def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint):
+@pytest.mark.parametrize("storage_kind", ["sqlite", "postgresql"])
+def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, storage_kind):
+    """SIGKILL mid-trial, rerun at once (well inside the heartbeat's grace period): the rerun fails the dead
+    process's trial and evaluates its schedule exactly once more; nothing completed is lost or redone."""
     import signal
 
+    from conftest import fresh_database
+
+    if storage_kind == "sqlite":
+        storage, drop = f"sqlite:///{tmp_path}/study.db", lambda: None
+    else:
+        storage, drop = fresh_database(storage_kind)
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
-            "study.refreshes_per_unit=2", "study.max_evaluations=8", "study.protocol.quick_episodes=2",
+            f"storage={storage}", "study.refreshes_per_unit=2", "study.max_evaluations=8", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
-    storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    completed = []
-    while time.time() < deadline and proc.poll() is None:
-        try:
-            study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
-            completed = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
-        except Exception:  # study not created yet
-            completed = []
-        if len(completed) >= 3:
-            break
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGKILL)  # mid-search: a trial may be running
-    proc.wait()
-    before = {t.number: (t.user_attrs["signature"], t.value) for t in completed}
-    assert len(before) >= 3
-    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
-    assert again.returncode == 0, again.stderr[-2000:]
-    study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
-    done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
-    after = {t.number: (t.user_attrs["signature"], t.value) for t in done}
-    assert all(after[n] == v for n, v in before.items())  # nothing completed was lost or redone
-    assert len(done) == 8 and len({sig for sig, _ in after.values()}) == 8  # no schedule evaluated twice
+    try:
+        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.time() + 300
+        completed, killed = [], None
+        while time.time() < deadline and proc.poll() is None:
+            try:
+                study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+                completed = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+                running = [t for t in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)) if ITEMS_KEY in t.user_attrs]
+            except Exception:  # study not created yet
+                completed, running = [], []
+            if len(completed) >= 3 and running:  # mid-trial: its schedule drawn, its rollouts under way
+                proc.send_signal(signal.SIGKILL)
+                killed = running[0]
+                break
+            time.sleep(0.05)
+        proc.wait()
+        assert killed is not None, "no trial was running after the third"
+        before = {t.number: (t.user_attrs["signature"], t.value) for t in completed}
+        again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+        assert again.returncode == 0, again.stderr[-2000:]
+        assert f"trial {killed.number} was left running by a process that has ended" in again.stdout
+        study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+        assert not study.get_trials(states=(optuna.trial.TrialState.RUNNING,))  # none stays RUNNING
+        assert study.trials[killed.number].state == optuna.trial.TrialState.FAIL
+        done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+        after = {t.number: (t.user_attrs["signature"], t.value) for t in done}
+        assert all(after[n] == v for n, v in before.items())  # nothing completed was lost or redone
+        assert len(done) == 8 and len({sig for sig, _ in after.values()}) == 8  # no schedule evaluated twice
+        retries = [t for t in done if t.user_attrs.get("retry_of") == killed.number]
+        assert len(retries) == 1 and retries[0].user_attrs[ITEMS_KEY] == killed.user_attrs[ITEMS_KEY]  # exactly once more
+    finally:
+        drop()
 
 
 def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
