@@ -44,6 +44,8 @@ def save_policy(policy: DiffusionPolicy, folder: str | Path, metadata: dict | No
 def load_policy(folder: str | Path) -> DiffusionPolicy:
     """Load a policy saved by :func:`save_policy`, in eval mode."""
     folder = Path(folder)
+    if folder.is_file():
+        raise CheckpointError(_a_file(folder))
     try:
         raw = json.loads((folder / CONFIG).read_text())
         config = PolicyConfig.from_dict(raw["policy"])
@@ -65,9 +67,15 @@ def load_policy(folder: str | Path) -> DiffusionPolicy:
 def load_any_policy(path: str | Path, *, trust_pickle: bool = False) -> DiffusionPolicy:
     """A ``save_policy`` folder, or a Diffusion Policy ``.ckpt`` file (needs ``trust_pickle``)."""
     path = Path(path)
-    if path.suffix == ".ckpt" or path.is_file():
+    if path.suffix == ".ckpt":
         return load_diffusion_policy_ckpt(path, trust_pickle=trust_pickle)
     return load_policy(path)
+
+
+def _a_file(path: Path) -> str:
+    if path.name in (CONFIG, WEIGHTS):
+        return f"{path} is a file of a policy folder; pass the folder, {path.parent}"
+    return f"{path} is a file, not a policy folder (config.json + model.safetensors) or a Diffusion Policy .ckpt"
 
 
 def load_state_strict(module: torch.nn.Module, state: dict, source: str) -> None:

@@ -18,7 +18,6 @@ the ones it really reaches. The file depends only on the arguments.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -26,7 +25,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from evo_opt.cli import Parser, count, positive_int, threads
 from evo_opt.demos import episode_seed, expert_for, save_demos
+from evo_opt.workers import use_threads
 
 SHADOW_SEED_UNUSED = 0  # the shadow env's own reset state is overwritten by copy_state
 
@@ -91,25 +92,24 @@ def run_batch(policy, task, Expert, args, first: int, n: int):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = Parser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", default="checkpoints/pusht", help="policy folder that drives the episodes")
     ap.add_argument("--task", default=None, help="task (default: the checkpoint's, else pusht)")
-    ap.add_argument("--episodes", type=int, default=150)
-    ap.add_argument("--seed", type=int, default=7, help="master seed (reset seeds seed*100000 + i)")
-    ap.add_argument("--label-every", type=int, default=1, help="label every n-th action chunk")
-    ap.add_argument("--label-steps", type=int, default=20, help="expert steps per takeover")
-    ap.add_argument("--batch-size", type=int, default=None,
+    ap.add_argument("--episodes", type=positive_int, default=150)
+    ap.add_argument("--seed", type=count, default=7, help="master seed (reset seeds seed*100000 + i)")
+    ap.add_argument("--label-every", type=positive_int, default=1, help="label every n-th action chunk")
+    ap.add_argument("--label-steps", type=positive_int, default=20, help="expert steps per takeover")
+    ap.add_argument("--batch-size", type=positive_int, default=None,
                     help="episodes in lockstep (part of the protocol: one noise stream per batch; default: the task's "
                          "evaluation batch, 10 for robosuite, else 20)")
     ap.add_argument("--out", default="data/pusht_dagger.npz")
+    ap.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     args = ap.parse_args(argv)
-    if min(args.episodes, args.label_every, args.label_steps) < 1 or (args.batch_size is not None and args.batch_size < 1):
-        ap.error("--episodes, --label-every, --label-steps and --batch-size must be >= 1")
 
     from evo_opt.checkpoint import checkpoint_task, load_policy
     from evo_opt.tasks import get_task
 
-    torch.set_num_threads(1)
+    use_threads(args.threads)
     try:
         policy = load_policy(args.checkpoint).eval()
         trained_on = checkpoint_task(args.checkpoint)

@@ -19,7 +19,6 @@ episodes are kept. The npz holds
 
 from __future__ import annotations
 
-import argparse
 import json
 import multiprocessing
 import os
@@ -29,6 +28,8 @@ from contextlib import nullcontext
 
 import numpy as np
 from tqdm import tqdm
+
+from evo_opt.cli import Parser, count, positive_int
 
 SEED_STRIDE = 100000
 NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second
@@ -168,21 +169,21 @@ def _episode_job(job):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = Parser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square"])
-    ap.add_argument("--episodes", type=int, default=150, help="episodes to attempt")
-    ap.add_argument("--seed", type=int, default=0, help="master seed")
+    ap.add_argument("--episodes", type=positive_int, default=150, help="episodes to attempt")
+    ap.add_argument("--seed", type=count, default=0, help="master seed")
     ap.add_argument("--out", default="data/pusht_demos.npz")
     ap.add_argument("--eval-only", action="store_true", help="only report the expert success rate")
     ap.add_argument("--noise", type=float, default=1.0, help="expert randomization scale")
-    ap.add_argument("--max-steps", type=int, default=0, help="episode limit (0: the task's, 300 Push-T, 400 robosuite)")
-    ap.add_argument("--extra-steps", type=int, default=0,
+    ap.add_argument("--max-steps", type=count, default=0, help="episode limit (0: the task's, 300 Push-T, 400 robosuite)")
+    ap.add_argument("--extra-steps", type=count, default=0,
                     help="steps recorded after the first success (0 = stop at success)")
     ap.add_argument("--action-noise", type=float, default=0.0,
                     help="std of the DART offset added to executed actions (action units: px for Push-T); labels stay clean")
     ap.add_argument("--noisy-fraction", type=float, default=1.0,
                     help="fraction of episodes driven with --action-noise (the rest clean)")
-    ap.add_argument("--workers", type=int, default=1, help="expert processes (the output does not depend on it)")
+    ap.add_argument("--workers", type=count, default=1, help="expert processes (the output does not depend on it)")
     args = ap.parse_args(argv)
 
     t0 = time.time()

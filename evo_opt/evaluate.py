@@ -20,8 +20,6 @@ episode's noise depends on which other episodes are live in its batch.)
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import statistics
 import sys
@@ -365,24 +363,29 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
+    from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
     from evo_opt.schedule import ScheduleError
+    from evo_opt.workers import use_threads
 
-    parser = argparse.ArgumentParser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
+    parser = Parser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
     parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json) or a Diffusion Policy .ckpt")
     parser.add_argument("--trust-pickle", action="store_true", help="allow loading a pickled .ckpt (runs code from the file)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
     parser.add_argument("--schedule", help=SCHEDULE_HELP)
-    parser.add_argument("--episodes", type=int, default=50, help="episodes per seed group")
-    parser.add_argument("--groups", type=int, default=3, help="seed groups (mean ± std across groups)")
-    parser.add_argument("--seed-start", type=int, default=None, help="first reset seed (default: task's test seeds)")
-    parser.add_argument("--noise-seed", type=int, default=0)
-    parser.add_argument("--batch-size", type=int, default=None, help="envs in lockstep (default: the task's, e.g. 10 for robosuite; else --episodes)")
-    parser.add_argument("--workers", type=int, default=0,
+    parser.add_argument("--episodes", type=positive_int, default=50, help="episodes per seed group")
+    parser.add_argument("--groups", type=positive_int, default=3, help="seed groups (mean ± std across groups)")
+    parser.add_argument("--seed-start", type=count, default=None, help="first reset seed (default: task's test seeds)")
+    parser.add_argument("--noise-seed", type=count, default=0)
+    parser.add_argument("--batch-size", type=positive_int, default=None, help="envs in lockstep (default: the task's, e.g. 10 for robosuite; else --episodes)")
+    parser.add_argument("--workers", type=count, default=0,
                         help="env worker processes (0: step the envs in this process); changes the noise batches")
-    parser.add_argument("--out", help="write the JSON result here")
-    parser.add_argument("--gif", help="also write an animated GIF of the first --gif-episodes episodes")
-    parser.add_argument("--gif-episodes", type=int, default=3)
+    parser.add_argument("--threads", type=threads, default="auto",
+                        help="torch threads (auto: the cores divided by the evo_opt processes running here)")
+    parser.add_argument("--out", type=output_file, help="write the JSON result here")
+    parser.add_argument("--gif", type=output_file, help="also write an animated GIF of the first --gif-episodes episodes")
+    parser.add_argument("--gif-episodes", type=positive_int, default=3)
     args = parser.parse_args(argv)
+    use_threads(args.threads)
     try:
         policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
         schedule = parse_schedule_arg(args.schedule, policy.config) if args.schedule else None
@@ -401,8 +404,7 @@ def main(argv=None) -> int:
           f"K={result['schedule_k'] or 'full'}, {result['wall_time_s']:.1f} s")
     if args.out:
         result.update(checkpoint=args.checkpoint, weights_sha256=weights_digest(args.checkpoint))
-        with open(args.out, "w") as f:
-            json.dump(result, f, indent=1)
+        write_json(args.out, result)
     if args.gif:
         seeds = [e["seed"] for e in result["per_episode"][: args.gif_episodes]]
         n = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from evo_opt.cli import Parser, positive_int
 from evo_opt.schedule import Schedule
 
 
@@ -105,7 +106,6 @@ def flops_report(cfg, schedule: Schedule, batch: int = 1) -> dict:
 
 def main(argv=None) -> int:
     """``python -m evo_opt.flops [--checkpoint DIR] [--schedule SPEC]`` (SPEC as ``evaluate --schedule``)"""
-    import argparse
     import json
     import sys
 
@@ -114,14 +114,14 @@ def main(argv=None) -> int:
     from evo_opt.policy import PolicyConfig
     from evo_opt.schedule import ScheduleError
 
-    parser = argparse.ArgumentParser(description="GFLOPs per action query, uncached vs a cache schedule.")
+    parser = Parser(description="GFLOPs per action query, uncached vs a cache schedule.")
     parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T)")
     parser.add_argument("--schedule", default="uniform:8", help=SCHEDULE_HELP + " (default uniform:8)")
-    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--batch", type=positive_int, default=1)
     args = parser.parse_args(argv)
     try:
         cfg = load_policy(args.checkpoint).config if args.checkpoint else PolicyConfig(obs_dim=18, action_dim=2)
-        schedule = parse_schedule_arg(args.schedule, cfg)
+        schedule = parse_schedule_arg(args.schedule, cfg).require_lattice(cfg.n_layer, cfg.num_inference_steps)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

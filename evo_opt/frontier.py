@@ -39,7 +39,9 @@ import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, fmt, write_frontier
-from evo_opt.run import _UNCACHED, _check_groups, adopt_shared_evaluations, open_storage, run_job, search, settings_key
+from evo_opt.run import (_UNCACHED, _check_groups, adopt_shared_evaluations, check_study_settings, open_storage, run_job,
+                         search, settings_key)
+from evo_opt.workers import threads_setting, use_threads
 
 # what a stored point depends on: a frontier resumed with other values would mix incomparable points
 _SAME = (*_UNCACHED, ("study", "delta_acc"))
@@ -63,11 +65,9 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         raise ValueError(f"frontier.descent_seeds={f.descent_seeds}: expected a positive integer")
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
+    check_study_settings(cfg.study)
     earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
-    if cfg.threads:
-        import torch
-
-        torch.set_num_threads(cfg.threads)
+    use_threads(threads_setting(cfg.threads))
     folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"
     folder.mkdir(parents=True, exist_ok=True)
     storage_url = cfg.storage or f"sqlite:///{folder / 'study.db'}"

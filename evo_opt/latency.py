@@ -24,6 +24,7 @@ import torch
 
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.checkpoint import CheckpointError, load_policy
+from evo_opt.cli import Parser, count, positive_int
 from evo_opt.flops import flops_report
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule, ScheduleError
@@ -108,17 +109,17 @@ def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None 
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = Parser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T, random weights)")
     parser.add_argument("--schedule", help="schedule file (JSON or per-unit table), or a generated one as for evaluate: uniform:M, ...")
-    parser.add_argument("--random-k", type=int, default=192, help="K of a random valid schedule (if no --schedule)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random schedule")
-    parser.add_argument("--ddim-steps", type=int, default=0, help="time DDIM with this many steps (uncached) instead of a schedule")
-    parser.add_argument("--obs-dim", type=int, default=18)
-    parser.add_argument("--action-dim", type=int, default=2)
-    parser.add_argument("--processes", type=int, default=3)
-    parser.add_argument("--warmup", type=int, default=10)
-    parser.add_argument("--iters", type=int, default=50)
+    parser.add_argument("--random-k", type=positive_int, default=192, help="K of a random valid schedule (if no --schedule)")
+    parser.add_argument("--seed", type=count, default=0, help="seed of the random schedule")
+    parser.add_argument("--ddim-steps", type=count, default=0, help="time DDIM with this many steps (uncached) instead of a schedule")
+    parser.add_argument("--obs-dim", type=positive_int, default=18)
+    parser.add_argument("--action-dim", type=positive_int, default=2)
+    parser.add_argument("--processes", type=positive_int, default=3)
+    parser.add_argument("--warmup", type=count, default=10)
+    parser.add_argument("--iters", type=positive_int, default=50)
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--json", help="write the summary here")

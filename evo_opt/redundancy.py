@@ -12,13 +12,15 @@ dissimilarity. Scores are min-max normalised to [0, 1] over the lattice (the pri
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
+
+from evo_opt.cli import Parser, positive_int, threads
+from evo_opt.workers import use_threads
 
 METRICS = ("cosine", "mse", "l1", "wasserstein")
 
@@ -160,14 +162,16 @@ def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
     from evo_opt.report import write_figure
 
-    parser = argparse.ArgumentParser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
+    parser = Parser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
     parser.add_argument("--checkpoint", required=True)
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--episodes", type=int, default=2)
-    parser.add_argument("--max-queries", type=int, default=16)
+    parser.add_argument("--episodes", type=positive_int, default=2)
+    parser.add_argument("--max-queries", type=positive_int, default=16)
+    parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--out", required=True, help="JSON with the normalised prior per metric")
     parser.add_argument("--figure", metavar="STEM", help="draw the cosine heatmap (paper Fig. 1) as STEM.html and STEM.png")
     args = parser.parse_args(argv)
+    use_threads(args.threads)
     try:
         policy = load_policy(args.checkpoint)
         task = args.task or checkpoint_task(args.checkpoint) or "pusht"

@@ -18,9 +18,11 @@ import torch
 from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 from optuna.trial import TrialState
 
+from evo_opt.cli import Parser, count, positive_int, threads
 from evo_opt.flops import flops_report
 from evo_opt.redundancy import heatmap
 from evo_opt.schedule import Schedule
+from evo_opt.workers import use_threads
 from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
 from samplers.fixed_cardinality import ITEMS_KEY
 
@@ -468,23 +470,22 @@ def summary_markdown(files: dict[str, str]) -> str:
 
 
 def main(argv=None) -> int:
-    import argparse
     import sys
 
     from evo_opt.checkpoint import checkpoint_task, load_policy
 
-    parser = argparse.ArgumentParser(description="Compare cache-schedule methods at one budget: tables and figures.")
+    parser = Parser(description="Compare cache-schedule methods at one budget: tables and figures.")
     parser.add_argument("--checkpoint", default="checkpoints/pusht")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--m", type=int, default=8, help="refreshes per unit (K = M x 24)")
+    parser.add_argument("--m", type=positive_int, default=8, help="refreshes per unit (K = M x 24)")
     parser.add_argument("--schedule", action="append", default=[], metavar="NAME=FILE",
                         help="a searched schedule to compare (e.g. 'EVO=runs/pusht_m8-evo/best_schedule.json'); repeatable")
-    parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--groups", type=int, default=3)
-    parser.add_argument("--bubble-units", type=int, default=3)
-    parser.add_argument("--stress-episodes", type=int, default=0, help="run the single-unit stress test with this many episodes")
-    parser.add_argument("--workers", type=int, default=0, help="env worker processes per evaluation")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--episodes", type=positive_int, default=50)
+    parser.add_argument("--groups", type=positive_int, default=3)
+    parser.add_argument("--bubble-units", type=positive_int, default=3)
+    parser.add_argument("--stress-episodes", type=count, default=0, help="run the single-unit stress test with this many episodes")
+    parser.add_argument("--workers", type=count, default=0, help="env worker processes per evaluation")
+    parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--full-result", metavar="JSON",
                         help="use this full-precision evaluation (python -m evo_opt.evaluate --out) of the same checkpoint "
                              "and protocol instead of evaluating full precision again")
@@ -500,7 +501,7 @@ def main(argv=None) -> int:
     parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
     parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    use_threads(args.threads)
     if args.redraw:
         try:
             print("\n".join(redraw(Path(args.out))))

@@ -221,14 +221,14 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.report import matching_evaluation, publish_figures, write_study_report
+    from evo_opt.workers import threads_setting, use_threads
     from objectives.early_stopping import TargetEarlyStopping, stop_record
     from objectives.rollout import Protocol, RolloutObjective
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
-    if cfg.threads:
-        import torch
-
-        torch.set_num_threads(cfg.threads)
+    check_study_settings(cfg.study)
+    threads = threads_setting(cfg.threads)
+    use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     ddim_steps = cfg.study.get("ddim_steps")
     if ddim_steps is not None:
@@ -297,7 +297,9 @@ def search(cfg: DictConfig, log=print) -> dict:
     if stop_record(study) is None:
         recover_trials(study, log)
         printer = ProgressPrinter(log, cfg.study.max_evaluations, cfg.study.delta_acc)
-        recover = lambda study, trial: recover_trials(study, log)  # a dead worker's trial, before the cap counts  # noqa: E731
+        def recover(study, trial):  # a dead worker's trial, before the cap counts; threads for the workers now here
+            recover_trials(study, log)
+            use_threads(threads)
         callbacks = [recover, printer, stopper, live] if cfg.progress else [recover, stopper, live]
         try:
             study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
@@ -312,6 +314,29 @@ def search(cfg: DictConfig, log=print) -> dict:
     summary = write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
     log(outcome(summary, run_dir))
     return summary
+
+
+def check_study_settings(study: DictConfig) -> None:
+    """The preset's numbers, before any work or any study is created: ValueError (one line) naming the first bad one."""
+    def integer(value, low: int) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+    checks = [("max_evaluations", study.max_evaluations, "a positive integer or null",
+               study.max_evaluations is None or integer(study.max_evaluations, 1)),
+              ("delta_acc", study.delta_acc, "a number",
+               isinstance(study.delta_acc, (int, float)) and not isinstance(study.delta_acc, bool)),
+              ("verify_seeds", study.get("verify_seeds", 0), "an integer >= 0", integer(study.get("verify_seeds", 0), 0))]
+    p = study.protocol
+    for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
+        checks.append((f"protocol.{name}", p[name], "a positive integer", integer(p[name], 1)))
+    for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers"):
+        value = p.get(name, 0)
+        checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
+    batch = p.get("batch_size")
+    checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
+    for name, value, expected, ok in checks:
+        if not ok:
+            raise ValueError(f"study.{name}={value!r}: expected {expected}")
 
 
 def outcome(s: dict, run_dir: Path) -> str:

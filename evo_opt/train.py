@@ -11,7 +11,6 @@ and the exported EMA policy (safetensors + config) after every evaluation.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import json
@@ -28,9 +27,11 @@ from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
 from evo_opt.checkpoint import load_policy, save_policy
+from evo_opt.cli import Parser, count, positive_int, threads
 from evo_opt.data import EpisodeWindows
 from evo_opt.demos import load_many
 from evo_opt.policy import PREDICTION_TYPES, DiffusionPolicy, PolicyConfig
+from evo_opt.workers import use_threads
 
 # Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
 # quarter width (0.57M parameters), which trains in about an hour on one core (docs/pusht.md).
@@ -54,7 +55,7 @@ def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
 
 
 def train(args) -> Path:
-    torch.set_num_threads(args.threads or torch.get_num_threads())
+    use_threads(args.threads)
     try:
         device = torch.device(args.device)
     except RuntimeError:
@@ -167,26 +168,26 @@ def train(args) -> Path:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = Parser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--demos", required=True, nargs="+", help="npz file(s) written by python -m evo_opt.demos")
     parser.add_argument("--out", required=True, help="run folder (resumes if it holds state.pt)")
     parser.add_argument("--task", default=None, help="task name if the demos do not record it")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    parser.add_argument("--steps", type=int, default=20000)
-    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--steps", type=positive_int, default=20000)
+    parser.add_argument("--batch-size", type=positive_int, default=256)
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--weight-decay", type=float, default=1e-3)
     parser.add_argument("--p-drop-attn", type=float, default=0.3, help="decoder dropout (Diffusion Policy: 0.3)")
-    parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--warmup", type=count, default=1000)
     parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default=None,
                         help="what the model outputs: the noise (epsilon, the default), the clean actions (sample) or the velocity (v_prediction); "
                              "with --init-from, the policy's own unless given")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--seed", type=count, default=0)
+    parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--device", default="cpu", help="torch device to train on, e.g. cuda (the EMA policy is exported for the CPU)")
-    parser.add_argument("--log-every", type=int, default=50)
-    parser.add_argument("--eval-every", type=int, default=2000)
-    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--log-every", type=positive_int, default=50)
+    parser.add_argument("--eval-every", type=count, default=2000)
+    parser.add_argument("--eval-episodes", type=count, default=20)
     parser.add_argument("--init-from", help="policy folder to fine-tune from (its size and normalizers; --preset is ignored)")
     parser.add_argument("--export", help="copy the final EMA policy folder here")
     args = parser.parse_args(argv)

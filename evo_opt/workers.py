@@ -34,3 +34,38 @@ def worker_alive(worker: str) -> bool | None:
         return False
     except PermissionError:
         return True
+
+
+def sharing_processes() -> int:
+    """How many ``python -m evo_opt.<entry point>`` processes run on this machine, this one included (at least 1)."""
+    count = 0
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            argv = cmdline.read_bytes().split(b"\0")
+        except OSError:  # ended meanwhile
+            continue
+        count += any(a == b"-m" and b.startswith(b"evo_opt.") for a, b in zip(argv, argv[1:]))
+    return max(count, 1)
+
+
+def cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def use_threads(setting) -> int:
+    """Set torch's intra-op threads: ``setting`` threads, or for ``"auto"`` this machine's cores divided by the
+    evo_opt processes sharing them (torch's default, one thread per core in every process, oversubscribes the
+    cores as soon as two run: each then runs several times slower). Returns the number set."""
+    import torch
+
+    n = max(1, cores() // sharing_processes()) if setting == "auto" else setting
+    if n != torch.get_num_threads():
+        torch.set_num_threads(n)
+    return n
+
+
+def threads_setting(value, option: str = "threads"):
+    """``value`` as a threads setting, ``"auto"`` or a positive integer; ValueError (one line) otherwise."""
+    if value == "auto" or (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+        return value
+    raise ValueError(f"{option}={value!r}: expected a positive integer or auto")

@@ -11,8 +11,9 @@ storage: null
 study_name: ${study.name}-${sampler.name}
 seed: 0
 n_jobs: 1
-# torch threads per process (0: torch's default); use 1 when several workers share the cores
-threads: 0
+# torch threads per process: a positive integer, or auto: the machine's cores divided by the evo_opt
+# processes running on it (counted again after every trial), so workers sharing the cores never oversubscribe them
+threads: auto
 # final 3 x 50 evaluation of the best schedule (and of the uncached policy) at the end
 final_eval: true
 # the uncached policy's final evaluation, made before under the same protocol (python -m evo_opt.evaluate
