@@ -21,6 +21,7 @@ episode's noise depends on which other episodes are live in its batch.)
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import sys
 import time
@@ -386,6 +387,8 @@ def main(argv=None) -> int:
     parser.add_argument("--gif-episodes", type=positive_int, default=3)
     args = parser.parse_args(argv)
     use_threads(args.threads)
+    if args.gif:  # robosuite renders offscreen through an OpenGL backend chosen when it is imported (EGL: no display)
+        os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
         schedule = parse_schedule_arg(args.schedule, policy.config) if args.schedule else None

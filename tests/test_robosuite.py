@@ -128,3 +128,23 @@ def test_shipped_lift_policy_in_the_evaluator_with_workers():
     assert runs[0]["per_episode"] == runs[1]["per_episode"]
     assert sum(e["success"] for e in episodes) >= 2  # the shipped policy lifts the cube
     assert all(e["steps"] <= 400 and e["score"] == float(e["success"]) for e in episodes)
+
+
+def test_evaluate_writes_a_gif_of_a_robosuite_episode(tmp_path):
+    """--gif renders robosuite offscreen (EGL, no display): it used to crash on the render_mode argument."""
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    gif = tmp_path / "lift.gif"
+    proc = subprocess.run([sys.executable, "-m", "evo_opt.evaluate", "--checkpoint", "checkpoints/lift", "--episodes", "1",
+                           "--groups", "1", "--gif", str(gif), "--gif-episodes", "1", "--threads", "1"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    image = Image.open(gif)
+    assert image.n_frames > 10 and image.size == (256, 256)
+    first = np.asarray(image.convert("RGB"))
+    image.seek(image.n_frames - 1)
+    last = np.asarray(image.convert("RGB"))
+    assert first.std() > 10 and np.abs(first.astype(int) - last).mean() > 1  # a scene, and the robot moved

@@ -52,9 +52,10 @@ def _quiet_robosuite() -> None:
 class RobosuiteEnv(gym.Env):
     """A robosuite env behind the gymnasium API (reset(seed) -> obs, info; step -> 5-tuple)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"]}
+    camera, render_size = "agentview", 256
 
-    def __init__(self, env_name: str, max_episode_steps: int = MAX_EPISODE_STEPS):
+    def __init__(self, env_name: str, max_episode_steps: int = MAX_EPISODE_STEPS, render_mode: str | None = None):
         import robosuite as suite
         from robosuite.controllers import load_composite_controller_config
 
@@ -62,7 +63,7 @@ class RobosuiteEnv(gym.Env):
         with _global_np_seed(CONSTRUCTION_SEED):
             self.env = suite.make(
                 env_name, robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC"),
-                has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=True,
+                has_renderer=False, has_offscreen_renderer=render_mode == "rgb_array", use_camera_obs=False, use_object_obs=True,
                 reward_shaping=False, control_freq=20, horizon=max_episode_steps, ignore_done=True, hard_reset=False)
             obs = self.env.reset()
         self.max_episode_steps = max_episode_steps
@@ -72,6 +73,12 @@ class RobosuiteEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
         self._t = 0
         self.raw_obs: dict = obs
+        self.render_mode = render_mode
+
+    def render(self) -> np.ndarray:
+        """The agent-view camera (rgb_array); offscreen rendering needs an OpenGL backend, e.g. MUJOCO_GL=egl."""
+        image = self.env.sim.render(camera_name=self.camera, width=self.render_size, height=self.render_size)
+        return image[::-1]  # MuJoCo's rows run bottom to top
 
     def _flat(self, obs: dict) -> np.ndarray:
         self.raw_obs = obs
