@@ -55,14 +55,17 @@ def trajectory_figure(study: optuna.Study) -> go.Figure:
     return fig
 
 
-def publish_figures(study: optuna.Study, run_dir: Path, figures: dict) -> None:
-    """Write ``figures`` ({file name: figure}) as HTML into ``run_dir`` and upload each once as an artifact of
-    the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
+def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
+    """Write ``files`` ({file name: plotly figure (HTML) or data (JSON)}) into ``run_dir`` and upload each once as an
+    artifact of the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
     store = FileSystemArtifactStore(str(run_dir / "artifacts"))
     (run_dir / "artifacts").mkdir(parents=True, exist_ok=True)
     uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
-    for name, fig in figures.items():
-        fig.write_html(run_dir / name, include_plotlyjs="cdn")
+    for name, content in files.items():
+        if isinstance(content, go.Figure):
+            content.write_html(run_dir / name, include_plotlyjs="cdn")
+        else:
+            (run_dir / name).write_text(json.dumps(content) + "\n")
         if name not in uploaded:  # a rerun rewrites the files, not the artifacts
             upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
 
@@ -107,7 +110,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (run_dir / "summary.md").write_text(_markdown(summary))
-    publish_figures(study, run_dir, {
+    publish_files(study, run_dir, {
         "schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
         "trajectory.html": trajectory_figure(study)})
     log(f"wrote {run_dir / 'summary.md'}")

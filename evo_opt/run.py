@@ -220,7 +220,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
-    from evo_opt.report import matching_evaluation, publish_figures, write_study_report
+    from evo_opt.report import matching_evaluation, publish_files, write_study_report
+    from evo_opt.schedule import unit_name
     from evo_opt.workers import threads_setting, use_threads
     from objectives.early_stopping import TargetEarlyStopping, stop_record
     from objectives.rollout import Protocol, RolloutObjective
@@ -270,7 +271,9 @@ def search(cfg: DictConfig, log=print) -> dict:
             weights = redundancy_prior(policy, cfg.study.task, metrics=(p.metric,), n_episodes=p.episodes, max_queries=p.max_queries)
             save_study_prior(study, weights[p.metric], p.metric)
         prior, metric = study_prior(study)
-        publish_figures(study, run_dir, {"redundancy.html": prior_heatmap(prior, metric)})
+        units = [unit_name(b) for b in range(prior.shape[0])]
+        publish_files(study, run_dir, {"redundancy.html": prior_heatmap(prior, metric),
+                                         "prior.json": {"metric": metric, "units": units, "weights": prior.tolist()}})
     sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler)
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)

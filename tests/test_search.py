@@ -179,7 +179,10 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
             # the prior: a figure and an artifact from the start (EVO's studies; TPE uses none)
             with_prior = name.endswith("evo")
             assert {g["id"] for g in detail["plotly_graph_objects"]} == {"best-schedule", "trajectory"} | ({"prior"} if with_prior else set())
-            assert "schedule.html" in artifacts and ("redundancy.html" in artifacts) == with_prior
+            assert "schedule.html" in artifacts and ("redundancy.html" in artifacts) == ("prior.json" in artifacts) == with_prior
+            if with_prior:  # the prior's numbers, as an artifact
+                stored = json.loads(artifacts["prior.json"])
+                assert stored["units"][0] == "layers.0.SA" and np.allclose(stored["weights"], prior)
             # each trial reports its refreshes per unit as params, the same for every sampler, so the
             # parameter-importance card has params to show (without any it answers HTTP 500)
             evaluated = [t for t in detail["trials"] if t["state"] == "Complete"]
