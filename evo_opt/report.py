@@ -124,7 +124,7 @@ def _brief(result: dict) -> dict:
 
 
 def _kept(objective, schedule, study) -> str:
-    n = objective.kept_final_groups(schedule, study)
+    n = objective.kept("final_groups", schedule, study)
     return f"; {n} seed group(s) kept from an interrupted run" if n else ""
 
 

@@ -337,6 +337,9 @@ def check_study_settings(study: DictConfig) -> None:
         checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
     batch = p.get("batch_size")
     checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
+    chunks = p.get("formal_chunks", 1)
+    checks.append(("protocol.formal_chunks", chunks, f"a positive integer that divides formal_episodes ({p.formal_episodes})",
+                   integer(chunks, 1) and integer(p.formal_episodes, 1) and p.formal_episodes % chunks == 0))
     for name, value, expected, ok in checks:
         if not ok:
             raise ValueError(f"study.{name}={value!r}: expected {expected}")

@@ -45,8 +45,10 @@ class TargetEarlyStopping:
 
     def q_base(self, study: optuna.Study) -> float:
         if Q_BASE not in study.user_attrs:
-            self.log("computing q_base: formal evaluation of the uncached policy ...")
-            result = self.objective.formal(None)
+            kept = self.objective.kept("formal_chunks", None, study)
+            self.log("computing q_base: formal evaluation of the uncached policy"
+                     + (f" ({kept} of {self.objective.protocol.formal_chunks} chunks kept from an interrupted run)" if kept else "") + " ...")
+            result = self.objective.formal(None, study)
             study.set_user_attr(Q_BASE, result["mean_score"])
             study.set_user_attr("q_base_eval", {k: result[k] for k in ("mean_score", "success_rate", "n_episodes", "seed_start")})
         return study.user_attrs[Q_BASE]
@@ -89,7 +91,7 @@ class TargetEarlyStopping:
         why = f">= q_base {q_base:.3f}" if trial.value >= q_base else "(a seed schedule)"
         self.log(f"trial {trial.number}: quick {trial.value:.3f} {why} -> formal evaluation")
         schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], self.objective.n_layers, self.objective.n_steps)
-        result = self.objective.formal(schedule)
+        result = self.objective.formal(schedule, study)
         accepted = result["mean_score"] >= q_base - self.delta_acc
         record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
                   "formal": result["mean_score"], "q_base": q_base, "delta_acc": self.delta_acc, "accepted": accepted,

@@ -44,6 +44,10 @@ class Protocol:
     final_groups: int = 3
     final_episodes: int = 50
     noise_seed: int = 0
+    # the formal evaluation (q_base, verifications) in this many chunks of formal_episodes / formal_chunks
+    # consecutive seeds, chunk c with noise seed noise_seed + c, each kept in the study as it ends, so an
+    # interrupted one goes on at its next chunk; 1 (the default): one noise stream, no chunk kept
+    formal_chunks: int = 1
     # env worker processes per evaluation (0: in process); part of the protocol since the
     # policy's noise batches, hence the scores, depend on it
     env_workers: int = 0
@@ -123,27 +127,36 @@ class RolloutObjective:
         p = self.protocol
         return self._run(schedule, p.quick_episodes, p.quick_seed_start, "quick", evaluator=self._worker.evaluator)
 
-    def formal(self, schedule) -> dict:
+    def formal(self, schedule, study: optuna.Study | None = None) -> dict:
+        """The formal seeds, in ``formal_chunks`` chunks; with ``study`` (and more than one chunk), each
+        finished chunk is kept in it, so an interrupted formal evaluation goes on at its next chunk."""
         p = self.protocol
-        return self._run(schedule, p.formal_episodes, p.formal_seed_start, "formal")
+        chunks = p.formal_chunks
+        return self._kept("formal_chunks", schedule, study if chunks > 1 else None, p.formal_episodes // chunks,
+                          p.formal_seed_start, "formal", chunks)
 
     def final(self, schedule, study: optuna.Study | None = None) -> dict:
         """The final seed groups; with ``study``, each finished group is kept in it, so an interrupted
         final evaluation goes on at its next group (the groups are independent: same scores)."""
-        p, key = self.protocol, self._final_key(schedule)
+        p = self.protocol
+        return self._kept("final_groups", schedule, study, p.final_episodes, None, "final", p.final_groups)
+
+    def _kept(self, kind: str, schedule, study, episodes: int, seed_start, desc: str, groups: int) -> dict:
+        key = self._kept_key(kind, schedule)
         kept = list(study.user_attrs.get(key, [])) if study is not None else []
 
-        def keep(episodes):
-            kept.append([asdict(e) for e in episodes])
+        def keep(group):
+            kept.append([asdict(e) for e in group])
             study.set_user_attr(key, kept)
 
         done = [[Episode(**e) for e in group] for group in kept]
-        return self._run(schedule, p.final_episodes, None, "final", groups=p.final_groups, done_groups=done,
+        return self._run(schedule, episodes, seed_start, desc, groups=groups, done_groups=done,
                          on_group=keep if study is not None else None)
 
-    def kept_final_groups(self, schedule, study: optuna.Study) -> int:
-        """Seed groups of ``schedule``'s final evaluation already kept in ``study`` (an interrupted one)."""
-        return len(study.user_attrs.get(self._final_key(schedule), []))
+    def kept(self, kind: str, schedule, study: optuna.Study) -> int:
+        """Seed groups (``kind`` final_groups) or chunks (formal_chunks) of ``schedule``'s evaluation already kept
+        in ``study`` by an interrupted one."""
+        return len(study.user_attrs.get(self._kept_key(kind, schedule), []))
 
-    def _final_key(self, schedule) -> str:
-        return f"final_groups:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"
+    def _kept_key(self, kind: str, schedule) -> str:
+        return f"{kind}:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"

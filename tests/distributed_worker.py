@@ -26,8 +26,11 @@ class NoFormal:
 
     n_layers, n_steps = 1, N
 
-    def formal(self, schedule):
+    def formal(self, schedule, study=None):
         return {"mean_score": 1e9, "success_rate": 0.0, "n_episodes": 0, "seed_start": 0}
+
+    def kept(self, kind, schedule, study):
+        return 0
 
 
 def stand_in_objective(trial) -> float:

@@ -45,10 +45,13 @@ class StandInObjective:
         self.formal_by_signature = formal_by_signature
         self.formal_calls = []
 
-    def formal(self, schedule):
+    def formal(self, schedule, study=None):
         key = None if schedule is None else schedule.signature()
         self.formal_calls.append(key)
         return {"mean_score": self.formal_by_signature[key], "success_rate": 0.0, "n_episodes": 50, "seed_start": 0}
+
+    def kept(self, kind, schedule, study):
+        return 0  # nothing kept: its evaluations are lookups
 
 
 def add_trial(study, value, seed):
@@ -103,10 +106,10 @@ def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
     sig, trial = add_trial(study, 0.9, 0)
 
     class Crashing(StandInObjective):
-        def formal(self, schedule):
+        def formal(self, schedule, study=None):
             if schedule is not None:
                 raise KeyboardInterrupt  # the worker dies mid-verification
-            return super().formal(schedule)
+            return super().formal(schedule, study)
 
     with pytest.raises(KeyboardInterrupt):
         TargetEarlyStopping(Crashing({None: 0.8}), 0.02)(study, trial)
@@ -448,7 +451,7 @@ def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resum
     # during the first trial's rollouts
     storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
     rc, out, err = _interrupt_when(args, lambda out: "q_base = " in out and _running(storage), delay=0.5)
-    assert "computing q_base" in out  # the interrupted q_base was not kept: it is one noise stream (docs/search.md)
+    assert "computing q_base" in out  # the interrupted q_base was not kept: by default one noise stream (docs/search.md)
     assert rc == 130 and "Traceback" not in out + err, err
     assert err.strip() == ("interrupted: stopped after 0 evaluated schedules of study pusht_m8-evo; "
                            "rerun the same command to resume")
@@ -493,5 +496,55 @@ def test_an_interrupted_final_evaluation_goes_on_at_its_next_seed_group(tiny_pol
     monkeypatch.setattr(LockstepEvaluator, "run", lambda self, policy, seeds, **kw: played.append(list(seeds)) or run(self, policy, seeds, **kw))
     result = objective.final(None, resumed)
     assert played == [list(range(100002, 100004))]  # only the second group (Push-T's test seeds from 100000)
-    assert objective.kept_final_groups(None, resumed) == 2 and objective.kept_final_groups(None, optuna.create_study()) == 0
+    assert objective.kept("final_groups", None, resumed) == 2 and objective.kept("final_groups", None, optuna.create_study()) == 0
     assert result["per_episode"] == uninterrupted["per_episode"] and result["mean_score"] == uninterrupted["mean_score"]
+
+
+def test_a_chunked_formal_evaluation_goes_on_at_its_next_chunk(tiny_policy, monkeypatch):
+    """formal_chunks > 1: q_base's and each verification's chunks are kept as they end, so an interrupted one goes
+    on at its next chunk, with the scores it would have had (formal_chunks 1, the default: one noise stream)."""
+    from dataclasses import replace
+
+    from evo_opt.evaluate import LockstepEvaluator
+
+    chunked = RolloutObjective(tiny_policy, "pusht", k=0, protocol=replace(TINY_PROTOCOL, formal_episodes=4, formal_chunks=2))
+    whole = optuna.create_study()
+    uninterrupted = chunked.formal(None, whole)
+    assert chunked.kept("formal_chunks", None, whole) == 2 and uninterrupted["n_episodes"] == 4
+    assert [e["seed"] for e in uninterrupted["per_episode"]] == list(range(200000, 200004))  # the formal seeds, in order
+    resumed = optuna.create_study()
+    key = next(k for k in whole.user_attrs if k.startswith("formal_chunks:"))
+    resumed.set_user_attr(key, whole.user_attrs[key][:1])  # stopped after its first chunk
+    played = []
+    run = LockstepEvaluator.run
+    monkeypatch.setattr(LockstepEvaluator, "run", lambda self, policy, seeds, **kw: played.append(list(seeds)) or run(self, policy, seeds, **kw))
+    assert chunked.formal(None, resumed)["per_episode"] == uninterrupted["per_episode"]
+    assert played == [[200002, 200003]]  # only the second chunk was played
+    one_stream = RolloutObjective(tiny_policy, "pusht", k=0, protocol=replace(TINY_PROTOCOL, formal_episodes=4))
+    study = optuna.create_study()
+    one_stream.formal(None, study)
+    assert not study.user_attrs  # the default keeps nothing: one noise stream cannot go on half-way
+
+
+def test_ctrl_c_during_a_chunked_q_base_resumes_from_its_kept_chunks(tmp_path, tiny_checkpoint):
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+            "study.refreshes_per_unit=2", "study.protocol.formal_episodes=40", "+study.protocol.formal_chunks=4", "threads=1",
+            "study.prior.episodes=1", "study.prior.max_queries=2", "init_only=true"]
+    storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
+
+    def a_chunk_kept(out):
+        try:
+            attrs = optuna.load_study(study_name="pusht_m8-evo", storage=storage).user_attrs
+        except Exception:  # not created yet
+            return False
+        return any(k.startswith("formal_chunks:") for k in attrs)
+
+    rc, out, err = _interrupt_when(args, a_chunk_kept)
+    assert rc == 130 and err.strip() == "interrupted: rerun the same command to resume", err
+    kept = len(next(v for k, v in optuna.load_study(study_name="pusht_m8-evo", storage=storage).user_attrs.items()
+                    if k.startswith("formal_chunks:")))
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"({kept} of 4 chunks kept from an interrupted run)" in again.stdout and 1 <= kept < 4
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+    assert study.user_attrs["q_base_eval"]["n_episodes"] == 40
