@@ -1,11 +1,13 @@
-"""Search throughput (evaluated schedules per hour) with 1, 2 and 3 workers on one PostgreSQL study.
+"""Search throughput (evaluated schedules per hour) with 1, 2 and 3 workers on one PostgreSQL study, per
+torch threads setting.
 
-    python benchmarks/search_throughput.py --storage postgresql://postgres@127.0.0.1:5432/test --seconds 300
+    python benchmarks/search_throughput.py --storage postgresql://postgres@127.0.0.1:5432/test --seconds 150 \
+        --runs 1:auto 1:1 2:auto 2:2 3:auto 3:2 --json docs/results/search_throughput_threads.json
 
-For each worker count: a fresh study of the Push-T M=8 preset is created once (``init_only``),
-its q_base is then set above any reachable score so that no formal evaluation interrupts the
-timing, N ``python -m evo_opt.run`` workers run for ``--seconds``, and the completed trials are
-counted. Every worker is single-threaded; this machine has 2 cores.
+Each run ``N:T`` is N ``python -m evo_opt.run`` workers started with ``threads=T`` (``auto``, the default:
+the cores divided by the evo_opt processes running) on a fresh study of the default preset, created once
+(``init_only``) with q_base then set above any reachable score so that no formal evaluation interrupts the
+timing; after ``--seconds`` the workers are killed and the completed trials counted.
 """
 
 from __future__ import annotations
@@ -26,15 +28,17 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--storage", default="postgresql://postgres@127.0.0.1:5432/test")
     parser.add_argument("--seconds", type=int, default=300)
-    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--runs", nargs="+", default=["1:auto", "2:auto", "3:auto"], metavar="WORKERS:THREADS")
     parser.add_argument("--json")
     args = parser.parse_args()
-    env = os.environ | {"OMP_NUM_THREADS": "1"}
+    env = dict(os.environ)
     rows = []
-    for n in args.workers:
+    for run in args.runs:
+        workers, threads = run.split(":")
+        n = int(workers)
         name = f"throughput-{n}-{uuid.uuid4().hex[:6]}"
         base = [sys.executable, "-m", "evo_opt.run", f"storage={args.storage}", f"study_name={name}",
-                "final_eval=false", "progress=false"]
+                "final_eval=false", "progress=false", f"threads={threads}"]
         subprocess.run(base + ["init_only=true"], check=True, env=env, stdout=subprocess.DEVNULL)
         optuna.load_study(study_name=name, storage=args.storage).set_user_attr("q_base", 2.0)
         procs = [subprocess.Popen(base, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -47,8 +51,9 @@ def main() -> None:
         elapsed = time.time() - start
         study = optuna.load_study(study_name=name, storage=args.storage)
         done = len(study.get_trials(states=(optuna.trial.TrialState.COMPLETE,)))
-        rows.append({"workers": n, "completed": done, "seconds": elapsed, "trials_per_hour": done * 3600 / elapsed})
-        print(f"{n} worker(s): {done} schedules in {elapsed:.0f} s -> {rows[-1]['trials_per_hour']:.0f} per hour", flush=True)
+        rows.append({"workers": n, "threads": threads, "completed": done, "seconds": elapsed, "trials_per_hour": done * 3600 / elapsed})
+        print(f"{n} worker(s), threads={threads}: {done} schedules in {elapsed:.0f} s -> {rows[-1]['trials_per_hour']:.0f} per hour",
+              flush=True)
         optuna.delete_study(study_name=name, storage=args.storage)
     if args.json:
         with open(args.json, "w") as f:

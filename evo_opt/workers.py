@@ -37,14 +37,16 @@ def worker_alive(worker: str) -> bool | None:
 
 
 def sharing_processes() -> int:
-    """How many ``python -m evo_opt.<entry point>`` processes run on this machine, this one included (at least 1)."""
+    """How many ``python -m evo_opt.<entry point>`` processes run on this machine, this one included (at least 1;
+    stopped and zombie processes use no core and are not counted)."""
     count = 0
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+    for proc in Path("/proc").glob("[0-9]*"):
         try:
-            argv = cmdline.read_bytes().split(b"\0")
-        except OSError:  # ended meanwhile
+            argv = (proc / "cmdline").read_bytes().split(b"\0")
+            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):  # ended meanwhile
             continue
-        count += any(a == b"-m" and b.startswith(b"evo_opt.") for a, b in zip(argv, argv[1:]))
+        count += state not in ("T", "t", "Z") and any(a == b"-m" and b.startswith(b"evo_opt.") for a, b in zip(argv, argv[1:]))
     return max(count, 1)
 
 

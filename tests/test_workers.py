@@ -1,8 +1,10 @@
 """Worker bookkeeping: who evaluates a trial and whether it lives, the threads default, results written safely."""
 
 import json
+import signal
 import subprocess
 import sys
+import time
 
 from evo_opt.cli import write_json
 from evo_opt.workers import cores, sharing_processes, this_process, use_threads, worker_alive
@@ -18,6 +20,16 @@ def test_a_worker_is_alive_while_its_process_runs():
     assert worker_alive(f"elsewhere.example:{pid}:{started}") is None  # another host's: its heartbeat tells
 
 
+def eventually(condition, seconds: float = 5.0) -> bool:
+    """``condition()`` within ``seconds`` (a signal's effect on a process state is not instantaneous)."""
+    deadline = time.time() + seconds
+    while not condition():
+        if time.time() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
 def test_auto_threads_divide_the_cores_among_the_evo_opt_processes():
     import torch
 
@@ -26,6 +38,10 @@ def test_auto_threads_divide_the_cores_among_the_evo_opt_processes():
     sleepers = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "-m", "evo_opt.run"]) for _ in range(2)]
     try:
         assert sharing_processes() == before + 2
+        sleepers[1].send_signal(signal.SIGSTOP)  # a paused worker uses no core
+        assert eventually(lambda: sharing_processes() == before + 1)
+        sleepers[1].send_signal(signal.SIGCONT)
+        assert eventually(lambda: sharing_processes() == before + 2)
         previous = torch.get_num_threads()
         assert use_threads("auto") == max(1, cores() // (before + 2)) == torch.get_num_threads()
         assert use_threads(3) == 3 == torch.get_num_threads()
