@@ -82,10 +82,10 @@ class RolloutObjective:
         return Schedule.from_items(items, self.n_layers, self.n_steps, k=self.k)
 
     def __call__(self, trial: optuna.Trial) -> float:
-        trial.set_user_attr(WORKER_KEY, this_process())
-        schedule = self.schedule_of(trial)
-        trial.set_user_attr(ITEMS_KEY, schedule.items())
-        try:
+        try:  # Ctrl-C at any point of the trial marks it, so a resumed search evaluates its schedule again
+            trial.set_user_attr(WORKER_KEY, this_process())
+            schedule = self.schedule_of(trial)
+            trial.set_user_attr(ITEMS_KEY, schedule.items())
             return self._evaluate(trial, schedule)
         except KeyboardInterrupt:
             trial.set_user_attr(INTERRUPTED_KEY, True)
