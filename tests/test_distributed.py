@@ -97,7 +97,7 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
         storage, drop = fresh_database(storage_kind)
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "sampler=random", f"runs_dir={tmp_path}",
             f"study.checkpoint={tiny_checkpoint}", f"storage={storage}", "study.refreshes_per_unit=2",
-            "study.max_evaluations=24", "study.protocol.quick_episodes=1", "study.protocol.formal_episodes=1",
+            "study.max_evaluations=40", "study.protocol.quick_episodes=2", "study.protocol.formal_episodes=1",
             "study.delta_acc=-1", "final_eval=false", "threads=1"]
     try:
         procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(4)]
@@ -105,7 +105,7 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
         assert [p.returncode for p in procs] == [0] * 4, "\n".join(o[-1500:] for o in outputs)
         study = optuna.load_study(study_name="pusht_m8-random", storage=open_storage(storage))
         done = study.get_trials(states=(TrialState.COMPLETE,))
-        assert len({t.user_attrs["signature"] for t in done}) == len(done) >= 24  # no schedule evaluated twice
+        assert len({t.user_attrs["signature"] for t in done}) == len(done) >= 40  # no schedule evaluated twice
         workers = {t.user_attrs["worker"] for t in done}
         assert len(workers) == 4  # each of the four evaluated trials
         assert not study.get_trials(states=(TrialState.RUNNING,))
