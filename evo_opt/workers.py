@@ -36,11 +36,11 @@ def worker_alive(worker: str) -> bool | None:
         return True
 
 
-def sharing_processes() -> int:
-    """How many ``python -m evo_opt.<entry point>`` processes run on this machine, this one included (at least 1;
-    stopped and zombie processes use no core and are not counted)."""
+def sharing_processes(pids=None) -> int:
+    """How many ``python -m evo_opt.<entry point>`` processes run on this machine (among ``pids``, default all),
+    this one included (at least 1; stopped and zombie processes use no core and are not counted)."""
     count = 0
-    for proc in Path("/proc").glob("[0-9]*"):
+    for proc in Path("/proc").glob("[0-9]*") if pids is None else (Path(f"/proc/{pid}") for pid in pids):
         try:
             argv = (proc / "cmdline").read_bytes().split(b"\0")
             state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]

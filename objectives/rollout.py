@@ -106,6 +106,10 @@ class RolloutObjective:
             trial.suggest_int(f"{REFRESHES_PARAM} {unit}", count, count)  # (the dashboard's params and importances)
         save_trial_note(trial, schedule, report["gflops_cached"])
         result = self.quick(schedule)
+        duplicate = self._earlier_with(trial, signature)  # two workers that drew it at the same moment: the lower number's counts
+        if duplicate is not None:
+            trial.set_user_attr("duplicate_of", duplicate)
+            raise optuna.TrialPruned(f"schedule also evaluated by trial {duplicate}")
         trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
         trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
         return result["mean_score"]

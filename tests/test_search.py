@@ -416,7 +416,9 @@ def _interrupt_when(args, ready, delay=0.0, timeout=300):
     import signal
     import threading
 
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT back to its default in the child: a shell's background job (`cmd &`) ignores it, and so would the run
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     out, err = [], []
     readers = [threading.Thread(target=lambda s=s, b=b: b.extend(iter(s.readline, "")), daemon=True)
                for s, b in ((proc.stdout, out), (proc.stderr, err))]

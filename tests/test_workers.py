@@ -1,6 +1,7 @@
 """Worker bookkeeping: who evaluates a trial and whether it lives, the threads default, results written safely."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -33,17 +34,19 @@ def eventually(condition, seconds: float = 5.0) -> bool:
 def test_auto_threads_divide_the_cores_among_the_evo_opt_processes():
     import torch
 
-    before = sharing_processes()
-    # stand-ins for two more workers: processes whose command line runs an evo_opt module, as the CLIs' do
+    # stand-ins for two workers: processes whose command line runs an evo_opt module, as the CLIs' do
     sleepers = [subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "-m", "evo_opt.run"]) for _ in range(2)]
+    mine = [p.pid for p in sleepers] + [os.getpid()]  # (this pytest process is not an evo_opt one)
     try:
-        assert sharing_processes() == before + 2
+        assert eventually(lambda: sharing_processes(mine) == 2)
         sleepers[1].send_signal(signal.SIGSTOP)  # a paused worker uses no core
-        assert eventually(lambda: sharing_processes() == before + 1)
+        assert eventually(lambda: sharing_processes(mine) == 1)
         sleepers[1].send_signal(signal.SIGCONT)
-        assert eventually(lambda: sharing_processes() == before + 2)
+        assert eventually(lambda: sharing_processes(mine) == 2)
+        before = sharing_processes()
         previous = torch.get_num_threads()
-        assert use_threads("auto") == max(1, cores() // (before + 2)) == torch.get_num_threads()
+        assert use_threads("auto") in {max(1, cores() // n) for n in (before - 1, before, before + 1) if n} \
+            and use_threads("auto") == torch.get_num_threads()  # (other evo_opt processes may start or end meanwhile)
         assert use_threads(3) == 3 == torch.get_num_threads()
         torch.set_num_threads(previous)
     finally:
