@@ -13,9 +13,14 @@ def this_process() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{_started(os.getpid())}"
 
 
+def _stat(proc: Path) -> list[str]:
+    """The fields of ``/proc/<pid>/stat`` after the command name (field 3, the state, first); OSError if gone."""
+    return (proc / "stat").read_text().rsplit(")", 1)[1].split()
+
+
 def _started(pid: int) -> str | None:
     try:  # Linux: the process's start time in clock ticks since boot, field 22 of /proc/<pid>/stat
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+        return _stat(Path(f"/proc/{pid}"))[19]
     except (OSError, IndexError):
         return None
 
@@ -43,7 +48,7 @@ def sharing_processes(pids=None) -> int:
     for proc in Path("/proc").glob("[0-9]*") if pids is None else (Path(f"/proc/{pid}") for pid in pids):
         try:
             argv = (proc / "cmdline").read_bytes().split(b"\0")
-            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            state = _stat(proc)[0]
         except (OSError, IndexError):  # ended meanwhile
             continue
         count += state not in ("T", "t", "Z") and any(a == b"-m" and b.startswith(b"evo_opt.") for a, b in zip(argv, argv[1:]))
