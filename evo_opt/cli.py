@@ -52,6 +52,19 @@ def output_file(text: str) -> Path:
     return path
 
 
+def output_folder(text: str) -> Path:
+    """argparse type: a folder to write into (made if missing), checked before any work (its parent exists, writable)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    existing = path if path.is_dir() else path.parent if str(path.parent) else Path(".")
+    if not existing.is_dir():
+        raise argparse.ArgumentTypeError(f"folder {existing} does not exist")
+    if not os.access(existing, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{existing} cannot be written (permission denied)")
+    return path
+
+
 def strict(value):
     """``value`` with every non-finite float replaced by None: JSON that strict parsers read."""
     if isinstance(value, float) and not math.isfinite(value):

@@ -24,7 +24,7 @@ import torch
 
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.checkpoint import CheckpointError, load_policy
-from evo_opt.cli import Parser, count, positive_int
+from evo_opt.cli import Parser, count, output_file, positive_int, write_json
 from evo_opt.flops import flops_report
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule, ScheduleError
@@ -120,9 +120,9 @@ def main(argv=None) -> int:
     parser.add_argument("--processes", type=positive_int, default=3)
     parser.add_argument("--warmup", type=count, default=10)
     parser.add_argument("--iters", type=positive_int, default=50)
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    parser.add_argument("--threads", type=count, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--json", help="write the summary here")
+    parser.add_argument("--json", type=output_file, help="write the summary here")
     parser.add_argument("--process-index", type=int, default=-1, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
@@ -159,8 +159,7 @@ def main(argv=None) -> int:
     print(f"speedup: {summary['speedup_mean']:.2f}x (mean), {summary['speedup_median']:.2f}x (median); "
           f"FLOPs ratio {summary['flops_ratio']:.2f}x")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(summary, f, indent=1)
+        write_json(args.json, summary)
     return 0
 
 

@@ -12,14 +12,13 @@ dissimilarity. Scores are min-max normalised to [0, 1] over the lattice (the pri
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from evo_opt.cli import Parser, positive_int, threads
+from evo_opt.cli import Parser, output_file, positive_int, threads, write_json
 from evo_opt.workers import use_threads
 
 METRICS = ("cosine", "mse", "l1", "wasserstein")
@@ -168,8 +167,8 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=positive_int, default=2)
     parser.add_argument("--max-queries", type=positive_int, default=16)
     parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
-    parser.add_argument("--out", required=True, help="JSON with the normalised prior per metric")
-    parser.add_argument("--figure", metavar="STEM", help="draw the cosine heatmap (paper Fig. 1) as STEM.html and STEM.png")
+    parser.add_argument("--out", required=True, type=output_file, help="JSON with the normalised prior per metric")
+    parser.add_argument("--figure", metavar="STEM", type=output_file, help="draw the cosine heatmap (paper Fig. 1) as STEM.html and STEM.png")
     args = parser.parse_args(argv)
     use_threads(args.threads)
     try:
@@ -179,10 +178,9 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     prior = redundancy_prior(policy, task, n_episodes=args.episodes, max_queries=args.max_queries)
-    with open(args.out, "w") as f:
-        json.dump({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in prior.items()}
-                  | {"task": task, "checkpoint": args.checkpoint}, f)
-    print(f"prior from {prior['n_queries']} action queries written to {args.out}")
+    out = write_json(args.out, {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in prior.items()}
+                     | {"task": task, "checkpoint": args.checkpoint}, indent=None)
+    print(f"prior from {prior['n_queries']} action queries written to {out}")
     if args.figure:
         title = f"Redundancy prior w, {task}: normalised cosine dissimilarity ({prior['n_queries']} queries)"
         print("\n".join(write_figure(heatmap(prior["cosine"], title), Path(args.figure))))

@@ -18,7 +18,7 @@ import torch
 from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 from optuna.trial import TrialState
 
-from evo_opt.cli import Parser, count, positive_int, threads
+from evo_opt.cli import Parser, count, output_folder, positive_int, threads, write_json
 from evo_opt.flops import flops_report
 from evo_opt.redundancy import heatmap
 from evo_opt.schedule import Schedule
@@ -65,7 +65,7 @@ def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
         if isinstance(content, go.Figure):
             content.write_html(run_dir / name, include_plotlyjs="cdn")
         else:
-            (run_dir / name).write_text(json.dumps(content) + "\n")
+            write_json(run_dir / name, content, indent=None)
         if name not in uploaded:  # a rerun rewrites the files, not the artifacts
             upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
 
@@ -108,7 +108,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
         summary["final_uncached"] = study.user_attrs["final_uncached"]
         summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_json(run_dir / "summary.json", summary)
     (run_dir / "summary.md").write_text(_markdown(summary))
     publish_files(study, run_dir, {
         "schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
@@ -502,7 +502,7 @@ def main(argv=None) -> int:
     parser.add_argument("--stress-only", action="store_true",
                         help="only run the stress test (--stress-episodes) and add it to --out's methods.json")
     parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
-    parser.add_argument("--out", required=True, help="folder for the JSON, Markdown and figures")
+    parser.add_argument("--out", required=True, type=output_folder, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
     use_threads(args.threads)
     if args.redraw:
@@ -534,7 +534,7 @@ def main(argv=None) -> int:
     tables = {"latency.md": latency_table, "summary.md": summary_table}
     if ablation:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "ablation.json").write_text(json.dumps(ablation, indent=1) + "\n")
+        write_json(out / "ablation.json", ablation)
         write_figure(trajectories_figure(ablation), out / "trajectories")
         tables = {"ablation.md": ablation_markdown(ablation)} | tables
     for name, table in tables.items():
@@ -576,7 +576,7 @@ def write_methods(result: dict, out: Path) -> None:
         s = result["stress"]
         markdown += (f"\nSingle-unit stress test ({s['episodes']} episodes, base {s['base']:.3f}): correlation of a unit's "
                      f"mean step similarity with its score drop: Pearson {_fmt(s['pearson'])}, Spearman {_fmt(s['spearman'])}\n")
-    (out / "methods.json").write_text(json.dumps(result, indent=1) + "\n")
+    write_json(out / "methods.json", result)
     (out / "methods.md").write_text(markdown)
     print(markdown)
 

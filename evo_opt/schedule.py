@@ -268,6 +268,8 @@ class Schedule:
                 positions += [(unit, int(s)) for s in steps.replace(",", " ").split()]
             except ValueError:
                 raise ScheduleError(f"line {line_no}: steps must be integers, got {steps.strip()!r}") from None
+        if not positions:
+            raise ScheduleError("no schedule in it (expected lines 'layers.<i>.<SA|CA|FFN>: step, step, ...')")
         return cls(positions, n_layers, n_steps)
 
     def to_table(self) -> str:
@@ -284,8 +286,13 @@ class Schedule:
             text = path.read_text()
         except OSError as exc:
             raise ScheduleError(f"cannot read schedule {path}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise ScheduleError(f"cannot read schedule {path}: not UTF-8 text") from None
         if path.suffix in (".txt", ".table"):
-            return cls.from_table(text, n_layers, n_steps)
+            try:
+                return cls.from_table(text, n_layers, n_steps)
+            except ScheduleError as exc:
+                raise ScheduleError(f"{path}: {exc}") from None
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:

@@ -4,8 +4,11 @@ Each case runs a real CLI in a subprocess (the table in docs/bad_input.md lists 
 
 import hashlib
 import json
+import os
+import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -50,6 +53,8 @@ def workspace(tmp_path_factory):
     data["k"] += 1
     (root / "edited.json").write_text(json.dumps(data))
     (root / "unit.txt").write_text("layers.0.MLP: 0, 3\n")
+    (root / "latin1.txt").write_bytes("layers.0.SA: 0, 3  # r\xe9sum\xe9\n".encode("latin-1"))
+    (root / "empty.txt").write_text("# nothing but a comment\n\n")
     (root / "wrong_k.json").write_text(json.dumps(good.to_dict() | {"k": 99}))
     Schedule.uniform(n_layers=8, n_steps=100).save(root / "paper_lattice.json")
     torch.save({"cfg": {}, "state_dicts": {}}, root / "dp.ckpt")
@@ -84,6 +89,8 @@ CASES = [
     ("edited schedule (signature mismatch)", lambda ws: evaluate_cli(ws, "edited.json"), "signature does not match"),
     ("schedule for another lattice", lambda ws: evaluate_cli(ws, "paper_lattice.json"), "does not match the policy (2 layers x 10 steps)"),
     ("missing schedule file", lambda ws: evaluate_cli(ws, "absent.json"), "cannot read schedule"),
+    ("schedule file not UTF-8", lambda ws: evaluate_cli(ws, "latin1.txt"), "latin1.txt: not UTF-8 text"),
+    ("schedule table with no line", lambda ws: evaluate_cli(ws, "empty.txt"), "empty.txt: no schedule in it"),
     ("checkpoint not matching its config", lambda ws: evaluate_cli(ws, None, "mismatch"), "does not match its config"),
     ("missing checkpoint", lambda ws: evaluate_cli(ws, None, "nowhere"), "no config.json"),
     ("untrusted pickle checkpoint", lambda ws: evaluate_cli(ws, None, "dp.ckpt"), "pass trust_pickle=True (CLI: --trust-pickle)"),
@@ -117,6 +124,11 @@ CASES = [
      "does not match the policy (2 layers x 10 steps)"),
     ("flops batch of zero", lambda ws: ["-m", "evo_opt.flops", "--batch", "0"], "argument --batch: expected a positive integer, got 0"),
     ("latency iterations not a number", lambda ws: ["-m", "evo_opt.latency", "--iters", "x"], "argument --iters: expected a positive integer, got 'x'"),
+    ("latency JSON in a missing folder", lambda ws: ["-m", "evo_opt.latency", "--json", str(ws / "no" / "l.json")], "argument --json: folder"),
+    ("redundancy output in a missing folder", lambda ws: ["-m", "evo_opt.redundancy", "--checkpoint", str(ws / "ckpt"), "--out", str(ws / "no" / "p.json")],
+     "argument --out: folder"),
+    ("report output folder that is a file", lambda ws: ["-m", "evo_opt.report", "--skip-methods", "--out", str(ws / "good.json")],
+     "argument --out: "),
     ("report with no episodes", lambda ws: ["-m", "evo_opt.report", "--episodes", "0", "--out", str(ws / "r")], "argument --episodes: expected a positive integer"),
     ("train with zero steps", lambda ws: ["-m", "evo_opt.train", "--steps", "0"], "argument --steps: expected a positive integer, got 0"),
     ("demos with negative workers", lambda ws: ["-m", "evo_opt.demos", "--workers", "-2"], "argument --workers: expected an integer >= 0, got -2"),
@@ -132,15 +144,34 @@ CASES = [
 ]
 
 
+def run_case(workspace: Path, folder: Path, argv):
+    """Run one case in its own copy of the workspace: (the finished process, the files it changed there)."""
+    shutil.copytree(workspace, folder)
+    before = snapshot(folder)
+    proc = subprocess.run([sys.executable, *argv(folder)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    after = snapshot(folder)
+    return proc, sorted(f for f in before.keys() | after.keys() if before.get(f) != after.get(f))
+
+
+@pytest.fixture(scope="module")
+def outcomes(request, workspace, tmp_path_factory):
+    """The selected cases, started at once (each is mostly interpreter start-up): name -> future of run_case."""
+    selected = {item.callspec.params["name"] for item in request.session.items
+                if getattr(item, "originalname", None) == "test_bad_input_one_line_error"}
+    root = tmp_path_factory.mktemp("cases")
+    with ThreadPoolExecutor(max_workers=2 * (os.cpu_count() or 1)) as pool:
+        yield {name: pool.submit(run_case, workspace, root / f"case{i}", argv)
+               for i, (name, argv, _) in enumerate(CASES) if name in selected}
+
+
 @pytest.mark.parametrize("name, argv, message", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_one_line_error(workspace, name, argv, message):
-    before = snapshot(workspace)
-    proc = subprocess.run([sys.executable, *argv(workspace)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+def test_bad_input_one_line_error(outcomes, name, argv, message):
+    proc, changed = outcomes[name].result()
     assert proc.returncode != 0
     lines = [l for l in proc.stderr.strip().splitlines() if l.strip()]
     assert len(lines) == 1, proc.stderr  # one line, no traceback
     assert lines[0].startswith("error: ") and message in lines[0], lines[0]
-    assert snapshot(workspace) == before  # nothing written, changed or lost
+    assert not changed  # nothing written, changed or lost
 
 
 def test_changed_settings_under_the_same_study_name_are_refused(workspace, tmp_path):
