@@ -47,7 +47,8 @@ class LiveDashboard:
     def refresh(self, study: optuna.Study) -> None:
         from optuna_dashboard import save_note, save_plotly_graph_object
 
-        from evo_opt.report import schedule_heatmap, trajectory_figure
+        from evo_opt.figures import schedule_heatmap
+        from evo_opt.study_report import trajectory_figure
         from evo_opt.schedule import Schedule
         from samplers.fixed_cardinality import ITEMS_KEY
 
@@ -85,14 +86,3 @@ class LiveDashboard:
             + f"; formal checks: {', '.join(checks) or 'none'}"
             + (f"; stopped ({stop['reason']})" if stop else "; searching"),
         ]) + "\n"
-
-
-def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:
-    """The trial page's note: the schedule per unit, in the table format ``evaluate --schedule`` reads (.txt)."""
-    from optuna_dashboard import save_note
-
-    save_note(trial, f"### Schedule: K = {schedule.k}, {gflops:.3f} GFLOP per query\n\n"
-                     "Per unit, its refreshes and the steps it refreshes at (a `.txt` schedule file for "
-                     "`evo_opt.evaluate --schedule`):\n\n"
-                     "```\n" + "\n".join(f"{line}  # {count}" for line, count in
-                                         zip(schedule.to_table().splitlines(), schedule.unit_counts().values())) + "\n```\n")

@@ -349,13 +349,13 @@ def _uncached_record(policy, task, protocol, n: int) -> dict:
 
 
 def _with_final(p: dict, policy, task, protocol, point: Points) -> dict:
-    from evo_opt.report import _brief
+    from evo_opt.results import brief
     from evo_opt.schedule import Schedule
     from objectives.rollout import RolloutObjective
 
     peer = policy.with_ddim(p["n"]) if p["method"] == "ddim" else policy
     schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None
-    return point.amend(p | {"final": _brief(RolloutObjective(peer, task, 0, protocol).final(schedule, point.study))})
+    return point.amend(p | {"final": brief(RolloutObjective(peer, task, 0, protocol).final(schedule, point.study))})
 
 
 def _full_point(policy, points_study) -> dict:
@@ -367,7 +367,7 @@ def _full_point(policy, points_study) -> dict:
 
 def _step_similarity(policy, task, path: Path, log) -> np.ndarray:
     """BAC's input, recorded once per weights (a file beside the storage)."""
-    from evo_opt.report import step_similarity
+    from evo_opt.methods import step_similarity
 
     if not path.exists():
         log("recording each unit's step similarity for BAC (uncached rollouts) ...")

@@ -68,7 +68,7 @@ def markdown(result: dict) -> str:
 def write_frontier(result: dict, folder: Path, studies: list) -> None:
     from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 
-    from evo_opt.report import write_figure
+    from evo_opt.figures import write_figure
 
     (folder / "frontier.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
     (folder / "frontier.md").write_text(markdown(result))

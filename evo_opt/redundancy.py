@@ -142,24 +142,14 @@ def study_prior(study) -> tuple[np.ndarray, str] | None:
 
 
 def prior_heatmap(weights: np.ndarray, metric: str | None):
+    from evo_opt.figures import heatmap
+
     return heatmap(weights, f"Redundancy prior ({metric})")
-
-
-def heatmap(weights: np.ndarray, title: str):
-    import plotly.graph_objects as go
-
-    from evo_opt.schedule import unit_name
-
-    fig = go.Figure(go.Heatmap(z=weights, x=list(range(weights.shape[1])),
-                               y=[unit_name(b) for b in range(weights.shape[0])], colorscale="Viridis",
-                               colorbar=dict(title="w")))
-    fig.update_layout(title=title, xaxis_title="denoising step", yaxis_title="unit", height=600)
-    return fig
 
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
-    from evo_opt.report import write_figure
+    from evo_opt.figures import heatmap, write_figure
 
     parser = Parser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
     parser.add_argument("--checkpoint", required=True)

@@ -1,351 +1,28 @@
-"""End-of-search products: best schedule, final evaluation, summary and plots (also as Optuna artifacts).
+"""``python -m evo_opt.report``: the project's result tables and figures from its evaluations and searches.
 
-Files in the run folder: ``best_schedule.json`` (and ``.txt`` table), ``summary.json``,
-``summary.md``, ``schedule.html``, ``redundancy.html``, ``trajectory.html``; the HTML plots are
-also uploaded as artifacts of the study so ``optuna-dashboard`` shows them
-(``--artifact-dir runs/<study>/artifacts``).
+* the method comparison at one budget (``--checkpoint``, ``--m``, ``--schedule NAME=FILE``: evo_opt.methods),
+  and its single-unit stress test (``--stress-episodes``, ``--stress-only``);
+* the ablation of finished searches (``--study NAME=RUN_DIR``), the wall-clock table (``--latency NAME=JSON``)
+  and the main table over tasks (``--summary TASK=JSON``), with ``--skip-methods`` to evaluate nothing;
+* ``--redraw``: the figures of ``--out`` again from its JSON.
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import optuna
-import plotly.graph_objects as go
-import torch
-from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 from optuna.trial import TrialState
 
 from evo_opt.cli import Parser, count, output_folder, positive_int, threads, write_json
-from evo_opt.flops import flops_report
-from evo_opt.redundancy import heatmap
+from evo_opt.figures import trajectories_figure, write_figure
+from evo_opt.methods import FULL_PRECISION, add_stress, draw_schedules, draw_stress, method_schedules, run_comparison
+from evo_opt.results import matching_evaluation
 from evo_opt.schedule import Schedule
 from evo_opt.workers import use_threads
-from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
-from samplers.fixed_cardinality import ITEMS_KEY
-
-
-def schedule_heatmap(schedule: Schedule, title: str) -> go.Figure:
-    fig = heatmap(schedule.mask().astype(float), title)
-    fig.update_traces(colorscale=[[0, "#f4f4f4"], [1, "#1f3b73"]], showscale=False)
-    return fig
-
-
-def trajectory_figure(study: optuna.Study) -> go.Figure:
-    """Best quick score per evaluated trial, formal evaluations and the stop point (paper Fig. A.6)."""
-    done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
-    xs = list(range(1, len(done) + 1))
-    best = np.maximum.accumulate([t.value for t in done]) if done else []
-    position = {t.number: i + 1 for i, t in enumerate(done)}
-    fig = go.Figure()
-    fig.add_scatter(x=xs, y=[t.value for t in done], mode="markers", name="quick score", marker=dict(size=4, color="#9aa"))
-    fig.add_scatter(x=xs, y=list(best), mode="lines", name="best quick score")
-    ver = study.user_attrs.get(VERIFICATIONS, [])
-    if ver:
-        fig.add_scatter(x=[position.get(v["trial"]) for v in ver], y=[v["formal"] for v in ver], mode="markers",
-                        name="formal evaluation", marker=dict(size=10, symbol=["star" if v["accepted"] else "x" for v in ver]))
-    if Q_BASE in study.user_attrs:
-        fig.add_hline(y=study.user_attrs[Q_BASE], line_dash="dash", annotation_text="q_base")
-    stop = stop_record(study)
-    if stop and stop.get("trial") in position:
-        fig.add_vline(x=position[stop["trial"]], line_dash="dot", annotation_text="accepted")
-    fig.update_layout(title=f"Search trajectory: {study.study_name}", xaxis_title="evaluated schedules", yaxis_title="score")
-    return fig
-
-
-def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
-    """Write ``files`` ({file name: plotly figure (HTML) or data (JSON)}) into ``run_dir`` and upload each once as an
-    artifact of the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
-    store = FileSystemArtifactStore(str(run_dir / "artifacts"))
-    (run_dir / "artifacts").mkdir(parents=True, exist_ok=True)
-    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
-    for name, content in files.items():
-        if isinstance(content, go.Figure):
-            content.write_html(run_dir / name, include_plotlyjs="cdn")
-        else:
-            write_json(run_dir / name, content, indent=None)
-        if name not in uploaded:  # a rerun rewrites the files, not the artifacts
-            upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
-
-
-def best_trial(study: optuna.Study):
-    stop = stop_record(study)
-    if stop and stop.get("reason") == "accepted":
-        return study.trials[stop["trial"]]
-    return study.best_trial
-
-
-def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print,
-                       full_result: dict | None = None) -> dict:
-    """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`)."""
-    run_dir = Path(run_dir)
-    trial = best_trial(study)
-    schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], objective.n_layers, objective.n_steps)
-    schedule.save(run_dir / "best_schedule.json")
-    (run_dir / "best_schedule.txt").write_text(schedule.to_table() + "\n")
-    evaluated = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    summary = {
-        "study": study.study_name, "task": objective.task, "k": schedule.k, "stop": stop_record(study),
-        "q_base": study.user_attrs.get(Q_BASE), "verifications": study.user_attrs.get(VERIFICATIONS, []),
-        "evaluated_schedules": len(evaluated), "best_trial": trial.number, "best_quick": trial.value,
-        "search_wall_time_s": sum((t.duration.total_seconds() for t in evaluated if t.duration), 0.0),
-        "threads": torch.get_num_threads(),
-        **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
-    }
-    if final_eval:
-        size = f"{objective.protocol.final_groups} x {objective.protocol.final_episodes}"
-        if "final_uncached" not in study.user_attrs:
-            if full_result is None:
-                log(f"final evaluation of the uncached policy ({size}{_kept(objective, None, study)}) ...")
-            study.set_user_attr("final_uncached", _brief(full_result or objective.final(None, study)))
-        stored = study.user_attrs.get("final")
-        if stored is None or stored.get("signature") != schedule.signature():  # a rerun does not evaluate it again
-            log(f"final evaluation of trial {trial.number}'s schedule ({size}{_kept(objective, schedule, study)}) ...")
-            stored = {"signature": schedule.signature(), "trial": trial.number, **_brief(objective.final(schedule, study))}
-            study.set_user_attr("final", stored)
-        summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
-        summary["final_uncached"] = study.user_attrs["final_uncached"]
-        summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
-    write_json(run_dir / "summary.json", summary)
-    (run_dir / "summary.md").write_text(_markdown(summary))
-    publish_files(study, run_dir, {
-        "schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
-        "trajectory.html": trajectory_figure(study)})
-    log(f"wrote {run_dir / 'summary.md'}")
-    log(_markdown(summary))
-    return summary
-
-
-def _brief(result: dict) -> dict:
-    keys = ("mean_score", "std_across_groups", "success_rate", "group_mean_scores", "ci95", "n_episodes", "wall_time_s")
-    return {k: result[k] for k in keys}
-
-
-def _kept(objective, schedule, study) -> str:
-    n = objective.kept("final_groups", schedule, study)
-    return f"; {n} seed group(s) kept from an interrupted run" if n else ""
-
-
-def _markdown(s: dict) -> str:
-    lines = [f"# {s['study']}", "",
-             f"- stop: {s['stop']}", f"- evaluated schedules: {s['evaluated_schedules']}",
-             f"- q_base (formal, uncached): {s['q_base']:.3f}" if s["q_base"] is not None else "- q_base: -",
-             f"- best trial {s['best_trial']}: quick {s['best_quick']:.3f}, K={s['k']}, "
-             f"{s['gflops_cached']:.3f} GFLOP vs {s['gflops_uncached']:.3f} uncached ({s['flops_ratio']:.2f}x)",
-             f"- search wall time: {s['search_wall_time_s'] / 60:.1f} min"]
-    for v in s["verifications"]:
-        lines.append(f"- formal check trial {v['trial']}: quick {v['quick']:.3f}, formal {v['formal']:.3f} -> "
-                     f"{'accepted' if v['accepted'] else 'rejected'}")
-    if "final" in s:
-        f, u = s["final"], s["final_uncached"]
-        lines.append(f"- final {len(f['group_mean_scores'])}x{f['n_episodes'] // len(f['group_mean_scores'])}: schedule {f['mean_score']:.3f} ± {f['std_across_groups']:.3f}, "
-                     f"uncached {u['mean_score']:.3f} ± {u['std_across_groups']:.3f} (retained {100 * s['retained']:.1f}%)")
-    return "\n".join(lines) + "\n"
-
-
-# ---- comparison of methods at one budget (issue: baselines and the paper's tables) ------------
-
-FULL_PRECISION = "Full precision"  # the method row every other row is compared with
-
-def step_similarity(policy, task: str, episodes: int = 2, max_queries: int = 16) -> np.ndarray:
-    """Each unit's step-similarity matrix from uncached rollouts (BAC's input, the stress test's x axis)."""
-    from evo_opt.baselines import unit_similarity
-    from evo_opt.redundancy import collect
-
-    return unit_similarity(collect(policy, task, n_episodes=episodes, max_queries=max_queries))
-
-
-def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict[str, str], bubble_units: int = 3):
-    """The methods compared at budget M: name -> (schedule or None, DDIM steps or None).
-
-    Full precision, EfficientVLA (uniform interval), BAC (DP over each unit's step similarity of
-    recorded activations, bubbling union on the ``bubble_units`` most volatile units), every
-    schedule file given (EVO and other searches), and DDIM with the step count whose FLOPs match
-    the uniform schedule's (= M * B units' worth).
-    """
-    from evo_opt.baselines import bac, ddim_steps_matching, efficientvla
-
-    cfg = policy.config
-    L, T = cfg.n_layer, cfg.num_inference_steps
-    uniform = efficientvla(L, T, refreshes_per_unit)
-    similarity = step_similarity(policy, task)
-    methods = {FULL_PRECISION: (None, None), f"EfficientVLA (M={refreshes_per_unit})": (uniform, None),
-               f"BAC (M={refreshes_per_unit}, bubbling {bubble_units})": (bac(similarity, refreshes_per_unit, bubble_units), None)}
-    for name, path in schedules.items():
-        methods[name] = (Schedule.load(path, n_layers=L, n_steps=T).require_lattice(L, T), None)
-    methods[f"DDIM ({ddim_steps_matching(cfg, uniform)} steps)"] = (None, ddim_steps_matching(cfg, uniform))
-    return methods, similarity
-
-
-def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups: int = 3, workers: int = 0,
-                    done: dict | None = None, log=print) -> list[dict]:
-    """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds) of every method.
-
-    ``done`` maps a method name to an evaluation already made under this protocol (see
-    :func:`matching_evaluation`), which is used instead of evaluating it again. A method whose
-    schedule equals an earlier one's (e.g. a search that kept its EfficientVLA seed) takes that
-    method's result: the evaluation is deterministic."""
-    from dataclasses import replace
-
-    from evo_opt.evaluate import evaluate
-    from evo_opt.flops import reference_flops
-
-    rows, by_schedule = [], {}
-    full_gflops = reference_flops(policy.config) / 1e9
-    for name, (schedule, ddim_steps) in methods.items():
-        peer = policy.with_ddim(ddim_steps) if ddim_steps else policy
-        signature = None if schedule is None else schedule.signature()
-        same = by_schedule.get(signature)
-        if done and name in done:
-            result = done[name]
-        elif same:
-            log(f"{name}: the same schedule as {same[0]}, not evaluated again")
-            result = same[1]
-        else:
-            result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
-        if schedule is not None:
-            by_schedule.setdefault(signature, (name, result))
-            gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
-        else:
-            gflops = reference_flops(replace(policy.config, num_inference_steps=ddim_steps or policy.config.num_inference_steps)) / 1e9
-            k = None
-        row = {"method": name, "k": k, "ddim_steps": ddim_steps, "gflops": gflops, "flops_speedup": full_gflops / gflops,
-               "schedule_signature": signature, **_brief(result)}
-        rows.append(row)
-        log(f"{name}: {row['mean_score']:.3f} ± {row['std_across_groups']:.3f}, success {row['success_rate']:.2f}, "
-            f"{gflops:.3f} GFLOP ({row['flops_speedup']:.2f}x), {result['wall_time_s']:.0f} s")
-    return rows
-
-
-def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: int, groups: int, workers: int,
-                        batch_size: int | None = None, noise_seed: int = 0) -> dict:
-    """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
-    this checkpoint's weights under this protocol (test seeds); otherwise ValueError naming what differs."""
-    from evo_opt.checkpoint import weights_digest
-    from evo_opt.evaluate import default_batch_size
-    from evo_opt.tasks import get_task
-
-    try:
-        result = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read it ({exc.strerror})") from None
-    spec = get_task(task)
-    batch_size = batch_size or default_batch_size(spec, episodes)
-    expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
-                "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
-                "batch_size": batch_size, "workers": min(workers, batch_size)}
-
-    def shown(key, value):  # digests by their first 12 hex digits
-        return f"{value[:12]}..." if key == "weights_sha256" and isinstance(value, str) else repr(value)
-
-    differ = [f"{key} {shown(key, result.get(key))} (here {shown(key, value)})"
-              for key, value in expected.items() if result.get(key) != value]
-    if differ:
-        raise ValueError(f"{path} is not a full-precision evaluation of {checkpoint} under this protocol: {', '.join(differ)}")
-    return result
-
-
-def methods_markdown(rows: list[dict], task: str) -> str:
-    full = rows[0]["mean_score"]
-    lines = [f"| method ({task}) | K | GFLOP / query | FLOPs speed-up | score (mean ± std, {len(rows[0]['group_mean_scores'])} × {rows[0]['n_episodes'] // len(rows[0]['group_mean_scores'])}) | % of full | success |",
-             "|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['method']} | {r['k'] or '-'} | {r['gflops']:.3f} | {r['flops_speedup']:.2f}× | "
-                     f"{r['mean_score']:.3f} ± {r['std_across_groups']:.3f} | {100 * r['mean_score'] / max(full, 1e-9):.1f}% | "
-                     f"{r['success_rate']:.2f} |")
-    return "\n".join(lines) + "\n"
-
-
-def schedule_table(schedules: dict[str, Schedule]) -> str:
-    """Per unit, the steps each method refreshes (paper's schedule table)."""
-    from evo_opt.schedule import unit_name
-
-    names = list(schedules)
-    any_schedule = next(iter(schedules.values()))
-    lines = ["| unit | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for b in range(any_schedule.n_units):
-        lines.append(f"| {unit_name(b)} | " + " | ".join(" ".join(map(str, s.steps_of(b))) for s in schedules.values()) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def stress_test(policy, task: str, refreshes_per_unit: int, similarity: np.ndarray, episodes: int = 20,
-                seed_start: int = 300000, workers: int = 0, log=print) -> dict:
-    """Single-unit stress test (paper Fig. 3a): the uniform M pattern on one unit at a time, every
-    other unit computed at every step; the score drop per unit, and its correlation with the
-    unit's mean step similarity (Fig. 3b)."""
-    from evo_opt.evaluate import evaluate
-    from evo_opt.schedule import unit_name
-
-    cfg = policy.config
-    L, T = cfg.n_layer, cfg.num_inference_steps
-    sparse = Schedule.uniform(L, T, refreshes_per_unit).steps_of(0)
-    base = evaluate(policy, task, episodes, 1, seed_start=seed_start, progress=False, workers=workers)["mean_score"]
-    drops = []
-    for b in range(3 * L):
-        positions = [(u, t) for u in range(3 * L) for t in (sparse if u == b else range(T))]
-        score = evaluate(policy, task, episodes, 1, seed_start=seed_start, progress=False, workers=workers,
-                         schedule=Schedule(positions, L, T))["mean_score"]
-        drops.append(base - score)
-        log(f"stress {unit_name(b)}: score {score:.3f} (drop {base - score:+.3f})")
-    mean_similarity = similarity.mean(axis=(1, 2))
-    return {"base": base, "episodes": episodes, "refreshes_per_unit": refreshes_per_unit, "drops": drops,
-            "mean_similarity": mean_similarity.tolist(), "units": [unit_name(b) for b in range(3 * L)],
-            "pearson": _pearson(mean_similarity, drops), "spearman": _pearson(_ranks(mean_similarity), _ranks(drops))}
-
-
-def _pearson(x, y) -> float | None:
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    if x.std() == 0 or y.std() == 0:  # undefined (e.g. no unit's caching changed the score)
-        return None
-    return float(np.corrcoef(x, y)[0, 1])
-
-
-def _ranks(x) -> np.ndarray:
-    """Average ranks (ties share their mean rank), for Spearman's correlation."""
-    x = np.asarray(x, float)
-    order = np.argsort(x, kind="stable")
-    ranks = np.empty(len(x))
-    ranks[order] = np.arange(len(x))
-    for value in np.unique(x):
-        ranks[x == value] = ranks[x == value].mean()
-    return ranks
-
-
-def stress_figures(stress: dict) -> dict[str, go.Figure]:
-    bar = go.Figure(go.Bar(x=stress["units"], y=stress["drops"]))
-    bar.update_layout(title=f"Single-unit stress test (uniform M={stress['refreshes_per_unit']} on one unit; "
-                            f"{stress['episodes']} episodes)", xaxis_title="unit", yaxis_title="score drop")
-    scatter = go.Figure(go.Scatter(x=stress["mean_similarity"], y=stress["drops"], mode="markers+text",
-                                   text=stress["units"], textposition="top center"))
-    scatter.update_layout(title=f"Feature similarity vs task sensitivity (Pearson {_fmt(stress['pearson'])}, "
-                                f"Spearman {_fmt(stress['spearman'])})",
-                          xaxis_title="mean step similarity of the unit", yaxis_title="score drop when cached")
-    return {"stress_test": bar, "similarity_vs_sensitivity": scatter}
-
-
-def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
-    """HTML always; PNG too where plotly's image export (kaleido) works on this machine."""
-    written = [str(path_stem.with_suffix(".html"))]
-    fig.write_html(written[0], include_plotlyjs="cdn")
-    try:
-        fig.write_image(str(path_stem.with_suffix(".png")), scale=2)
-        written.append(str(path_stem.with_suffix(".png")))
-    except Exception as exc:  # kaleido or its browser missing: HTML only
-        print(f"warning: {path_stem}.png not written ({type(exc).__name__}: {exc}); HTML only")
-    return written
-
-
-def draw_schedules(schedules: dict[str, Schedule], folder: Path) -> list[str]:
-    """One unit x step heatmap per named schedule."""
-    return [f for name, schedule in schedules.items()
-            for f in write_figure(schedule_heatmap(schedule, f"{name}: K={schedule.k}"), folder / f"schedule_{_slug(name)}")]
-
-
-def draw_stress(stress: dict, folder: Path) -> list[str]:
-    """The stress-test bars and the similarity-vs-sensitivity scatter."""
-    return [f for name, fig in stress_figures(stress).items() for f in write_figure(fig, folder / name)]
 
 
 def redraw(folder: Path) -> list[str]:
@@ -369,6 +46,7 @@ def redraw(folder: Path) -> list[str]:
 
 
 # ---- ablations: finished searches side by side -------------------------------------------------
+
 
 def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
     """One row per finished search (its run folder's ``summary.json``): evaluations to target (or
@@ -420,20 +98,6 @@ def ablation_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def trajectories_figure(rows: list[dict]) -> go.Figure:
-    """Best quick score against evaluated schedules for the searches of ``ablation_rows``, with their acceptances."""
-    fig = go.Figure()
-    for r in rows:
-        fig.add_scatter(x=list(range(1, len(r["best_so_far"]) + 1)), y=r["best_so_far"], mode="lines", name=r["name"])
-        if r["accepted"]:
-            fig.add_scatter(x=[r["steps_to_target"]], y=[r["accepted_quick"]], mode="markers", showlegend=False,
-                            marker=dict(symbol="star", size=12), name=f"{r['name']}: accepted")
-    fig.add_hline(y=rows[-1]["q_base"], line_dash="dash", annotation_text="q_base")
-    fig.update_layout(title="Search trajectories (best quick score; star: accepted by formal evaluation)",
-                      xaxis_title="evaluated schedules", yaxis_title="best quick score")
-    return fig
-
-
 def latency_markdown(files: dict[str, str]) -> str:
     """The paper's wall-clock table from ``python -m evo_opt.latency --json`` files: per method,
     full vs cached (or DDIM) ms and Hz at batch 1, and the measured speed-up."""
@@ -473,8 +137,6 @@ def summary_markdown(files: dict[str, str]) -> str:
 
 
 def main(argv=None) -> int:
-    import sys
-
     from evo_opt.checkpoint import checkpoint_task, load_policy
 
     parser = Parser(description="Compare cache-schedule methods at one budget: tables and figures.")
@@ -553,53 +215,9 @@ def main(argv=None) -> int:
     except ValueError as exc:  # includes ScheduleError, CheckpointError and bad JSON
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
-    rows = compare_methods(policy, args.task, methods, args.episodes, args.groups, args.workers, done)
-    schedules = {name: s for name, (s, _) in methods.items() if s is not None}
-    result = {"task": args.task, "checkpoint": args.checkpoint, "m": args.m, "command": command,
-              "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}
-    for name, schedule in schedules.items():  # JSON too, for python -m evo_opt.latency --schedule
-        schedule.save(out / f"schedule_{_slug(name)}.json")
-    draw_schedules(schedules, out)
-    if args.stress_episodes:
-        result["stress"] = stress_test(policy, args.task, args.m, similarity, args.stress_episodes, workers=args.workers)
-        draw_stress(result["stress"], out)
-    write_methods(result, out)
+    run_comparison(policy, args.checkpoint, args.task, args.m, methods, similarity, out, command, args.episodes,
+                   args.groups, args.workers, done, args.stress_episodes)
     return 0
-
-
-def write_methods(result: dict, out: Path) -> None:
-    """methods.json and methods.md (methods table, schedule table, stress-test correlation) of one comparison."""
-    schedules = {name: Schedule.from_dict(d) for name, d in result["schedules"].items()}
-    markdown = methods_markdown(result["rows"], result["task"]) + "\n" + schedule_table(schedules)
-    if "stress" in result:
-        s = result["stress"]
-        markdown += (f"\nSingle-unit stress test ({s['episodes']} episodes, base {s['base']:.3f}): correlation of a unit's "
-                     f"mean step similarity with its score drop: Pearson {_fmt(s['pearson'])}, Spearman {_fmt(s['spearman'])}\n")
-    write_json(out / "methods.json", result)
-    (out / "methods.md").write_text(markdown)
-    print(markdown)
-
-
-def add_stress(out: Path, checkpoint: str, episodes: int, workers: int, command: str) -> dict:
-    """Run the single-unit stress test for a finished comparison (``out/methods.json``) and add it
-    there, without evaluating its methods again."""
-    from evo_opt.checkpoint import load_policy
-
-    path = out / "methods.json"
-    try:
-        result = json.loads(path.read_text())
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read it ({exc.strerror}); run the comparison first") from None
-    if result["checkpoint"] != checkpoint:
-        raise ValueError(f"{path} compares {result['checkpoint']}, not {checkpoint}")
-    policy = load_policy(checkpoint)
-    similarity = step_similarity(policy, result["task"])
-    result["stress"] = stress_test(policy, result["task"], result["m"], similarity, episodes, workers=workers)
-    result["stress_command"] = command
-    draw_stress(result["stress"], out)
-    write_methods(result, out)
-    return result
 
 
 def _pairs(items: list[str]) -> dict[str, str]:
@@ -613,14 +231,6 @@ def _pairs(items: list[str]) -> dict[str, str]:
             raise ValueError(f"{name}: no such file or folder {path!r}")
         pairs[name] = path
     return pairs
-
-
-def _fmt(value) -> str:
-    return "undefined" if value is None else f"{value:.2f}"
-
-
-def _slug(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name.split(" (")[0]).lower()
 
 
 if __name__ == "__main__":

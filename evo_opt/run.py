@@ -220,7 +220,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
-    from evo_opt.report import matching_evaluation, publish_files, write_study_report
+    from evo_opt.results import matching_evaluation
+    from evo_opt.study_report import publish_files, write_study_report
     from evo_opt.schedule import unit_name
     from evo_opt.workers import threads_setting, use_threads
     from objectives.early_stopping import TargetEarlyStopping, stop_record

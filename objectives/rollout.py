@@ -20,7 +20,6 @@ from dataclasses import asdict, dataclass
 import optuna
 from optuna.trial import TrialState
 
-from evo_opt.dashboard import save_trial_note
 from evo_opt.evaluate import Episode, LockstepEvaluator, default_batch_size, evaluate
 from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
@@ -164,3 +163,14 @@ class RolloutObjective:
 
     def _kept_key(self, kind: str, schedule) -> str:
         return f"{kind}:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"
+
+
+def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:
+    """The trial page's note: the schedule per unit, in the table format ``evaluate --schedule`` reads (.txt)."""
+    from optuna_dashboard import save_note
+
+    save_note(trial, f"### Schedule: K = {schedule.k}, {gflops:.3f} GFLOP per query\n\n"
+                     "Per unit, its refreshes and the steps it refreshes at (a `.txt` schedule file for "
+                     "`evo_opt.evaluate --schedule`):\n\n"
+                     "```\n" + "\n".join(f"{line}  # {count}" for line, count in
+                                         zip(schedule.to_table().splitlines(), schedule.unit_counts().values())) + "\n```\n")

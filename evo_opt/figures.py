@@ -1,0 +1,69 @@
+"""Figures drawn from plain data (schedules, weights, stress-test and ablation records), and how they are written.
+
+A leaf: it imports only plotly and the schedule value, so every product of the project can draw with it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import plotly.graph_objects as go
+
+from evo_opt.schedule import Schedule, unit_name
+
+
+def correlation_text(value: float | None) -> str:
+    return "undefined" if value is None else f"{value:.2f}"
+
+
+def heatmap(weights: np.ndarray, title: str) -> go.Figure:
+    """A unit x denoising-step heatmap (the prior, a mask)."""
+    fig = go.Figure(go.Heatmap(z=weights, x=list(range(weights.shape[1])),
+                               y=[unit_name(b) for b in range(weights.shape[0])], colorscale="Viridis",
+                               colorbar=dict(title="w")))
+    fig.update_layout(title=title, xaxis_title="denoising step", yaxis_title="unit", height=600)
+    return fig
+
+
+def schedule_heatmap(schedule: Schedule, title: str) -> go.Figure:
+    fig = heatmap(schedule.mask().astype(float), title)
+    fig.update_traces(colorscale=[[0, "#f4f4f4"], [1, "#1f3b73"]], showscale=False)
+    return fig
+
+
+def stress_figures(stress: dict) -> dict[str, go.Figure]:
+    bar = go.Figure(go.Bar(x=stress["units"], y=stress["drops"]))
+    bar.update_layout(title=f"Single-unit stress test (uniform M={stress['refreshes_per_unit']} on one unit; "
+                            f"{stress['episodes']} episodes)", xaxis_title="unit", yaxis_title="score drop")
+    scatter = go.Figure(go.Scatter(x=stress["mean_similarity"], y=stress["drops"], mode="markers+text",
+                                   text=stress["units"], textposition="top center"))
+    scatter.update_layout(title=f"Feature similarity vs task sensitivity (Pearson {correlation_text(stress['pearson'])}, "
+                                f"Spearman {correlation_text(stress['spearman'])})",
+                          xaxis_title="mean step similarity of the unit", yaxis_title="score drop when cached")
+    return {"stress_test": bar, "similarity_vs_sensitivity": scatter}
+
+
+def trajectories_figure(rows: list[dict]) -> go.Figure:
+    """Best quick score against evaluated schedules for the searches of ``ablation_rows``, with their acceptances."""
+    fig = go.Figure()
+    for r in rows:
+        fig.add_scatter(x=list(range(1, len(r["best_so_far"]) + 1)), y=r["best_so_far"], mode="lines", name=r["name"])
+        if r["accepted"]:
+            fig.add_scatter(x=[r["steps_to_target"]], y=[r["accepted_quick"]], mode="markers", showlegend=False,
+                            marker=dict(symbol="star", size=12), name=f"{r['name']}: accepted")
+    fig.add_hline(y=rows[-1]["q_base"], line_dash="dash", annotation_text="q_base")
+    fig.update_layout(title="Search trajectories (best quick score; star: accepted by formal evaluation)",
+                      xaxis_title="evaluated schedules", yaxis_title="best quick score")
+    return fig
+
+
+def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
+    """HTML always; PNG too where plotly's image export (kaleido) works on this machine."""
+    written = [str(path_stem.with_suffix(".html"))]
+    fig.write_html(written[0], include_plotlyjs="cdn")
+    try:
+        fig.write_image(str(path_stem.with_suffix(".png")), scale=2)
+        written.append(str(path_stem.with_suffix(".png")))
+    except Exception as exc:  # kaleido or its browser missing: HTML only
+        print(f"warning: {path_stem}.png not written ({type(exc).__name__}: {exc}); HTML only")
+    return written

@@ -1,0 +1,133 @@
+"""The end of one search: its best schedule, final evaluation, summary and plots (also as Optuna artifacts).
+
+Files in the run folder: ``best_schedule.json`` (and ``.txt`` table), ``summary.json``,
+``summary.md``, ``schedule.html``, ``redundancy.html``, ``trajectory.html``; the HTML plots are
+also uploaded as artifacts of the study so ``optuna-dashboard`` shows them
+(``--artifact-dir runs/<study>/artifacts``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import optuna
+import plotly.graph_objects as go
+import torch
+from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
+from optuna.trial import TrialState
+
+from evo_opt.cli import write_json
+from evo_opt.figures import schedule_heatmap
+from evo_opt.flops import flops_report
+from evo_opt.results import brief
+from evo_opt.schedule import Schedule
+from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
+from samplers.fixed_cardinality import ITEMS_KEY
+
+
+def trajectory_figure(study: optuna.Study) -> go.Figure:
+    """Best quick score per evaluated trial, formal evaluations and the stop point (paper Fig. A.6)."""
+    done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
+    xs = list(range(1, len(done) + 1))
+    best = np.maximum.accumulate([t.value for t in done]) if done else []
+    position = {t.number: i + 1 for i, t in enumerate(done)}
+    fig = go.Figure()
+    fig.add_scatter(x=xs, y=[t.value for t in done], mode="markers", name="quick score", marker=dict(size=4, color="#9aa"))
+    fig.add_scatter(x=xs, y=list(best), mode="lines", name="best quick score")
+    ver = study.user_attrs.get(VERIFICATIONS, [])
+    if ver:
+        fig.add_scatter(x=[position.get(v["trial"]) for v in ver], y=[v["formal"] for v in ver], mode="markers",
+                        name="formal evaluation", marker=dict(size=10, symbol=["star" if v["accepted"] else "x" for v in ver]))
+    if Q_BASE in study.user_attrs:
+        fig.add_hline(y=study.user_attrs[Q_BASE], line_dash="dash", annotation_text="q_base")
+    stop = stop_record(study)
+    if stop and stop.get("trial") in position:
+        fig.add_vline(x=position[stop["trial"]], line_dash="dot", annotation_text="accepted")
+    fig.update_layout(title=f"Search trajectory: {study.study_name}", xaxis_title="evaluated schedules", yaxis_title="score")
+    return fig
+
+
+def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
+    """Write ``files`` ({file name: plotly figure (HTML) or data (JSON)}) into ``run_dir`` and upload each once as an
+    artifact of the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
+    store = FileSystemArtifactStore(str(run_dir / "artifacts"))
+    (run_dir / "artifacts").mkdir(parents=True, exist_ok=True)
+    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
+    for name, content in files.items():
+        if isinstance(content, go.Figure):
+            content.write_html(run_dir / name, include_plotlyjs="cdn")
+        else:
+            write_json(run_dir / name, content, indent=None)
+        if name not in uploaded:  # a rerun rewrites the files, not the artifacts
+            upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
+
+
+def best_trial(study: optuna.Study):
+    stop = stop_record(study)
+    if stop and stop.get("reason") == "accepted":
+        return study.trials[stop["trial"]]
+    return study.best_trial
+
+
+def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print,
+                       full_result: dict | None = None) -> dict:
+    """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`)."""
+    run_dir = Path(run_dir)
+    trial = best_trial(study)
+    schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], objective.n_layers, objective.n_steps)
+    schedule.save(run_dir / "best_schedule.json")
+    (run_dir / "best_schedule.txt").write_text(schedule.to_table() + "\n")
+    evaluated = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    summary = {
+        "study": study.study_name, "task": objective.task, "k": schedule.k, "stop": stop_record(study),
+        "q_base": study.user_attrs.get(Q_BASE), "verifications": study.user_attrs.get(VERIFICATIONS, []),
+        "evaluated_schedules": len(evaluated), "best_trial": trial.number, "best_quick": trial.value,
+        "search_wall_time_s": sum((t.duration.total_seconds() for t in evaluated if t.duration), 0.0),
+        "threads": torch.get_num_threads(),
+        **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
+    }
+    if final_eval:
+        size = f"{objective.protocol.final_groups} x {objective.protocol.final_episodes}"
+        if "final_uncached" not in study.user_attrs:
+            if full_result is None:
+                log(f"final evaluation of the uncached policy ({size}{_kept(objective, None, study)}) ...")
+            study.set_user_attr("final_uncached", brief(full_result or objective.final(None, study)))
+        stored = study.user_attrs.get("final")
+        if stored is None or stored.get("signature") != schedule.signature():  # a rerun does not evaluate it again
+            log(f"final evaluation of trial {trial.number}'s schedule ({size}{_kept(objective, schedule, study)}) ...")
+            stored = {"signature": schedule.signature(), "trial": trial.number, **brief(objective.final(schedule, study))}
+            study.set_user_attr("final", stored)
+        summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
+        summary["final_uncached"] = study.user_attrs["final_uncached"]
+        summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
+    write_json(run_dir / "summary.json", summary)
+    (run_dir / "summary.md").write_text(_markdown(summary))
+    publish_files(study, run_dir, {
+        "schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
+        "trajectory.html": trajectory_figure(study)})
+    log(f"wrote {run_dir / 'summary.md'}")
+    log(_markdown(summary))
+    return summary
+
+
+def _kept(objective, schedule, study) -> str:
+    n = objective.kept("final_groups", schedule, study)
+    return f"; {n} seed group(s) kept from an interrupted run" if n else ""
+
+
+def _markdown(s: dict) -> str:
+    lines = [f"# {s['study']}", "",
+             f"- stop: {s['stop']}", f"- evaluated schedules: {s['evaluated_schedules']}",
+             f"- q_base (formal, uncached): {s['q_base']:.3f}" if s["q_base"] is not None else "- q_base: -",
+             f"- best trial {s['best_trial']}: quick {s['best_quick']:.3f}, K={s['k']}, "
+             f"{s['gflops_cached']:.3f} GFLOP vs {s['gflops_uncached']:.3f} uncached ({s['flops_ratio']:.2f}x)",
+             f"- search wall time: {s['search_wall_time_s'] / 60:.1f} min"]
+    for v in s["verifications"]:
+        lines.append(f"- formal check trial {v['trial']}: quick {v['quick']:.3f}, formal {v['formal']:.3f} -> "
+                     f"{'accepted' if v['accepted'] else 'rejected'}")
+    if "final" in s:
+        f, u = s["final"], s["final_uncached"]
+        lines.append(f"- final {len(f['group_mean_scores'])}x{f['n_episodes'] // len(f['group_mean_scores'])}: schedule {f['mean_score']:.3f} ± {f['std_across_groups']:.3f}, "
+                     f"uncached {u['mean_score']:.3f} ± {u['std_across_groups']:.3f} (retained {100 * s['retained']:.1f}%)")
+    return "\n".join(lines) + "\n"
