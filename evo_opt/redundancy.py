@@ -147,9 +147,17 @@ def prior_heatmap(weights: np.ndarray, metric: str | None):
     return heatmap(weights, f"Redundancy prior ({metric})")
 
 
+def prior_figure(prior: dict, task: str):
+    """The cosine prior of ``python -m evo_opt.redundancy --out`` as a heatmap (paper Fig. 1)."""
+    from evo_opt.figures import heatmap
+
+    return heatmap(np.asarray(prior["cosine"]),
+                   f"Redundancy prior w, {task}: normalised cosine dissimilarity ({prior['n_queries']} queries)")
+
+
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
-    from evo_opt.figures import heatmap, write_figure
+    from evo_opt.figures import write_figure
 
     parser = Parser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
     parser.add_argument("--checkpoint", required=True)
@@ -172,8 +180,7 @@ def main(argv=None) -> int:
                      | {"task": task, "checkpoint": args.checkpoint}, indent=None)
     print(f"prior from {prior['n_queries']} action queries written to {out}")
     if args.figure:
-        title = f"Redundancy prior w, {task}: normalised cosine dissimilarity ({prior['n_queries']} queries)"
-        print("\n".join(write_figure(heatmap(prior["cosine"], title), Path(args.figure))))
+        print("\n".join(write_figure(prior_figure(prior, task), Path(args.figure))))
     return 0
 
 

@@ -26,10 +26,15 @@ from evo_opt.workers import use_threads
 
 
 def redraw(folder: Path) -> list[str]:
-    """Draw a report folder's figures again from its JSON (methods.json, ablation.json): no rollouts."""
-    methods, ablation = folder / "methods.json", folder / "ablation.json"
-    if not (methods.exists() or ablation.exists()):
-        raise ValueError(f"{folder} holds no methods.json or ablation.json to draw from")
+    """Draw a folder's figures again from its JSON, no rollouts: a comparison (methods.json), an ablation
+    (ablation.json), a frontier (frontier.json) and redundancy priors (``<task>_redundancy.json``)."""
+    from evo_opt.frontier_outputs import figure as frontier_figure
+    from evo_opt.redundancy import prior_figure
+
+    methods, ablation, frontier = folder / "methods.json", folder / "ablation.json", folder / "frontier.json"
+    priors = sorted(folder.glob("*_redundancy.json"))
+    if not (methods.exists() or ablation.exists() or frontier.exists() or priors):
+        raise ValueError(f"{folder} holds no methods.json, ablation.json, frontier.json or *_redundancy.json to draw from")
     written = []
     if methods.exists():
         result = json.loads(methods.read_text())
@@ -42,6 +47,11 @@ def redraw(folder: Path) -> list[str]:
             written += write_figure(trajectories_figure(rows), folder / "trajectories")
         else:  # written before the rows carried their trajectories
             print(f"warning: {ablation} has no trajectories; rerun its --study report to draw them")
+    if frontier.exists():
+        written += write_figure(frontier_figure(json.loads(frontier.read_text())), folder / "frontier")
+    for path in priors:
+        prior = json.loads(path.read_text())
+        written += write_figure(prior_figure(prior, prior["task"]), path.with_suffix(""))
     return written
 
 

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -213,3 +214,19 @@ def test_stress_only_adds_the_stress_test_to_a_finished_comparison(tiny_policy, 
     assert report.main(stress[:3] + ["--out", str(out)]) == 2
     assert "--stress-episodes" in capsys.readouterr().err
     assert json.loads((out / "methods.json").read_text()) == after
+
+
+def test_redraw_draws_a_frontier_and_a_prior_from_their_committed_json(tmp_path):
+    """The committed figures are PNG only; their HTML is drawn again from the JSON beside them, the same figure."""
+    import shutil
+
+    from evo_opt.report import main as report_main
+
+    results = Path(__file__).resolve().parents[1] / "docs" / "results"
+    shutil.copy(results / "lift_frontier" / "frontier.json", tmp_path)
+    shutil.copy(results / "pusht_redundancy.json", tmp_path)
+    assert report_main(["--redraw", "--out", str(tmp_path)]) == 0
+    for stem in ("frontier", "pusht_redundancy"):
+        html = (tmp_path / f"{stem}.html").read_text()
+        assert '"type":"heatmap"' in html if stem.endswith("redundancy") else '"type":"scatter"' in html
+    assert report_main(["--redraw", "--out", str(tmp_path / "none")]) == 2
