@@ -7,6 +7,11 @@ import torch
 
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 
+def pytest_addoption(parser):
+    parser.addoption("--bad-input-table", metavar="FILE",
+                     help="write the table of tests/test_bad_input.py's cases and their messages here (docs/bad_input.md)")
+
+
 # Small enough for fast tests, same architecture as the paper's DP-T (24 units at n_layer=8).
 TINY = dict(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, n_head=4, num_inference_steps=10)
 

@@ -1,6 +1,9 @@
 """Bad input gets a one-line error naming the problem, a non-zero exit, and changes nothing.
 
-Each case runs a real CLI in a subprocess (the table in docs/bad_input.md lists them)."""
+Each case runs a real CLI in a subprocess. docs/bad_input.md lists them, written by
+
+    python -m pytest tests/test_bad_input.py --bad-input-table docs/bad_input.md
+"""
 
 import hashlib
 import json
@@ -160,8 +163,27 @@ def outcomes(request, workspace, tmp_path_factory):
                 if getattr(item, "originalname", None) == "test_bad_input_one_line_error"}
     root = tmp_path_factory.mktemp("cases")
     with ThreadPoolExecutor(max_workers=2 * (os.cpu_count() or 1)) as pool:
-        yield {name: pool.submit(run_case, workspace, root / f"case{i}", argv)
-               for i, (name, argv, _) in enumerate(CASES) if name in selected}
+        futures = {name: pool.submit(run_case, workspace, root / f"case{i}", argv)
+                   for i, (name, argv, _) in enumerate(CASES) if name in selected}
+        yield futures
+    table = request.config.getoption("--bad-input-table")
+    if table:
+        Path(table).write_text(bad_input_table({name: (root / f"case{i}", futures[name].result()[0])
+                                                for i, (name, _, _) in enumerate(CASES) if name in futures}))
+
+
+def bad_input_table(runs: dict) -> str:
+    """docs/bad_input.md: per case, the command (work folder as <ws>), exit code and message."""
+    lines = ["# Bad input and the error it gets", "",
+             "Each row is a case of `tests/test_bad_input.py` (the test checks the exit code, that stderr is",
+             "exactly one line, and that no file in the work folder changed). Regenerate with",
+             "`python -m pytest tests/test_bad_input.py --bad-input-table docs/bad_input.md`.", "",
+             "| bad input | command | exit | message |", "|---|---|---|---|"]
+    for name, (folder, proc) in runs.items():
+        message = proc.stderr.strip().splitlines()[-1].replace(str(folder), "<ws>").replace("|", "\\|")
+        command = "python " + " ".join(map(str, proc.args[1:])).replace(str(folder), "<ws>")
+        lines.append(f"| {name} | `{command}` | {proc.returncode} | `{message}` |")
+    return "\n".join(lines) + "\n"
 
 
 @pytest.mark.parametrize("name, argv, message", CASES, ids=[c[0] for c in CASES])
