@@ -23,7 +23,7 @@ def main(argv=None) -> int:
     from evo_opt.checkpoint import load_any_policy
     from evo_opt.redundancy import study_prior
     from evo_opt.schedule import Schedule
-    from objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", help="a frontier's run folder (holds frontier.json and the rungs' folders)")

@@ -21,8 +21,8 @@ import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.schedule import Schedule  # noqa: E402
-from samplers.encodings import IndexEncoding, PriorityEncoding  # noqa: E402
-from samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
+from evo_opt.samplers.encodings import IndexEncoding, PriorityEncoding  # noqa: E402
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
 
 N_LAYERS, N_STEPS, K = 8, 100, 192
 N_ITEMS, REQUIRED = 3 * N_LAYERS * N_STEPS, Schedule.required_items(N_LAYERS, N_STEPS)

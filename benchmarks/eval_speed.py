@@ -30,7 +30,7 @@ from evo_opt.cache import apply_schedule  # noqa: E402
 from evo_opt.checkpoint import checkpoint_task, load_policy  # noqa: E402
 from evo_opt.evaluate import LockstepEvaluator, default_batch_size, parse_schedule_arg  # noqa: E402
 from evo_opt.tasks import get_task  # noqa: E402
-from objectives.rollout import Protocol  # noqa: E402
+from evo_opt.objectives.rollout import Protocol  # noqa: E402
 
 
 def main() -> None:

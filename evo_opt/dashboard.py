@@ -35,8 +35,8 @@ class LiveDashboard:
         self.refresh(study)
 
     def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
-        from objectives.early_stopping import stop_record
-        from samplers.fixed_cardinality import trial_generation
+        from evo_opt.objectives.early_stopping import stop_record
+        from evo_opt.samplers.fixed_cardinality import trial_generation
 
         generation = trial_generation(trial)
         ended = generation is not None and self._generation is not None and generation != self._generation
@@ -50,7 +50,7 @@ class LiveDashboard:
         from evo_opt.figures import schedule_heatmap
         from evo_opt.study_report import trajectory_figure
         from evo_opt.schedule import Schedule
-        from samplers.fixed_cardinality import ITEMS_KEY
+        from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
 
         done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         save_note(study, self.note(study, done))
@@ -65,7 +65,7 @@ class LiveDashboard:
 
     def note(self, study: optuna.Study, done: list[FrozenTrial]) -> str:
         """The study's note; ``done``: its completed trials."""
-        from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
+        from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
 
         p, attrs = self.protocol, study.user_attrs
         q_base = attrs.get(Q_BASE)

@@ -49,8 +49,8 @@ _SAME = (*_UNCACHED, ("study", "delta_acc"))
 
 def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
-    from objectives.early_stopping import TargetEarlyStopping
-    from objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.early_stopping import TargetEarlyStopping
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
     f = cfg.frontier
     unknown = sorted(set(f.methods) - set(METHODS))
@@ -229,7 +229,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     """One EVO search per rung, most expensive first, each seeded from the rung above; stops at the first
     rung whose search reaches the cap without an accepted schedule."""
     from evo_opt.schedule import Schedule
-    from objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
     peer = policy if lattice_steps is None else policy.with_ddim(lattice_steps)
     pc, storage = policy.config, open_storage(storage_url)
@@ -308,7 +308,7 @@ def _accepted(point: dict, storage) -> tuple:
 def _schedule_of(point: dict, study: optuna.Study | None):
     """A rung's accepted schedule: in its point, else (points stored before they held it) its study's accepted trial."""
     from evo_opt.schedule import Schedule
-    from samplers.fixed_cardinality import ITEMS_KEY
+    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
 
     if "schedule" in point:
         return Schedule.from_dict(point["schedule"])
@@ -339,7 +339,7 @@ def _schedule_record(objective, schedule, method: str, m: int) -> dict:
 
 def _uncached_record(policy, task, protocol, n: int) -> dict:
     from evo_opt.flops import reference_flops
-    from objectives.rollout import RolloutObjective
+    from evo_opt.objectives.rollout import RolloutObjective
 
     peer = policy.with_ddim(n)
     result = RolloutObjective(peer, task, 0, protocol).formal(None)
@@ -351,7 +351,7 @@ def _uncached_record(policy, task, protocol, n: int) -> dict:
 def _with_final(p: dict, policy, task, protocol, point: Points) -> dict:
     from evo_opt.results import brief
     from evo_opt.schedule import Schedule
-    from objectives.rollout import RolloutObjective
+    from evo_opt.objectives.rollout import RolloutObjective
 
     peer = policy.with_ddim(p["n"]) if p["method"] == "ddim" else policy
     schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None

@@ -23,8 +23,8 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 from optuna.trial import TrialState
 
-import samplers as samplers_pkg
-import studies as studies_pkg
+import evo_opt.samplers as samplers_pkg
+import evo_opt.studies as studies_pkg
 
 
 def _register_groups() -> None:
@@ -40,8 +40,8 @@ _register_groups()
 
 def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np.ndarray | None):
     from evo_opt.schedule import Schedule
-    from samplers.encodings import ENCODINGS
-    from samplers.fixed_cardinality import FixedCardinalityGASampler
+    from evo_opt.samplers.encodings import ENCODINGS
+    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
 
     s = cfg.sampler
     n_units = 3 * n_layers
@@ -86,7 +86,7 @@ def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:
 
 def enqueue_seeds(study: optuna.Study, seeds: list) -> None:
     """Enqueue the seed schedules once per study, as its first trials, whatever the sampler."""
-    from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
     if not seeds or "seed_schedules" in study.user_attrs:
         return
@@ -117,12 +117,17 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
             if attempt + 1 < _SCHEMA_RACE_ATTEMPTS and _SCHEMA_RACE.search(detail):
                 time.sleep(random.uniform(0.1, 0.5))  # another process is creating the tables: they are there next time
                 continue
+            extra = _DRIVER_EXTRAS.get(url.split(":", 1)[0])
+            if isinstance(exc, ImportError) and extra:
+                detail += f" (the {extra} extra installs its driver: pip install 'evo_opt[{extra}]')"
             raise ValueError(f"cannot open storage {url!r}: {detail}") from None
 
 
 # what a database says when two processes create Optuna's tables at the same moment (SQLite, PostgreSQL, MySQL)
 _SCHEMA_RACE = re.compile(r"already exists|unique constraint|duplicate (entry|key)", re.IGNORECASE)
 _SCHEMA_RACE_ATTEMPTS = 20
+# URL scheme -> the extra that installs its driver
+_DRIVER_EXTRAS = {"postgresql": "postgres", "postgresql+psycopg": "postgres", "mysql+pymysql": "mysql"}
 
 
 class ProgressPrinter:
@@ -134,8 +139,8 @@ class ProgressPrinter:
         self.first_done: int | None = None  # evaluated schedules when this process finished its first trial
 
     def __call__(self, study: optuna.Study, trial) -> None:
-        from objectives.early_stopping import Q_BASE, VERIFICATIONS
-        from samplers.fixed_cardinality import trial_generation
+        from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS
+        from evo_opt.samplers.fixed_cardinality import trial_generation
 
         gen = trial_generation(trial)
         gen = "-" if gen is None else gen
@@ -172,8 +177,8 @@ def recover_trials(study: optuna.Study, log=print) -> None:
     loses no schedule and none stays RUNNING. (Another host's dead worker: Optuna's heartbeat fails its trial after
     the storage's grace period and enqueues it again.)"""
     from evo_opt.workers import worker_alive
-    from objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
-    from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+    from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
+    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
     storage = study._storage
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
@@ -198,7 +203,7 @@ def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0) -> Non
     """Before the report: wait while other workers still evaluate trials of the study (this host's: while their
     process lives; another host's: until the trial ends or its heartbeat goes stale), failing dead ones."""
     from evo_opt.workers import this_process
-    from objectives.rollout import WORKER_KEY
+    from evo_opt.objectives.rollout import WORKER_KEY
 
     said = False
     while True:
@@ -224,8 +229,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.study_report import publish_files, write_study_report
     from evo_opt.schedule import unit_name
     from evo_opt.workers import threads_setting, use_threads
-    from objectives.early_stopping import TargetEarlyStopping, stop_record
-    from objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
     check_study_settings(cfg.study)

@@ -22,8 +22,8 @@ from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
 from evo_opt.results import brief
 from evo_opt.schedule import Schedule
-from objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
-from samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
+from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
 
 
 def trajectory_figure(study: optuna.Study) -> go.Figure:

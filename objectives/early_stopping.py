@@ -15,8 +15,8 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from evo_opt.schedule import Schedule
-from objectives.rollout import RETRY_OF_KEY
-from samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+from evo_opt.objectives.rollout import RETRY_OF_KEY
+from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
 
 Q_BASE = "q_base"
 VERIFICATIONS = "verifications"

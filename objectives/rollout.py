@@ -25,7 +25,7 @@ from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
 from evo_opt.workers import this_process
-from samplers.fixed_cardinality import ITEMS_KEY, proposed_items
+from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, proposed_items
 
 
 INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)

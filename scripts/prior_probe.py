@@ -24,7 +24,7 @@ from evo_opt.checkpoint import load_policy  # noqa: E402
 from evo_opt.evaluate import evaluate  # noqa: E402
 from evo_opt.redundancy import METRICS, redundancy_prior  # noqa: E402
 from evo_opt.schedule import Schedule  # noqa: E402
-from samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
 
 
 def main() -> None:

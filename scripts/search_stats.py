@@ -20,7 +20,7 @@ import numpy as np
 import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from samplers.fixed_cardinality import trial_generation  # noqa: E402
+from evo_opt.samplers.fixed_cardinality import trial_generation  # noqa: E402
 
 
 def trials_of(run_dir: Path) -> list[dict]:

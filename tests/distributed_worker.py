@@ -14,8 +14,8 @@ import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.run import open_storage  # noqa: E402
-from objectives.early_stopping import TargetEarlyStopping  # noqa: E402
-from samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
+from evo_opt.objectives.early_stopping import TargetEarlyStopping  # noqa: E402
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
 
 N, K, REQUIRED, POPULATION, CAP = 60, 12, [0, 1, 2], 6, 30
 GOOD = set(range(40, 49))

@@ -14,7 +14,7 @@ import pytest
 
 from evo_opt.frontier import FORMAT, METHODS
 from evo_opt.schedule import Schedule, ScheduleError
-from samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
 
 
 @pytest.mark.parametrize("weights", [None, "prior"])

@@ -148,3 +148,14 @@ def test_evaluate_writes_a_gif_of_a_robosuite_episode(tmp_path):
     image.seek(image.n_frames - 1)
     last = np.asarray(image.convert("RGB"))
     assert first.std() > 10 and np.abs(first.astype(int) - last).mean() > 1  # a scene, and the robot moved
+
+
+def test_a_robosuite_task_without_robosuite_says_which_extra_installs_it(monkeypatch):
+    """Stands in for a machine without the robosuite extra: find_spec reports the module missing."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "robosuite" else real(name, *a))
+    with pytest.raises(ValueError, match=r"^task 'can' needs robosuite, not installed here: pip install 'evo_opt\[robosuite\]'$"):
+        get_task("can")
+    assert get_task("pusht").name == "pusht"  # Push-T needs no extra

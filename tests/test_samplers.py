@@ -11,8 +11,8 @@ import numpy as np
 import optuna
 import pytest
 
-from samplers.encodings import IndexEncoding, PriorityEncoding
-from samplers.fixed_cardinality import ITEMS_KEY, FixedCardinalityGASampler, proposed_items
+from evo_opt.samplers.encodings import IndexEncoding, PriorityEncoding
+from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, FixedCardinalityGASampler, proposed_items
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 N, K, REQUIRED = 60, 12, [0, 1, 2]

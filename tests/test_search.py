@@ -14,9 +14,9 @@ import pytest
 
 from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
-from objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
-from objectives.rollout import Protocol, RolloutObjective
-from samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
+from evo_opt.objectives.rollout import Protocol, RolloutObjective
+from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2)
@@ -379,7 +379,7 @@ def test_journal_storage_keeps_a_ga_study_across_processes(tmp_path):
     code = """
 import sys, optuna
 from evo_opt.run import open_storage
-from samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 storage = open_storage(sys.argv[1])
 sampler = FixedCardinalityGASampler(n_items=30, k=5, required=[0], population_size=4, n_elites=2, seed=0)

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from evo_opt.cli import write_json
 from evo_opt.workers import cores, sharing_processes, this_process, use_threads, worker_alive
 
@@ -66,3 +68,21 @@ def test_results_are_strict_json_and_never_lost(tmp_path, capsys):
     assert fallback != target and json.loads(fallback.read_text()) == {"mean": 0.5}
     assert capsys.readouterr().err.strip() == f"warning: cannot write {target} (No such file or directory); the result is in {fallback}"
     fallback.unlink()
+
+
+def test_a_storage_whose_driver_is_missing_names_the_extra(monkeypatch):
+    """Stands in for a machine without the postgres extra: SQLAlchemy's import of psycopg fails."""
+    import builtins
+
+    from evo_opt.run import open_storage
+
+    real = builtins.__import__
+
+    def no_psycopg(name, *args, **kwargs):
+        if name.split(".")[0] == "psycopg":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_psycopg)
+    with pytest.raises(ValueError, match=r"pip install 'evo_opt\[postgres\]'\)$"):
+        open_storage("postgresql://postgres@127.0.0.1:1/none")
