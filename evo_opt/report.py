@@ -14,13 +14,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import optuna
 from optuna.trial import TrialState
 
 from evo_opt.cli import Parser, count, output_folder, positive_int, threads, write_json
 from evo_opt.figures import trajectories_figure, write_figure
 from evo_opt.methods import FULL_PRECISION, add_stress, draw_schedules, draw_stress, method_schedules, run_comparison
 from evo_opt.results import matching_evaluation
+from evo_opt.run_folder import load_run_study
 from evo_opt.schedule import Schedule
 from evo_opt.workers import use_threads
 
@@ -73,7 +73,7 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
         final, uncached = s.get("final"), s.get("final_uncached")
         threads = s.get("threads") or 1
         acceptance = next((v for v in s["verifications"] if v["accepted"]), None)
-        study = optuna.load_study(study_name=s["study"], storage=f"sqlite:///{Path(run_dir) / 'study.db'}")
+        study = load_run_study(run_dir)
         done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
         rows.append({"name": name, "study": s["study"], "run_dir": str(run_dir), "accepted": accepted,
                      "evaluations": s["evaluated_schedules"],

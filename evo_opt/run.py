@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import random
 import re
+import shlex
 import sys
 import time
 import warnings
@@ -226,6 +227,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.results import matching_evaluation
+    from evo_opt.run_folder import write_run_record
     from evo_opt.study_report import publish_files, write_study_report
     from evo_opt.schedule import unit_name
     from evo_opt.workers import threads_setting, use_threads
@@ -267,6 +269,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     else:
         check_resumable(study.user_attrs["settings"], settings, f"study {cfg.study_name!r} in {storage_url}", cfg.study.checkpoint)
 
+    write_run_record(run_dir, study=cfg.study_name, storage=storage_url, preset=cfg.study.name, sampler=cfg.sampler.name,
+                     checkpoint=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"], command=shlex.join(sys.argv))
     enqueue_seeds(study, seeds)
     adopt_shared_evaluations(study, storage, settings, log)
     prior = None

@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.checkpoint import load_policy  # noqa: E402
 from evo_opt.evaluate import evaluate  # noqa: E402
 from evo_opt.redundancy import study_prior  # noqa: E402
+from evo_opt.run_folder import load_run_study  # noqa: E402
 from evo_opt.schedule import Schedule  # noqa: E402
 
 EPS = 0.005
@@ -73,11 +74,8 @@ def main() -> None:
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    import optuna
-
     policy = load_policy(args.checkpoint)
-    summary = Path(args.prior_study) / "study.db"
-    study = optuna.load_study(study_name=Path(args.prior_study).name, storage=f"sqlite:///{summary}")
+    study = load_run_study(args.prior_study)
     prior = study_prior(study)[0].reshape(3 * policy.config.n_layer, policy.config.num_inference_steps)
     rows = []
     print("| schedule (K = 192) | quick score (20 episodes) |\n|---|---|")

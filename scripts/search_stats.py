@@ -20,11 +20,12 @@ import numpy as np
 import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from evo_opt.run_folder import load_run_study  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import trial_generation  # noqa: E402
 
 
 def trials_of(run_dir: Path) -> list[dict]:
-    study = optuna.load_study(study_name=run_dir.name, storage=f"sqlite:///{run_dir / 'study.db'}")
+    study = load_run_study(run_dir)
     rows = []
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
         rows.append({"number": t.number, "generation": trial_generation(t),

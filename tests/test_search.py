@@ -145,6 +145,13 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert Schedule.load(run_dir / "best_schedule.json").k == 12
     assert {"schedule.html", "trajectory.html", "redundancy.html"} <= {p.name for p in run_dir.iterdir()}
     study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
+    # run.json says where the study lives, for every reader of the folder
+    record = json.loads((run_dir / "run.json").read_text())
+    assert record["storage"] == f"sqlite:///{run_dir}/study.db" and record["study"] == "pusht_m8-evo"
+    assert record["preset"] == "pusht_m8" and record["sampler"] == "evo" and len(record["weights_sha256"]) == 64
+    from evo_opt.run_folder import load_run_study
+
+    assert len(load_run_study(run_dir).trials) == 6
     signatures = [t.user_attrs["signature"] for t in study.trials]
     assert len(signatures) == 6 and len(set(signatures)) == 6
     prior, metric = study_prior(study)
