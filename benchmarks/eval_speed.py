@@ -28,7 +28,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.cache import apply_schedule  # noqa: E402
 from evo_opt.checkpoint import checkpoint_task, load_policy  # noqa: E402
-from evo_opt.evaluate import LockstepEvaluator, default_batch_size, parse_schedule_arg  # noqa: E402
+from evo_opt.evaluate import LockstepEvaluator, default_batch_size  # noqa: E402
+from evo_opt.schedule import Schedule  # noqa: E402
 from evo_opt.tasks import get_task  # noqa: E402
 from evo_opt.objectives.rollout import Protocol  # noqa: E402
 
@@ -48,7 +49,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     policy = load_policy(args.checkpoint)
     task = get_task(checkpoint_task(args.checkpoint) or "pusht")
-    schedule = parse_schedule_arg(args.schedule, policy.config)
+    schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, policy.config.num_inference_steps)
     apply_schedule(policy, schedule)
     seeds = list(range(Protocol.quick_seed_start, Protocol.quick_seed_start + args.episodes))
     batch = args.batch_size or default_batch_size(task, args.episodes)

@@ -23,7 +23,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.cache import apply_schedule  # noqa: E402
 from evo_opt.checkpoint import load_policy  # noqa: E402
-from evo_opt.evaluate import parse_schedule_arg  # noqa: E402
+from evo_opt.schedule import Schedule  # noqa: E402
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     args = parser.parse_args()
     policy = load_policy(args.checkpoint).eval()
     if args.schedule != "full":
-        apply_schedule(policy, parse_schedule_arg(args.schedule, policy.config))
+        apply_schedule(policy, Schedule.from_spec(args.schedule, policy.config.n_layer, policy.config.num_inference_steps))
     c = policy.config
     generator = torch.Generator().manual_seed(0)
     obs = {b: {"obs": torch.rand(b, c.n_obs_steps, c.obs_dim, generator=generator)} for b in (1, args.batch)}

@@ -319,60 +319,18 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     return result
 
 
-def play_episode(policy, task, env, seed: int, generator: torch.Generator):
-    """One episode on ``env`` from ``seed`` at batch 1, under the evaluator's chunked protocol
-    (observation history, ``n_action_steps`` actions per query, the task's step limit). Yields
-    ``(obs, terminated)`` once after the reset (``terminated`` False) and after every env step,
-    for callers that look at the simulator between steps."""
-    obs = env.reset(seed=int(seed))[0]
-    history = np.repeat(task.observe(obs)[None], policy.config.n_obs_steps, axis=0)
-    yield obs, False
-    steps = 0
-    while True:
-        actions = policy.predict_action({"obs": torch.from_numpy(history[None])}, generator=generator)["action"][0]
-        for action in actions.numpy():
-            obs, _, terminated, truncated, _ = env.step(action)
-            steps += 1
-            history = np.concatenate([history[1:], task.observe(obs)[None]])
-            yield obs, terminated
-            if terminated or truncated or steps >= task.max_steps:
-                return
-
-
-def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> int:
-    """Play ``seeds`` one after another (one episode per env, as in evaluation) and write the
-    rendered frames as an animated GIF at the task's control rate. Returns the frame count."""
-    from PIL import Image
-
-    task = get_task(task) if isinstance(task, str) else task
-    generator = torch.Generator().manual_seed(noise_seed)
-    frames = []
-    if schedule is not None:
-        apply_schedule(policy, schedule)
-    try:
-        for seed in seeds:
-            env = task.make_env(render_mode="rgb_array")
-            frames += [env.render() for _ in play_episode(policy, task, env, seed, generator)]  # reset frame + one per step
-            env.close()
-    finally:
-        if schedule is not None:
-            remove_schedule(policy)
-    images = [Image.fromarray(f).resize((size, size)) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True)
-    return len(images)
-
-
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
     from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
-    from evo_opt.schedule import ScheduleError
+    from evo_opt.recording import record_gif
+    from evo_opt.schedule import SPEC_HELP, Schedule, ScheduleError
     from evo_opt.workers import use_threads
 
     parser = Parser(description="Closed-loop evaluation of a policy, optionally under a cache schedule.")
     parser.add_argument("--checkpoint", required=True, help="policy folder (safetensors + config.json) or a Diffusion Policy .ckpt")
     parser.add_argument("--trust-pickle", action="store_true", help="allow loading a pickled .ckpt (runs code from the file)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--schedule", help=SCHEDULE_HELP)
+    parser.add_argument("--schedule", help=SPEC_HELP)
     parser.add_argument("--episodes", type=positive_int, default=50, help="episodes per seed group")
     parser.add_argument("--groups", type=positive_int, default=3, help="seed groups (mean ± std across groups)")
     parser.add_argument("--seed-start", type=count, default=None, help="first reset seed (default: task's test seeds)")
@@ -391,7 +349,7 @@ def main(argv=None) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
-        schedule = parse_schedule_arg(args.schedule, policy.config) if args.schedule else None
+        schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, policy.config.num_inference_steps) if args.schedule else None
         if schedule is not None:
             schedule.require_lattice(policy.config.n_layer, policy.config.num_inference_steps)
         task = args.task or checkpoint_task(args.checkpoint)
@@ -413,32 +371,6 @@ def main(argv=None) -> int:
         n = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)
         print(f"wrote {args.gif} ({n} frames, seeds {seeds})")
     return 0
-
-
-SCHEDULE_HELP = "schedule file, or generated: full, uniform:M, steps:t1,t2,... (every unit at these steps), random:K[:seed]"
-
-
-def parse_schedule_arg(text: str, policy_cfg):
-    """A schedule file, or one generated for the policy: ``uniform:M``, ``steps:t1,t2,...`` (every
-    unit refreshes at these steps, step 0 included), ``random:K[:seed]`` or ``full``."""
-    from evo_opt.schedule import Schedule, ScheduleError
-
-    L, T = policy_cfg.n_layer, policy_cfg.num_inference_steps
-    kind, _, rest = text.partition(":")
-    if kind == "full":
-        return Schedule.full(L, T)
-    if kind == "uniform" and rest:
-        return Schedule.uniform(L, T, int(rest))
-    if kind == "steps" and rest:
-        try:
-            steps = [int(t) for t in rest.split(",")]
-        except ValueError:
-            raise ScheduleError(f"steps:{rest}: expected comma-separated step indices, e.g. steps:0,45,68") from None
-        return Schedule.together(steps, L, T)
-    if kind == "random" and rest:
-        k, _, seed = rest.partition(":")
-        return Schedule.random(int(k), np.random.default_rng(int(seed or 0)), L, T)
-    return Schedule.load(text, n_layers=L, n_steps=T)
 
 
 if __name__ == "__main__":

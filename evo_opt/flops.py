@@ -110,18 +110,18 @@ def main(argv=None) -> int:
     import sys
 
     from evo_opt.checkpoint import CheckpointError, load_policy
-    from evo_opt.evaluate import SCHEDULE_HELP, parse_schedule_arg
+    from evo_opt.schedule import SPEC_HELP
     from evo_opt.policy import PolicyConfig
     from evo_opt.schedule import ScheduleError
 
     parser = Parser(description="GFLOPs per action query, uncached vs a cache schedule.")
     parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T)")
-    parser.add_argument("--schedule", default="uniform:8", help=SCHEDULE_HELP + " (default uniform:8)")
+    parser.add_argument("--schedule", default="uniform:8", help=SPEC_HELP + " (default uniform:8)")
     parser.add_argument("--batch", type=positive_int, default=1)
     args = parser.parse_args(argv)
     try:
         cfg = load_policy(args.checkpoint).config if args.checkpoint else PolicyConfig(obs_dim=18, action_dim=2)
-        schedule = parse_schedule_arg(args.schedule, cfg).require_lattice(cfg.n_layer, cfg.num_inference_steps)
+        schedule = Schedule.from_spec(args.schedule, cfg.n_layer, cfg.num_inference_steps).require_lattice(cfg.n_layer, cfg.num_inference_steps)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

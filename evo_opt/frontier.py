@@ -28,7 +28,6 @@ so a rerun evaluates nothing twice. Outputs in ``runs/<study>-frontier/``: ``fro
 from __future__ import annotations
 
 import datetime
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -38,13 +37,14 @@ import numpy as np
 import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, fmt, write_frontier
-from evo_opt.run import (_UNCACHED, _check_groups, adopt_shared_evaluations, check_study_settings, open_storage, run_job,
-                         search, settings_key)
+from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, write_frontier
+from evo_opt.frontier_points import Points, adopt_frontier, earlier_frontier
+from evo_opt.run import _check_groups, check_study_settings, run_job, search
+from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_key
 from evo_opt.workers import threads_setting, use_threads
 
 # what a stored point depends on: a frontier resumed with other values would mix incomparable points
-_SAME = (*_UNCACHED, ("study", "delta_acc"))
+_SAME = (*UNCACHED_SETTINGS, ("study", "delta_acc"))
 
 
 def frontier(cfg: DictConfig, command: str, log=print) -> dict:
@@ -138,73 +138,6 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     for method in set(f.methods) - set(cheapest):
         log(f"  {LABELS[method]}: no accepted point")
     return result
-
-
-class Points:
-    """The frontier's points, each evaluated once and kept in the storage (user attributes of the frontier study)."""
-
-    def __init__(self, study: optuna.Study, target: float, command: str, log=print, report_only: bool = False):
-        self.study, self.target, self.command, self.log, self.report_only = study, target, command, log, report_only
-
-    def __contains__(self, key: str) -> bool:
-        return _attr(key) in self.study.user_attrs
-
-    def amend(self, record: dict) -> dict:
-        """Store ``record`` in place of its point (the same evaluation, more said about it)."""
-        self.study.set_user_attr(_attr(record["key"]), record)
-        return record
-
-    def __call__(self, key: str, make) -> dict | None:
-        """The stored point, else ``make()`` evaluated and stored (``None`` if only reporting)."""
-        if key not in self and self.report_only:
-            return None
-        if key not in self:
-            record = make()
-            record["accepted"] = record["formal"] is not None and record["formal"] >= self.target
-            record |= {"command": self.command, "date": datetime.date.today().isoformat()}  # who evaluated it, when
-            self.amend(record)
-            self.log(f"{key}: formal {fmt(record['formal'])} at {record['gflops']:.4f} GFLOP -> "
-                     f"{'accepted' if record['accepted'] else 'not accepted'}")
-        return self.study.user_attrs[_attr(key)]
-
-
-def _attr(key: str) -> str:
-    """The frontier study's user attribute that holds the point ``key``."""
-    return f"point:{key}"
-
-
-def earlier_frontier(path: str, cfg, weights_sha256: str) -> dict:
-    """An earlier ``frontier.json`` (e.g. the committed ``docs/results/<policy>_frontier/frontier.json``)
-    checked to be of the same weights, task, protocol and delta_acc; ValueError (one line) otherwise."""
-    try:
-        earlier = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as error:
-        raise ValueError(f"frontier.resume_from={path}: {error}") from None
-    if not isinstance(earlier, dict) or earlier.get("format") != FORMAT:
-        raise ValueError(f"frontier.resume_from={path}: not a {FORMAT} file")
-    mine = {"weights_sha256": weights_sha256, "task": cfg.study.task,
-            "protocol": OmegaConf.to_container(cfg.study.protocol), "delta_acc": cfg.study.delta_acc}
-    other = [name for name, value in mine.items() if earlier.get(name) != value]
-    if other:
-        raise ValueError(f"frontier.resume_from={path} was made with other {', '.join(other)}; it cannot be continued here")
-    return earlier
-
-
-def adopt_frontier(study: optuna.Study, earlier: dict, path: str, log=print) -> None:
-    """The points, q_base and uncached final of an earlier frontier, so it goes on from another machine's
-    results without evaluating them again. A point already in the storage is kept; each adopted one keeps
-    the command and date that evaluated it."""
-    attrs, adopted = study.user_attrs, []
-    for name, value in (("q_base", earlier["q_base"]), ("q_base_eval", earlier.get("q_base_eval")),
-                        ("final_uncached", earlier["full"].get("final"))):
-        if name not in attrs and value is not None:
-            study.set_user_attr(name, value)
-            adopted.append(name)
-    for p in earlier["points"]:
-        if _attr(p["key"]) not in attrs:
-            study.set_user_attr(_attr(p["key"]), p | {"adopted_from": str(path)})
-            adopted.append(p["key"])
-    log(f"adopted from {path}: {', '.join(adopted) or 'nothing (all already here)'}")
 
 
 def baseline_points(cfg, policy, objective, point: Points, folder: Path, log) -> list[dict]:

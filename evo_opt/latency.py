@@ -55,9 +55,8 @@ def _load(args):
     if args.ddim_steps:
         return policy, None
     if args.schedule:
-        from evo_opt.evaluate import parse_schedule_arg
 
-        schedule = parse_schedule_arg(args.schedule, c)
+        schedule = Schedule.from_spec(args.schedule, c.n_layer, c.num_inference_steps)
     else:
         schedule = Schedule.random(args.random_k, np.random.default_rng(args.seed), c.n_layer, c.num_inference_steps)
     return policy, schedule

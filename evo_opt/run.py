@@ -9,8 +9,6 @@ folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study
 from __future__ import annotations
 
 import logging
-import random
-import re
 import shlex
 import sys
 import time
@@ -22,7 +20,6 @@ import numpy as np
 import optuna
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
-from optuna.trial import TrialState
 
 import evo_opt.samplers as samplers_pkg
 import evo_opt.studies as studies_pkg
@@ -74,11 +71,12 @@ def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:
     """The preset's seed schedules, as (spec, Schedule): ``uniform`` is the EfficientVLA schedule at the study's M;
     ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``.
     Each must have the study's K."""
-    from evo_opt.evaluate import parse_schedule_arg
+    from evo_opt.schedule import Schedule
 
     schedules = []
     for spec in specs:
-        schedule = parse_schedule_arg(f"uniform:{m}" if spec == "uniform" else str(spec), policy_cfg)
+        schedule = Schedule.from_spec(f"uniform:{m}" if spec == "uniform" else str(spec), policy_cfg.n_layer,
+                                      policy_cfg.num_inference_steps)
         if schedule.k != k:
             raise ValueError(f"seed schedule {spec!r} has K={schedule.k}, the study has K={k}")
         schedules.append((str(spec), schedule))
@@ -94,41 +92,6 @@ def enqueue_seeds(study: optuna.Study, seeds: list) -> None:
     for spec, schedule in seeds:
         study.enqueue_trial({}, user_attrs={ITEMS_KEY: schedule.items(), ORIGIN_KEY: f"seed {spec}"})
     study.set_user_attr("seed_schedules", [spec for spec, _ in seeds])
-
-
-def open_storage(url: str) -> optuna.storages.BaseStorage:
-    """An RDB storage with heartbeats (a worker that dies mid-trial has its trial re-queued once),
-    or ``journal:<file>``: Optuna's journal file, for many processes on one machine (no heartbeat)."""
-    import sqlalchemy.exc
-
-    if url.startswith("journal:"):
-        from optuna.storages.journal import JournalFileBackend
-
-        try:
-            return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
-        except OSError as exc:
-            raise ValueError(f"cannot open storage {url!r}: {exc.strerror}") from None
-    for attempt in range(_SCHEMA_RACE_ATTEMPTS):
-        try:
-            return optuna.storages.RDBStorage(
-                url, heartbeat_interval=60, grace_period=180,
-                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
-        except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
-            detail = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
-            if attempt + 1 < _SCHEMA_RACE_ATTEMPTS and _SCHEMA_RACE.search(detail):
-                time.sleep(random.uniform(0.1, 0.5))  # another process is creating the tables: they are there next time
-                continue
-            extra = _DRIVER_EXTRAS.get(url.split(":", 1)[0])
-            if isinstance(exc, ImportError) and extra:
-                detail += f" (the {extra} extra installs its driver: pip install 'evo_opt[{extra}]')"
-            raise ValueError(f"cannot open storage {url!r}: {detail}") from None
-
-
-# what a database says when two processes create Optuna's tables at the same moment (SQLite, PostgreSQL, MySQL)
-_SCHEMA_RACE = re.compile(r"already exists|unique constraint|duplicate (entry|key)", re.IGNORECASE)
-_SCHEMA_RACE_ATTEMPTS = 20
-# URL scheme -> the extra that installs its driver
-_DRIVER_EXTRAS = {"postgresql": "postgres", "postgresql+psycopg": "postgres", "mysql+pymysql": "mysql"}
 
 
 class ProgressPrinter:
@@ -172,62 +135,14 @@ class Interrupted(Exception):
     """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
 
 
-def recover_trials(study: optuna.Study, log=print) -> None:
-    """Fail every trial left RUNNING by a dead process of this host (killed, out of memory), then enqueue once more
-    the schedule of every trial so failed or stopped by Ctrl-C that no later trial retries yet, so a resumed search
-    loses no schedule and none stays RUNNING. (Another host's dead worker: Optuna's heartbeat fails its trial after
-    the storage's grace period and enqueues it again.)"""
-    from evo_opt.workers import worker_alive
-    from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
-    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
-
-    storage = study._storage
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        worker = t.user_attrs.get(WORKER_KEY)
-        if worker is not None and worker_alive(worker) is False:
-            storage.set_trial_user_attr(t._trial_id, INTERRUPTED_KEY, True)
-            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-            log(f"trial {t.number} was left running by a process that has ended ({worker})")
-    trials = study.get_trials(deepcopy=False)
-    retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
-    for t in trials:
-        if t.state == TrialState.FAIL and t.user_attrs.get(INTERRUPTED_KEY) and t.number not in retried:
-            if ITEMS_KEY not in t.user_attrs:  # stopped before its schedule was drawn: nothing to evaluate again
-                continue
-            attrs = {ITEMS_KEY: t.user_attrs[ITEMS_KEY], RETRY_OF_KEY: t.number,  # a seed stays a seed (verify_seeds)
-                     ORIGIN_KEY: t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")}
-            study.enqueue_trial({}, user_attrs=attrs)
-            log(f"trial {t.number} was interrupted: its schedule is evaluated again")
-
-
-def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0) -> None:
-    """Before the report: wait while other workers still evaluate trials of the study (this host's: while their
-    process lives; another host's: until the trial ends or its heartbeat goes stale), failing dead ones."""
-    from evo_opt.workers import this_process
-    from evo_opt.objectives.rollout import WORKER_KEY
-
-    said = False
-    while True:
-        recover_trials(study, log)
-        if isinstance(study._storage, optuna.storages.RDBStorage):
-            optuna.storages.fail_stale_trials(study)
-        running = [t for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-                   if t.user_attrs.get(WORKER_KEY) != this_process()]
-        if not running:
-            return
-        if not said:
-            log(f"waiting for {len(running)} trial(s) other workers are evaluating (trial(s) "
-                f"{', '.join(str(t.number) for t in running)}) before the report ...")
-            said = True
-        time.sleep(poll_s)
-
-
 def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.results import matching_evaluation
     from evo_opt.run_folder import write_run_record
+    from evo_opt.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
+                                 wait_for_running)
     from evo_opt.study_report import publish_files, write_study_report
     from evo_opt.schedule import unit_name
     from evo_opt.workers import threads_setting, use_threads
@@ -366,72 +281,6 @@ def outcome(s: dict, run_dir: Path) -> str:
         return (f"accepted: trial {v['trial']}'s schedule (formal {v['formal']:.3f} >= target "
                 f"{v['q_base'] - v['delta_acc']:.3f}), {found}; {where}")
     return f"no schedule accepted in {s['evaluated_schedules']} evaluations; best trial {s['best_trial']}: {found}; {where}"
-
-
-# what a study computes of the uncached policy alone, keyed by what it depends on (paths in the settings):
-# q_base and the uncached final are the policy as trained (its own sampler), the prior is of the lattice
-_UNCACHED = (("weights_sha256",), ("study", "task"), ("study", "protocol"))
-_PRIOR = (("weights_sha256",), ("study", "task"), ("study", "ddim_steps"), ("study", "prior"))
-SHARED_EVALUATIONS = {"q_base": _UNCACHED, "q_base_eval": _UNCACHED, "final_uncached": _UNCACHED, "prior": _PRIOR}
-
-
-def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=print) -> None:
-    """Copy q_base, the prior and the uncached final evaluation from another study in the same storage
-    that computed them for the same weights, task and protocol (the prior: the same lattice and prior
-    settings), so comparing samplers or descending a frontier ladder pays for them once."""
-    from evo_opt.redundancy import PRIOR_ATTR
-
-    def stored(study_id: int, name: str):  # the prior is a system attribute, the rest user attributes
-        if name == "prior":
-            return storage.get_study_system_attrs(study_id).get(PRIOR_ATTR)
-        return storage.get_study_user_attrs(study_id).get(name)
-
-    missing = [name for name in SHARED_EVALUATIONS if stored(study._study_id, name) is None]
-    if not missing:
-        return
-    for other in optuna.get_all_study_summaries(storage, include_best_trial=False):
-        theirs = other.user_attrs.get("settings")
-        if other.study_name == study.study_name or theirs is None:
-            continue
-        for name in list(missing):
-            paths = SHARED_EVALUATIONS[name]
-            value = stored(other._study_id, name)
-            if value is not None and settings_key(theirs, paths) == settings_key(settings, paths):
-                if name == "prior":
-                    storage.set_study_system_attr(study._study_id, PRIOR_ATTR, value)
-                else:
-                    study.set_user_attr(name, value)
-                missing.remove(name)
-                if name != "q_base_eval":
-                    log(f"{name} taken from study {other.study_name} (same weights and protocol)")
-
-
-def settings_key(settings: dict, paths) -> list:
-    """The values of a study's settings at ``paths`` (tuples of keys; None where one is missing)."""
-    values = []
-    for path in paths:
-        d = settings
-        for part in path:
-            d = d.get(part) if isinstance(d, dict) else None
-        values.append(d)
-    return values
-
-
-def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -> None:
-    """A resumed study must run with the settings and the policy weights it was created with; only its
-    cap may change. ValueError (one line) otherwise."""
-    stored = {"weights_sha256": settings["weights_sha256"], **stored}  # studies made before the digest was recorded
-
-    def without(d: dict, *keys: str) -> dict:
-        return {**{k: v for k, v in d.items() if k not in keys},
-                "study": {k: v for k, v in d["study"].items() if k != "max_evaluations"}}
-
-    if without(stored) == without(settings):
-        return
-    if without(stored, "weights_sha256") == without(settings, "weights_sha256"):
-        raise ValueError(f"{where} was created with other weights in {checkpoint} (SHA-256 {stored['weights_sha256'][:12]}..., "
-                         f"now {settings['weights_sha256'][:12]}...); use another study_name")
-    raise ValueError(f"{where} was created with other settings; use another study_name or the original options")
 
 
 def _check_groups(argv: list[str]) -> None:

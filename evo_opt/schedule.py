@@ -279,6 +279,26 @@ class Schedule:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
+    def from_spec(cls, text: str, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+        """A schedule file, or one generated on the lattice: ``uniform:M``, ``steps:t1,t2,...`` (every unit
+        refreshes at these steps, step 0 included), ``random:K[:seed]`` or ``full`` (the CLIs' ``--schedule``)."""
+        kind, _, rest = text.partition(":")
+        if kind == "full":
+            return cls.full(n_layers, n_steps)
+        if kind == "uniform" and rest:
+            return cls.uniform(n_layers, n_steps, int(rest))
+        if kind == "steps" and rest:
+            try:
+                steps = [int(t) for t in rest.split(",")]
+            except ValueError:
+                raise ScheduleError(f"steps:{rest}: expected comma-separated step indices, e.g. steps:0,45,68") from None
+            return cls.together(steps, n_layers, n_steps)
+        if kind == "random" and rest:
+            k, _, seed = rest.partition(":")
+            return cls.random(int(k), np.random.default_rng(int(seed or 0)), n_layers, n_steps)
+        return cls.load(text, n_layers=n_layers, n_steps=n_steps)
+
+    @classmethod
     def load(cls, path: str | Path, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
         """JSON (lattice size inside) or a per-unit table (``.txt``, lattice given here)."""
         path = Path(path)
@@ -298,3 +318,6 @@ class Schedule:
         except json.JSONDecodeError as exc:
             raise ScheduleError(f"{path}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
         return cls.from_dict(data)
+
+
+SPEC_HELP = "schedule file, or generated: full, uniform:M, steps:t1,t2,... (every unit at these steps), random:K[:seed]"

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from evo_opt.checkpoint import load_policy
-from evo_opt.evaluate import play_episode
+from evo_opt.recording import play_episode
 from evo_opt.tasks import get_task
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.run import open_storage  # noqa: E402
+from evo_opt.storage import open_storage  # noqa: E402
 from evo_opt.objectives.early_stopping import TargetEarlyStopping  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
 

@@ -48,6 +48,8 @@ def test_every_module_belongs_to_one_room(staged):
     top |= {f"evo_opt.{p.name}" for p in (staged / "evo_opt").iterdir() if (p / "__init__.py").exists()}
     placed = {m: [room for room, members in rooms.items() if m in members] for m in sorted(top)}
     assert {m: r for m, r in placed.items() if len(r) != 1} == {}
+    samplers_contract = next(c for c in PYPROJECT["tool"]["importlinter"]["contracts"] if c["name"].startswith("samplers"))
+    assert set(samplers_contract["forbidden_modules"]) == top - {"evo_opt.samplers"}  # every other room
 
 
 def test_a_sampler_importing_the_core_breaks_a_contract(tmp_path):

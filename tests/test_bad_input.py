@@ -212,7 +212,7 @@ def test_changed_settings_under_the_same_study_name_are_refused(workspace, tmp_p
 
 
 def test_a_study_resumes_only_with_its_own_weights():
-    from evo_opt.run import check_resumable
+    from evo_opt.storage import check_resumable
 
     made = {"study": {"name": "pusht_m8", "max_evaluations": 300}, "sampler": {"name": "evo"}, "seed": 0, "k": 192,
             "weights_sha256": "a" * 64}

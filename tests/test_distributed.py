@@ -86,7 +86,7 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
     new database without Optuna's tables): all four join it and evaluate trials, no schedule twice."""
     from conftest import fresh_database
 
-    from evo_opt.run import open_storage
+    from evo_opt.storage import open_storage
 
     drop = lambda: None  # noqa: E731
     if storage_kind == "sqlite":

@@ -381,11 +381,11 @@ def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
 def test_journal_storage_keeps_a_ga_study_across_processes(tmp_path):
     """storage=journal:<file>: the GA study survives its process; a second process continues it.
     The objective is a cheap stand-in (sum of the chosen items) for the rollout objective."""
-    from evo_opt.run import open_storage
+    from evo_opt.storage import open_storage
 
     code = """
 import sys, optuna
-from evo_opt.run import open_storage
+from evo_opt.storage import open_storage
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 storage = open_storage(sys.argv[1])

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from evo_opt.data import EpisodeWindows
-from evo_opt.evaluate import LockstepEvaluator, evaluate, parse_schedule_arg
+from evo_opt.evaluate import LockstepEvaluator, evaluate
 from evo_opt.schedule import Schedule
 from evo_opt.train import main as train_main
 
@@ -96,19 +96,18 @@ def test_evaluation_under_schedule_and_json_fields(tiny_policy, evaluator):
     assert json.loads(json.dumps(res)) == res
 
 
-def test_schedule_arguments(tiny_policy):
-    cfg = tiny_policy.config
-    assert parse_schedule_arg("uniform:2", cfg).k == 12
-    assert parse_schedule_arg("random:20:3", cfg) == Schedule.random(20, np.random.default_rng(3), 2, 10)
-    assert parse_schedule_arg("full", cfg).is_full()
-    assert parse_schedule_arg("steps:0,5", cfg) == Schedule.uniform(2, 10, 2)
-    assert parse_schedule_arg("steps:3,7", cfg).steps_of(4) == [0, 3, 7]  # step 0 is always there
+def test_schedule_arguments():
+    assert Schedule.from_spec("uniform:2", 2, 10).k == 12
+    assert Schedule.from_spec("random:20:3", 2, 10) == Schedule.random(20, np.random.default_rng(3), 2, 10)
+    assert Schedule.from_spec("full", 2, 10).is_full()
+    assert Schedule.from_spec("steps:0,5", 2, 10) == Schedule.uniform(2, 10, 2)
+    assert Schedule.from_spec("steps:3,7", 2, 10).steps_of(4) == [0, 3, 7]  # step 0 is always there
 
 
 def test_gif_of_an_episode(tiny_policy, tmp_path):
     from PIL import Image
 
-    from evo_opt.evaluate import record_gif
+    from evo_opt.recording import record_gif
 
     schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
     n = record_gif(tiny_policy, "pusht", [100000], tmp_path / "ep.gif", schedule=schedule, size=64)

@@ -74,7 +74,7 @@ def test_a_storage_whose_driver_is_missing_names_the_extra(monkeypatch):
     """Stands in for a machine without the postgres extra: SQLAlchemy's import of psycopg fails."""
     import builtins
 
-    from evo_opt.run import open_storage
+    from evo_opt.storage import open_storage
 
     real = builtins.__import__
 
