@@ -112,11 +112,12 @@ def test_lift_scene_is_the_same_in_every_process(lift):
 
 def test_shipped_lift_policy_in_the_evaluator_with_workers():
     """The batched evaluator on robosuite: 2 env worker processes, 2 envs refilled for 3 episodes,
-    the shipped Lift policy (uncached); deterministic when repeated."""
+    the shipped Lift policy (uncached, sampled with DDIM at 8 steps, which keeps its score: docs/RESULTS.md,
+    Lift's frontier, and costs the test an eighth of the denoising); deterministic when repeated."""
     from evo_opt.checkpoint import load_policy
     from evo_opt.evaluate import LockstepEvaluator, evaluate
 
-    policy = load_policy("checkpoints/lift")
+    policy = load_policy("checkpoints/lift").with_ddim(8)
     evaluator = LockstepEvaluator("lift", batch_size=2, workers=2)
     try:
         runs = [evaluate(policy, "lift", n_episodes=3, evaluator=evaluator, progress=False)

@@ -168,3 +168,21 @@ def test_freed_env_starts_the_next_seed():
     # seeds 2, 3, 4 run beside seed 0 as seed 1, 2, 3 end: 4 calls of 2 (not 4 + 1 + 1 batch by batch)
     assert policy.batches == [2, 2, 2, 2]
     assert [e.seed for e in evaluator.run(policy, [1, 1, 0], progress=False)] == [1, 1, 0]  # a seed may repeat
+
+
+def test_score_table_scores_as_evaluate_does(tiny_checkpoint, tmp_path, capsys):
+    """Each cell is evaluate's mean score of one seed group under the same protocol; bad input refused up front."""
+    from evo_opt.checkpoint import load_policy
+    from evo_opt.score_table import main
+
+    out = tmp_path / "scores.json"
+    assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "full", "--schedule", "uniform:2", "--episodes", "2",
+                 "--seed-start", "300000", "--jobs", "2", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    policy = load_policy(tiny_checkpoint)
+    expected = [evaluate(policy, "pusht", 2, 1, 300000, s, progress=False)["mean_score"] for s in (None, Schedule.uniform(2, 10, 2))]
+    assert [r["mean_score"] for r in rows] == expected and [r["k"] for r in rows] == [None, 12]
+    table = capsys.readouterr().out
+    assert table.splitlines()[2] == f"| full | {expected[0]:.3f} |"
+    assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "uniform:8:x"]) == 2
+    assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "steps:0,10"]) == 2  # beyond the 10-step lattice
