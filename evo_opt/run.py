@@ -9,7 +9,6 @@ folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study
 from __future__ import annotations
 
 import logging
-import shlex
 import sys
 import time
 import warnings
@@ -140,7 +139,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.results import matching_evaluation
-    from evo_opt.run_folder import write_run_record
+    from evo_opt.run_folder import this_command, write_run_record
     from evo_opt.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
                                  wait_for_running)
     from evo_opt.study_report import publish_files, write_study_report
@@ -185,7 +184,7 @@ def search(cfg: DictConfig, log=print) -> dict:
         check_resumable(study.user_attrs["settings"], settings, f"study {cfg.study_name!r} in {storage_url}", cfg.study.checkpoint)
 
     write_run_record(run_dir, study=cfg.study_name, storage=storage_url, preset=cfg.study.name, sampler=cfg.sampler.name,
-                     checkpoint=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"], command=shlex.join(sys.argv))
+                     checkpoint=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"], command=this_command())
     enqueue_seeds(study, seeds)
     adopt_shared_evaluations(study, storage, settings, log)
     prior = None

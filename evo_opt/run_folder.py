@@ -4,6 +4,8 @@ which preset and weights it searches, so every reader opens the study from it in
 from __future__ import annotations
 
 import json
+import shlex
+import sys
 from pathlib import Path
 
 import optuna
@@ -18,6 +20,12 @@ def write_run_record(run_dir: Path, *, study: str, storage: str, preset: str, sa
     return write_json(Path(run_dir) / RUN_RECORD, {"study": study, "storage": storage, "preset": preset, "sampler": sampler,
                                                    "checkpoint": checkpoint, "weights_sha256": weights_sha256,
                                                    "command": command})
+
+
+def this_command() -> str:
+    """This process's command line as typed (``python -m evo_opt.run ...`` for a module run with -m)."""
+    spec = getattr(sys.modules["__main__"], "__spec__", None)
+    return shlex.join(["python", "-m", spec.name, *sys.argv[1:]] if spec else sys.argv)
 
 
 def run_record(run_dir: str | Path) -> dict:

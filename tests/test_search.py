@@ -149,6 +149,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     record = json.loads((run_dir / "run.json").read_text())
     assert record["storage"] == f"sqlite:///{run_dir}/study.db" and record["study"] == "pusht_m8-evo"
     assert record["preset"] == "pusht_m8" and record["sampler"] == "evo" and len(record["weights_sha256"]) == 64
+    assert record["command"].startswith("python -m evo_opt.run study=pusht_m8 ")
     from evo_opt.run_folder import load_run_study
 
     assert len(load_run_study(run_dir).trials) == 6
