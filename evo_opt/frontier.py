@@ -40,6 +40,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, write_frontier
 from evo_opt.frontier_points import Points, adopt_frontier, earlier_frontier
 from evo_opt.run import _check_groups, check_study_settings, run_job, search
+from evo_opt.run_folder import default_storage
 from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_key
 from evo_opt.workers import threads_setting, use_threads
 
@@ -70,7 +71,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     use_threads(threads_setting(cfg.threads))
     folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"
     folder.mkdir(parents=True, exist_ok=True)
-    storage_url = cfg.storage or f"sqlite:///{folder / 'study.db'}"
+    storage_url = cfg.storage or default_storage(folder)
     storage = open_storage(storage_url)
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     pc, task = policy.config, cfg.study.task

@@ -139,7 +139,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.results import matching_evaluation
-    from evo_opt.run_folder import this_command, write_run_record
+    from evo_opt.run_folder import default_storage, this_command, write_run_record
     from evo_opt.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
                                  wait_for_running)
     from evo_opt.study_report import publish_files, write_study_report
@@ -172,7 +172,7 @@ def search(cfg: DictConfig, log=print) -> dict:
                                           protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed)
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
-    storage_url = cfg.storage or f"sqlite:///{run_dir / 'study.db'}"
+    storage_url = cfg.storage or default_storage(run_dir)
     storage = open_storage(storage_url)
     run_dir.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)

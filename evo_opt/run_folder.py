@@ -15,6 +15,11 @@ from evo_opt.cli import write_json
 RUN_RECORD = "run.json"
 
 
+def default_storage(folder: str | Path) -> str:
+    """The storage URL of a folder's study when none is given: a SQLite file in the folder."""
+    return f"sqlite:///{Path(folder) / 'study.db'}"
+
+
 def write_run_record(run_dir: Path, *, study: str, storage: str, preset: str, sampler: str, checkpoint: str,
                      weights_sha256: str, command: str) -> Path:
     return write_json(Path(run_dir) / RUN_RECORD, {"study": study, "storage": storage, "preset": preset, "sampler": sampler,
@@ -39,7 +44,7 @@ def run_record(run_dir: str | Path) -> dict:
     name = json.loads(summary.read_text())["study"] if summary.is_file() else run_dir.name
     if not (run_dir / "study.db").is_file():
         raise ValueError(f"{run_dir} is not a run folder of python -m evo_opt.run (no {RUN_RECORD}, no study.db)")
-    return {"study": name, "storage": f"sqlite:///{run_dir / 'study.db'}"}
+    return {"study": name, "storage": default_storage(run_dir)}
 
 
 def load_run_study(run_dir: str | Path, **kwargs) -> optuna.Study:

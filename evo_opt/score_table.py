@@ -14,18 +14,25 @@ from concurrent.futures import ProcessPoolExecutor
 from evo_opt.cli import Parser, count, output_file, positive_int, write_json
 
 
+def schedule_for(spec: str, config):
+    """The schedule ``spec`` on the policy's lattice, checked; None for ``full`` (the uncached policy)."""
+    from evo_opt.schedule import Schedule
+
+    if spec == "full":
+        return None
+    return Schedule.from_spec(spec, config.n_layer, config.num_inference_steps).require_lattice(config.n_layer,
+                                                                                                config.num_inference_steps)
+
+
 def score(checkpoint: str, spec: str, episodes: int, seed_start: int, threads) -> dict:
     """One seed group of ``checkpoint`` under the schedule ``spec`` (``full``: uncached), as ``evaluate`` makes it."""
     from evo_opt.checkpoint import checkpoint_task, load_policy
     from evo_opt.evaluate import evaluate
-    from evo_opt.schedule import Schedule
     from evo_opt.workers import use_threads
 
     use_threads(threads)
     policy = load_policy(checkpoint)
-    c = policy.config
-    schedule = None if spec == "full" else Schedule.from_spec(spec, c.n_layer, c.num_inference_steps).require_lattice(
-        c.n_layer, c.num_inference_steps)
+    schedule = schedule_for(spec, policy.config)
     result = evaluate(policy, checkpoint_task(checkpoint) or "pusht", episodes, 1, seed_start, schedule, progress=False)
     return {"checkpoint": checkpoint, "schedule": spec, "k": result["schedule_k"], "mean_score": result["mean_score"],
             "success_rate": result["success_rate"], "wall_time_s": result["wall_time_s"]}
@@ -41,7 +48,7 @@ def markdown(rows: list[dict], checkpoints: list[str], schedules: list[str], epi
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, load_policy
-    from evo_opt.schedule import Schedule, ScheduleError
+    from evo_opt.schedule import ScheduleError
 
     parser = Parser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--checkpoint", action="append", required=True, help="policy folder; repeatable (a column each)")
@@ -55,10 +62,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:  # every policy and schedule checked before any evaluation
         for checkpoint in args.checkpoint:
-            c = load_policy(checkpoint).config
+            config = load_policy(checkpoint).config
             for spec in args.schedule:
-                if spec != "full":
-                    Schedule.from_spec(spec, c.n_layer, c.num_inference_steps).require_lattice(c.n_layer, c.num_inference_steps)
+                schedule_for(spec, config)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
