@@ -8,6 +8,8 @@ and median ms, Hz, and the speedup of the cached policy vs the uncached one.
     python -m evo_opt.latency --random-k 192            # paper-size DP-T, random K=192 schedule
     python -m evo_opt.latency --checkpoint checkpoints/pusht --schedule best.json --json out.json
     python -m evo_opt.latency --checkpoint checkpoints/pusht --ddim-steps 8   # the "fewer steps" peer instead
+    python -m evo_opt.latency --checkpoint checkpoints/lift --ddim-steps 16 \
+        --schedule docs/results/lift_frontier/frontier.json#evo_ddim:M8     # a schedule on the DDIM-16 lattice
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import statistics
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -25,7 +28,7 @@ import torch
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.checkpoint import CheckpointError, load_policy
 from evo_opt.cli import Parser, count, output_file, positive_int, write_json
-from evo_opt.flops import flops_report
+from evo_opt.flops import reference_flops, schedule_flops
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule, ScheduleError
 
@@ -52,11 +55,14 @@ def _load(args):
         torch.manual_seed(0)  # weights do not change the cost; fixed for repeatability
         policy = DiffusionPolicy.build(PolicyConfig(obs_dim=args.obs_dim, action_dim=args.action_dim)).eval()
     c = policy.config
-    if args.ddim_steps:
-        return policy, None
+    n_steps = args.ddim_steps or c.num_inference_steps
     if args.schedule:
-
-        schedule = Schedule.from_spec(args.schedule, c.n_layer, c.num_inference_steps)
+        schedule = Schedule.from_spec(args.schedule, c.n_layer, n_steps)
+        if schedule.n_steps != n_steps:
+            raise ScheduleError(f"the schedule's lattice has {schedule.n_steps} steps, the policy samples {n_steps}"
+                                + ("" if args.ddim_steps else f" (--ddim-steps {schedule.n_steps} samples it with DDIM)"))
+    elif args.ddim_steps:
+        return policy, None
     else:
         schedule = Schedule.random(args.random_k, np.random.default_rng(args.seed), c.n_layer, c.num_inference_steps)
     return policy, schedule
@@ -71,26 +77,25 @@ def worker(args) -> dict:
     runs = {}
     order = ["uncached", "cached"] if args.process_index % 2 == 0 else ["cached", "uncached"]
     for name in order:
-        fast = policy
-        if name == "cached" and schedule is None:  # the DDIM peer with fewer steps
-            fast = policy.with_ddim(args.ddim_steps)
-        elif name == "cached":
-            apply_schedule(policy, schedule)
+        fast = policy.with_ddim(args.ddim_steps) if name == "cached" and args.ddim_steps else policy
+        if name == "cached" and schedule is not None:
+            apply_schedule(fast, schedule)
         runs[name] = time_calls(fast, obs, args.warmup, args.iters, args.device)
-        remove_schedule(policy)
+        remove_schedule(fast)
     return {"threads": torch.get_num_threads(), **runs}
 
 
 def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None = None) -> dict:
-    if schedule is None:
-        from dataclasses import replace
-
-        from evo_opt.flops import reference_flops
-
-        full, fast = reference_flops(policy_cfg), reference_flops(replace(policy_cfg, num_inference_steps=ddim_steps))
-        costs = {"ddim_steps": ddim_steps, "gflops_uncached": full / 1e9, "gflops_cached": fast / 1e9, "flops_ratio": full / fast}
-    else:
-        costs = flops_report(policy_cfg, schedule)
+    """Timings and FLOPs of the fast policy (a schedule, DDIM with fewer steps, or a schedule on a DDIM
+    lattice) against full precision."""
+    fast_cfg = replace(policy_cfg, num_inference_steps=ddim_steps) if ddim_steps else policy_cfg
+    full = reference_flops(policy_cfg)
+    fast = reference_flops(fast_cfg) if schedule is None else schedule_flops(fast_cfg, schedule)
+    costs = {"gflops_uncached": full / 1e9, "gflops_cached": fast / 1e9, "flops_ratio": full / fast}
+    if ddim_steps:
+        costs["ddim_steps"] = ddim_steps
+    if schedule is not None:
+        costs.update(k=schedule.k, mean_refreshes=schedule.mean_refreshes)
     out = {"processes": len(results), "threads": results[0]["threads"], **costs}
     for name in ("uncached", "cached"):
         per_process = [statistics.mean(r[name]) for r in results]
@@ -113,7 +118,8 @@ def main(argv=None) -> int:
     parser.add_argument("--schedule", help="schedule file (JSON or per-unit table), or a generated one as for evaluate: uniform:M, ...")
     parser.add_argument("--random-k", type=positive_int, default=192, help="K of a random valid schedule (if no --schedule)")
     parser.add_argument("--seed", type=count, default=0, help="seed of the random schedule")
-    parser.add_argument("--ddim-steps", type=count, default=0, help="time DDIM with this many steps (uncached) instead of a schedule")
+    parser.add_argument("--ddim-steps", type=count, default=0,
+                        help="time DDIM with this many steps instead (with --schedule: that schedule on its lattice)")
     parser.add_argument("--obs-dim", type=positive_int, default=18)
     parser.add_argument("--action-dim", type=positive_int, default=2)
     parser.add_argument("--processes", type=positive_int, default=3)
@@ -152,7 +158,8 @@ def main(argv=None) -> int:
           f"torch threads {summary['threads']}")
     print(f"uncached: mean {u['mean_ms']:.1f} ms  median {u['median_ms']:.1f} ms  {u['hz']:.2f} Hz  "
           f"{summary['gflops_uncached']:.2f} GFLOP")
-    fast_name = f"DDIM {args.ddim_steps} steps" if schedule is None else f"cached K={schedule.k}"
+    fast_name = " ".join(([f"DDIM {args.ddim_steps} steps"] if args.ddim_steps else [])
+                         + ([] if schedule is None else [f"cached K={schedule.k}"]))
     print(f"{fast_name}: mean {c['mean_ms']:.1f} ms  median {c['median_ms']:.1f} ms  {c['hz']:.2f} Hz  "
           f"{summary['gflops_cached']:.2f} GFLOP")
     print(f"speedup: {summary['speedup_mean']:.2f}x (mean), {summary['speedup_median']:.2f}x (median); "

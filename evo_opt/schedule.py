@@ -280,8 +280,12 @@ class Schedule:
 
     @classmethod
     def from_spec(cls, text: str, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
-        """A schedule file, or one generated on the lattice: ``uniform:M``, ``steps:t1,t2,...`` (every unit
-        refreshes at these steps, step 0 included), ``random:K[:seed]`` or ``full`` (the CLIs' ``--schedule``)."""
+        """A schedule file, a point of a frontier (``frontier.json#evo:M8``), or one generated on the lattice:
+        ``uniform:M``, ``steps:t1,t2,...`` (every unit refreshes at these steps, step 0 included),
+        ``random:K[:seed]`` or ``full`` (the CLIs' ``--schedule``)."""
+        path, hashed, key = text.rpartition("#")
+        if hashed:
+            return cls.from_frontier(path, key)
         kind, _, rest = text.partition(":")
         if kind == "full":
             return cls.full(n_layers, n_steps)
@@ -297,6 +301,21 @@ class Schedule:
             k, _, seed = rest.partition(":")
             return cls.random(int(k), np.random.default_rng(int(seed or 0)), n_layers, n_steps)
         return cls.load(text, n_layers=n_layers, n_steps=n_steps)
+
+    @classmethod
+    def from_frontier(cls, path: str | Path, key: str) -> "Schedule":
+        """The schedule of point ``key`` (e.g. ``evo:M8``) of a ``frontier.json`` (``python -m evo_opt.frontier``)."""
+        try:
+            points = {p["key"]: p for p in json.loads(Path(path).read_text())["points"]}
+        except OSError as exc:
+            raise ScheduleError(f"cannot read frontier {path}: {exc.strerror}") from None
+        except (ValueError, KeyError, TypeError):
+            raise ScheduleError(f"{path}: not a frontier.json (no list of points with keys)") from None
+        if key not in points:
+            raise ScheduleError(f"{path} has no point {key!r}; its points: {', '.join(points)}")
+        if not points[key].get("schedule"):
+            raise ScheduleError(f"{path}: point {key!r} has no cache schedule (DDIM points are step counts)")
+        return cls.from_dict(points[key]["schedule"])
 
     @classmethod
     def load(cls, path: str | Path, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
@@ -320,4 +339,4 @@ class Schedule:
         return cls.from_dict(data)
 
 
-SPEC_HELP = "schedule file, or generated: full, uniform:M, steps:t1,t2,... (every unit at these steps), random:K[:seed]"
+SPEC_HELP = "schedule file, a frontier point (frontier.json#evo:M8), or generated: full, uniform:M, steps:t1,t2,... (every unit at these steps), random:K[:seed]"

@@ -17,6 +17,13 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     assert latency_main(common + ["--ddim-steps", "3", "--json", str(tmp_path / "b.json")]) == 0
     b = json.loads((tmp_path / "b.json").read_text())
     assert b["ddim_steps"] == 3 and b["flops_ratio"] > 3 and b["schedule_signature"] is None
+    # a schedule on the DDIM-5 lattice: timed and counted against full precision
+    Schedule.uniform(2, 5, 2).save(tmp_path / "lattice.json")
+    assert latency_main(common + ["--ddim-steps", "5", "--schedule", str(tmp_path / "lattice.json"), "--json", str(tmp_path / "c.json")]) == 0
+    c = json.loads((tmp_path / "c.json").read_text())
+    assert c["ddim_steps"] == 5 and c["k"] == 12 and c["gflops_uncached"] == a["gflops_uncached"]
+    assert c["flops_ratio"] > a["flops_ratio"]  # the same 2 refreshes per unit, on a lattice half as long
+    assert latency_main(common + ["--schedule", str(tmp_path / "lattice.json")]) == 2  # its lattice is not the policy's
     # the report's wall-clock table reads both files
     from evo_opt.report import main as report_main
 

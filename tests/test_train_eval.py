@@ -104,6 +104,24 @@ def test_schedule_arguments():
     assert Schedule.from_spec("steps:3,7", 2, 10).steps_of(4) == [0, 3, 7]  # step 0 is always there
 
 
+def test_schedule_of_a_frontier_point(tmp_path):
+    import pytest
+
+    from evo_opt.schedule import ScheduleError
+
+    evo = Schedule.random(20, np.random.default_rng(1), 2, 10)
+    points = [{"key": "evo:M3", "schedule": evo.to_dict()}, {"key": "ddim:N8", "schedule": None}]
+    (tmp_path / "frontier.json").write_text(json.dumps({"points": points}))
+    assert Schedule.from_spec(f"{tmp_path / 'frontier.json'}#evo:M3") == evo
+    with pytest.raises(ScheduleError, match="has no point 'evo:M8'; its points: evo:M3, ddim:N8"):
+        Schedule.from_spec(f"{tmp_path / 'frontier.json'}#evo:M8")
+    with pytest.raises(ScheduleError, match="point 'ddim:N8' has no cache schedule"):
+        Schedule.from_spec(f"{tmp_path / 'frontier.json'}#ddim:N8")
+    (tmp_path / "other.json").write_text("[1, 2]")
+    with pytest.raises(ScheduleError, match="not a frontier.json"):
+        Schedule.from_spec(f"{tmp_path / 'other.json'}#evo:M3")
+
+
 def test_gif_of_an_episode(tiny_policy, tmp_path):
     from PIL import Image
 
