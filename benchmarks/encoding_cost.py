@@ -22,7 +22,7 @@ import optuna
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.schedule import Schedule  # noqa: E402
 from evo_opt.samplers.encodings import IndexEncoding, PriorityEncoding  # noqa: E402
-from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
 
 N_LAYERS, N_STEPS, K = 8, 100, 192
 N_ITEMS, REQUIRED = 3 * N_LAYERS * N_STEPS, Schedule.required_items(N_LAYERS, N_STEPS)
@@ -55,7 +55,7 @@ def main() -> None:
     index, priority = IndexEncoding(N_ITEMS, K, REQUIRED), PriorityEncoding(N_ITEMS, K, REQUIRED)
     ga = FixedCardinalityGASampler(n_items=N_ITEMS, k=K, required=REQUIRED, seed=0)
     rows = [
-        ("GA sampler, user attr", 0, ga, proposed_items),
+        ("GA sampler, user attr", 0, ga, ga.propose),
         ("Random + index encoding", index.n_params, optuna.samplers.RandomSampler(seed=0), index.suggest),
         ("TPE + index encoding", index.n_params, optuna.samplers.TPESampler(seed=0, n_startup_trials=3), index.suggest),
         ("Random + priority encoding", priority.n_params, optuna.samplers.RandomSampler(seed=0), priority.suggest),

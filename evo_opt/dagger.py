@@ -21,12 +21,12 @@ from __future__ import annotations
 import sys
 import time
 
+import gymnasium as gym
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from evo_opt.cli import Parser, count, positive_int, threads
-from evo_opt.demos import episode_seed, expert_for, save_demos
+from evo_opt.demos import SEED_STRIDE, episode_seed, expert_for, save_demos
 from evo_opt.workers import use_threads
 
 SHADOW_SEED_UNUSED = 0  # the shadow env's own reset state is overwritten by copy_state
@@ -49,46 +49,55 @@ def expert_takeover(shadow, expert, task, obs, last_action, steps: int):
     return obs_l, act_l
 
 
+class ExpertTakeovers(gym.Wrapper):
+    """Under the policy's action chunking, one env of a batch: before the first step of every
+    ``label_every``-th chunk it puts ``shadow`` into this env's state and lets the expert take over
+    there, appending the takeover to ``takeovers``; the env itself steps on unchanged."""
+
+    def __init__(self, env, shadow, task, Expert, args, n_action_steps: int, takeovers: list):
+        super().__init__(env)
+        self.shadow, self.task, self.Expert, self.args = shadow, task, Expert, args
+        self.n_action_steps, self.takeovers = n_action_steps, takeovers
+
+    def reset(self, *, seed=None, options=None):
+        self.obs, info = self.env.reset(seed=seed, options=options)
+        self.seed, self.steps, self.prev = seed, 0, (None, None)  # prev: the last (obs, action)
+        return self.obs, info
+
+    def step(self, action):
+        chunk, offset = divmod(self.steps, self.n_action_steps)
+        if offset == 0 and chunk % self.args.label_every == 0:
+            self.task.copy_state(self.env, self.shadow)
+            expert = self.Expert(np.random.default_rng([self.args.seed, self.seed - self.args.seed * SEED_STRIDE, chunk]))
+            prev_obs, prev_action = self.prev
+            obs_l, act_l = expert_takeover(self.shadow, expert, self.task, self.obs, prev_action, self.args.label_steps)
+            if prev_obs is not None:
+                obs_l, act_l = [prev_obs] + obs_l, [prev_action] + act_l
+            self.takeovers.append({"obs": np.stack(obs_l), "action": np.stack(act_l), "seed": self.seed})
+        self.prev = (self.obs, action)
+        self.obs, *rest = self.env.step(action)
+        self.steps += 1
+        return self.obs, *rest
+
+
 def run_batch(policy, task, Expert, args, first: int, n: int):
-    """Episodes ``first .. first + n - 1`` in lockstep (one batched policy call per chunk) and
-    their expert takeovers; randomness from (seed, first) and (seed, i, chunk) only."""
+    """Episodes ``first .. first + n - 1`` in lockstep on the evaluator's loop (one batched policy call
+    per chunk; noise seed: the batch's first reset seed) and their expert takeovers; randomness from
+    (seed, first) and (seed, i, chunk) only."""
+    from evo_opt.evaluate import LockstepEvaluator
+
     seeds = [episode_seed(args.seed, i) for i in range(first, first + n)]
-    envs = [task.make_env() for _ in seeds]
     shadow = task.make_env()
     shadow.reset(seed=SHADOW_SEED_UNUSED)
-    generator = torch.Generator().manual_seed(episode_seed(args.seed, first))
-    obs = [task.observe(env.reset(seed=s)[0]) for env, s in zip(envs, seeds)]
-    history = np.stack([np.repeat(o[None], policy.config.n_obs_steps, axis=0) for o in obs])
-    prev = [(None, None)] * n  # each episode's previous (obs, action)
-    rewards = [[] for _ in seeds]
-    steps = [0] * n
-    live = list(range(n))
-    takeovers, chunk = [], 0
-    while live:
-        if chunk % args.label_every == 0:
-            for j in live:
-                task.copy_state(envs[j], shadow)
-                expert = Expert(np.random.default_rng([args.seed, first + j, chunk]))
-                prev_obs, prev_action = prev[j]
-                obs_l, act_l = expert_takeover(shadow, expert, task, obs[j], prev_action, args.label_steps)
-                if prev_obs is not None:
-                    obs_l, act_l = [prev_obs] + obs_l, [prev_action] + act_l
-                takeovers.append({"obs": np.stack(obs_l), "action": np.stack(act_l), "seed": seeds[j]})
-        actions = policy.predict_action({"obs": torch.from_numpy(history[live])}, generator=generator)["action"].numpy()
-        for j, chunk_actions in zip(list(live), actions):
-            for action in chunk_actions:
-                prev[j] = (obs[j], action)
-                raw, r, terminated, truncated, _ = envs[j].step(action)
-                rewards[j].append(float(r))
-                obs[j] = task.observe(raw)
-                history[j] = np.concatenate([history[j][1:], obs[j][None]])
-                steps[j] += 1
-                if terminated or truncated or steps[j] >= task.max_steps:
-                    live.remove(j)
-                    break
-        chunk += 1
-    stats = [{"seed": s, "score": max(r), "steps": k} for s, r, k in zip(seeds, rewards, steps)]
-    return takeovers, stats
+    takeovers = []
+    evaluator = LockstepEvaluator(task, n, inner=lambda env: ExpertTakeovers(
+        env, shadow, task, Expert, args, policy.config.n_action_steps, takeovers))
+    try:
+        episodes = evaluator.run(policy, seeds, noise_seed=seeds[0], progress=False)
+    finally:
+        evaluator.close()
+        shadow.close()
+    return takeovers, [{"seed": e.seed, "score": e.score, "steps": e.steps} for e in episodes]
 
 
 def main(argv=None) -> int:

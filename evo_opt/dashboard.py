@@ -49,15 +49,14 @@ class LiveDashboard:
 
         from evo_opt.figures import schedule_heatmap
         from evo_opt.study_report import trajectory_figure
-        from evo_opt.schedule import Schedule
-        from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
+        from evo_opt.trial_schedule import schedule_of
 
         done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         save_note(study, self.note(study, done))
-        proposed = [t for t in done if ITEMS_KEY in t.user_attrs]
+        proposed = [t for t in done if schedule_of(t) is not None]
         if proposed:
             best = max(proposed, key=lambda t: t.value)
-            schedule = Schedule.from_items(best.user_attrs[ITEMS_KEY], self.n_layers, self.n_steps)
+            schedule = schedule_of(best)
             save_plotly_graph_object(study, schedule_heatmap(schedule, f"Best schedule so far (trial {best.number}, "
                                                                        f"quick {best.value:.3f}, K={schedule.k})"),
                                      graph_object_id="best-schedule")

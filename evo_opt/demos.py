@@ -103,7 +103,7 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
     low, high = env.action_space.low, env.action_space.high
     for t in range(max_steps):
         a = expert.act(env)
-        obs_l.append(task.observe(obs))
+        obs_l.append(obs)
         act_l.append(np.asarray(a, dtype=np.float32))
         if action_noise > 0:
             noise = action_noise * noise_rng.standard_normal(np.shape(a))

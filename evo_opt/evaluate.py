@@ -1,9 +1,10 @@
 """Batched closed-loop evaluation: all live episodes advance in lockstep.
 
 One batched ``predict_action`` per action chunk serves every live episode; each episode then
-executes the chunk's ``n_action_steps`` actions (Diffusion Policy's ``MultiStepWrapper``:
-observation history of ``n_obs_steps``, first observation repeated at reset) until it
-terminates or reaches the task's step limit. The result is one JSON-able dict in the style of
+executes the chunk's ``n_action_steps`` actions until it terminates or reaches the task's step
+limit (Diffusion Policy's ``MultiStepWrapper``, here Gymnasium wrappers: ``evo_opt.tasks.wrappers``).
+This is the one loop that plays a policy's episodes: evaluation, GIFs (:func:`record_gif`) and
+DAgger's takeovers (``evo_opt.dagger``) run on it, the latter two through a wrapper of each env. The result is one JSON-able dict in the style of
 LeRobot's eval: per-episode records and aggregates.
 
 With fewer environments than episodes (``batch_size``), an environment whose episode ends
@@ -26,6 +27,7 @@ import statistics
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -33,6 +35,7 @@ import torch
 from tqdm.auto import tqdm
 
 from evo_opt.cache import apply_schedule, remove_schedule
+from evo_opt.env_groups import EnvGroup, WorkerEnvGroup
 from evo_opt.tasks import get_task
 
 
@@ -44,112 +47,23 @@ class Episode:
     steps: int
 
 
-class EnvGroup:
-    """Environments of one task, stepped in this process.
-
-    ``reset({env index: seed})`` starts episodes and returns their first observations;
-    ``run_chunk(chunks)`` executes, for each env index in ``chunks``, its action chunk until the
-    episode ends, and returns per env ``(observations, rewards, infos, done)``.
-    """
-
-    def __init__(self, task, n_envs: int):
-        self.task = get_task(task) if isinstance(task, str) else task
-        self.envs = [self.task.make_env() for _ in range(n_envs)]
-        self.steps = [0] * n_envs
-        self._result = None
-
-    def reset(self, seeds: dict[int, int]) -> dict[int, np.ndarray]:
-        """Start an episode with reset seed ``seeds[i]`` on env ``i``; first observation per env."""
-        first = {}
-        for i, seed in seeds.items():
-            self.steps[i] = 0
-            first[i] = self.task.observe(self.envs[i].reset(seed=int(seed))[0])
-        return first
-
-    def run_chunk(self, chunks: dict[int, np.ndarray]) -> dict[int, tuple]:
-        out = {}
-        for i, actions in chunks.items():
-            observations, rewards, infos, done = [], [], [], False
-            for action in actions:
-                obs, reward, terminated, truncated, info = self.envs[i].step(action)
-                self.steps[i] += 1
-                observations.append(self.task.observe(obs))
-                rewards.append(float(reward))
-                infos.append(info)
-                done = terminated or truncated or self.steps[i] >= self.task.max_steps
-                if done:
-                    break
-            out[i] = (observations, rewards, infos, done)
-        return out
-
-    # the same calls split in two, so that a worker process can step while the policy runs
-    def send(self, chunks):
-        self._result = self.run_chunk(chunks)
-
-    def receive(self):
-        result, self._result = self._result, None
-        return result
-
-    def close(self):
-        for env in self.envs:
-            env.close()
-
-
-def _env_worker(conn, task_name: str, n_envs: int) -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
-    group = EnvGroup(task_name, n_envs)
-    while True:
-        try:
-            command, payload = conn.recv()
-        except EOFError:  # the parent is gone
-            group.close()
-            return
-        if command == "close":
-            group.close()
-            return
-        conn.send(getattr(group, command)(payload))
-
-
-class WorkerEnvGroup:
-    """An :class:`EnvGroup` living in a worker process (requests and replies over a pipe)."""
-
-    def __init__(self, task_name: str, n_envs: int, context):
-        self.conn, child = context.Pipe()
-        self.process = context.Process(target=_env_worker, args=(child, task_name, n_envs), daemon=True)
-        self.process.start()
-        child.close()
-
-    def reset(self, seeds):
-        self.conn.send(("reset", dict(seeds)))
-        return self.conn.recv()
-
-    def send(self, chunks):
-        self.conn.send(("run_chunk", chunks))
-
-    def receive(self):
-        return self.conn.recv()
-
-    def close(self):
-        if self.process.is_alive():
-            self.conn.send(("close", None))
-            self.process.join(timeout=10)
-
-
 class LockstepEvaluator:
     """Keeps ``batch_size`` environments of ``task`` and runs episodes on them in lockstep.
 
     With ``workers`` > 0 the environments are split over that many worker processes and the
     evaluator pipelines: while one worker steps its environments through their action chunks,
     the policy predicts the next chunks of another worker's episodes. Memory stays bounded at
-    ``batch_size`` environments whatever the number of episodes.
+    ``batch_size`` environments whatever the number of episodes. ``inner`` and ``env_kwargs``: see
+    :class:`EnvGroup` (in this process only).
     """
 
-    def __init__(self, task, batch_size: int = 50, workers: int = 0):
+    def __init__(self, task, batch_size: int = 50, workers: int = 0, inner: Callable | None = None,
+                 env_kwargs: dict | None = None):
         self.task = get_task(task) if isinstance(task, str) else task
         self.batch_size = batch_size
         self.workers = min(workers, batch_size)
+        if self.workers and (inner or env_kwargs):
+            raise ValueError("env wrappers and env options need the envs in this process (workers=0)")
         if self.workers:
             import multiprocessing
 
@@ -157,7 +71,7 @@ class LockstepEvaluator:
             sizes = [len(part) for part in np.array_split(np.arange(batch_size), self.workers)]
             self.groups = [WorkerEnvGroup(self.task.name, n, context) for n in sizes]
         else:
-            self.groups = [EnvGroup(self.task, batch_size)]
+            self.groups = [EnvGroup(self.task, batch_size, inner, env_kwargs)]
 
     def close(self) -> None:
         for group in self.groups:
@@ -178,7 +92,8 @@ class LockstepEvaluator:
         first = [queue.popleft() for _ in range(min(self.batch_size, len(seeds)))]
         finished: dict[int, Episode] = {}  # by position in seeds
         with tqdm(total=len(seeds), desc=desc, disable=None if progress is None else not progress, leave=False) as bar:
-            runs = [_GroupRun(group, [first[i] for i in part], policy.config.n_obs_steps, queue, self.task, finished)
+            shape = (policy.config.n_obs_steps, policy.config.n_action_steps)
+            runs = [_GroupRun(group, [first[i] for i in part], shape, queue, self.task, finished)
                     for group, part in zip(self.groups, np.array_split(np.arange(len(first)), len(self.groups)))
                     if len(part)]
             for run in runs:
@@ -198,9 +113,9 @@ class _GroupRun:
     finished episodes go into ``finished`` by position.
     """
 
-    def __init__(self, group, episodes: list[tuple[int, int]], n_obs_steps: int, queue: deque, task, finished: dict):
+    def __init__(self, group, episodes: list[tuple[int, int]], shape: tuple[int, int], queue: deque, task, finished: dict):
         self.group, self.queue, self.task, self.finished = group, queue, task, finished
-        self.n_obs_steps = n_obs_steps
+        self.shape = shape
         n = len(episodes)
         self.episodes = list(episodes)  # per env: (position, seed) of its current episode
         self.history = None
@@ -213,11 +128,11 @@ class _GroupRun:
 
     def _start(self, episodes: dict[int, tuple[int, int]]) -> None:
         """Reset env ``i`` for ``episodes[i] = (position, seed)``."""
-        first = self.group.reset({i: seed for i, (_, seed) in episodes.items()})
-        for i, obs in first.items():
+        first = self.group.reset({i: seed for i, (_, seed) in episodes.items()}, self.shape)
+        for i, history in first.items():
             if self.history is None:
-                self.history = np.zeros((len(self.episodes), self.n_obs_steps, len(obs)), dtype=obs.dtype)  # (N, To, Do)
-            self.history[i] = obs  # the first observation repeated over the history
+                self.history = np.zeros((len(self.episodes), *history.shape), dtype=history.dtype)  # (N, To, Do)
+            self.history[i] = history
             self.episodes[i], self.rewards[i], self.infos[i], self.steps[i], self.live[i] = episodes[i], [], [], 0, True
 
     def send(self, policy, generator) -> None:
@@ -232,10 +147,8 @@ class _GroupRun:
         """Record the executed chunks, start queued seeds on freed envs; returns how many episodes ended."""
         self.pending = False
         ended = []
-        for i, (observations, rewards, infos, done) in self.group.receive().items():
-            for obs in observations:
-                self.history[i] = np.roll(self.history[i], -1, axis=0)
-                self.history[i, -1] = obs
+        for i, (history, rewards, infos, done) in self.group.receive().items():
+            self.history[i] = history
             self.rewards[i] += rewards
             self.infos[i] += infos
             self.steps[i] += len(rewards)
@@ -319,10 +232,32 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     return result
 
 
+def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> int:
+    """Play ``seeds`` one after another on one env (as the evaluator does at batch 1) and write the
+    rendered frames (the reset's, then one per step) as an animated GIF at the task's control rate.
+    Returns the frame count."""
+    from gymnasium.wrappers import RenderCollection
+    from PIL import Image
+
+    evaluator = LockstepEvaluator(task, 1, inner=lambda env: RenderCollection(env, pop_frames=True, reset_clean=False),
+                                  env_kwargs={"render_mode": "rgb_array"})
+    if schedule is not None:
+        apply_schedule(policy, schedule)
+    try:
+        evaluator.run(policy, seeds, noise_seed=noise_seed, progress=False)
+        frames = evaluator.groups[0].envs[0].render()
+    finally:
+        if schedule is not None:
+            remove_schedule(policy)
+        evaluator.close()
+    images = [Image.fromarray(f).resize((size, size)) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True)
+    return len(images)
+
+
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
     from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
-    from evo_opt.recording import record_gif
     from evo_opt.schedule import SPEC_HELP, Schedule, ScheduleError
     from evo_opt.workers import use_threads
 

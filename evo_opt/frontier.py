@@ -242,15 +242,14 @@ def _accepted(point: dict, storage) -> tuple:
 def _schedule_of(point: dict, study: optuna.Study | None):
     """A rung's accepted schedule: in its point, else (points stored before they held it) its study's accepted trial."""
     from evo_opt.schedule import Schedule
-    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
+    from evo_opt.trial_schedule import schedule_of
 
     if "schedule" in point:
         return Schedule.from_dict(point["schedule"])
     if study is None:
         raise ValueError(f"the point {point['key']} holds no schedule and its study is not here; "
                          "rerun that rung here instead of adopting it")
-    n_units, n_steps = (int(v) for v in point["lattice"].split(" x "))
-    return Schedule.from_items(study.trials[study.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], n_units // 3, n_steps)
+    return schedule_of(study.trials[study.user_attrs["stop"]["trial"]])
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:

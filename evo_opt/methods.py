@@ -221,6 +221,27 @@ def add_stress(out: Path, checkpoint: str, episodes: int, workers: int, command:
     return result
 
 
+def time_methods(out: Path, checkpoint: str, threads: int = 1, protocol: tuple[int, int, int] = (3, 10, 50)) -> dict[str, str]:
+    """The paper's latency protocol (``python -m evo_opt.latency``) for every cached method and the DDIM row of
+    a finished comparison (``out/methods.json``): ``out/schedule_<method>_latency.json`` and
+    ``out/ddim_latency.json``. ``protocol``: fresh processes, warm-up and timed calls. Returns
+    {method: JSON file}, for the wall-clock table."""
+    from evo_opt.latency import main as latency_main
+
+    rows = json.loads((out / "methods.json").read_text())["rows"]
+    runs = {_slug(r["method"]): ["--schedule", str(out / f"schedule_{_slug(r['method'])}.json")]
+            for r in rows if r["schedule_signature"] is not None}
+    runs |= {"ddim": ["--ddim-steps", str(r["ddim_steps"])] for r in rows if r["ddim_steps"]}
+    files = {}
+    for name, spec in runs.items():
+        files[name] = str(out / (f"schedule_{name}_latency.json" if name != "ddim" else "ddim_latency.json"))
+        processes, warmup, iters = (str(n) for n in protocol)
+        if latency_main(["--checkpoint", checkpoint, *spec, "--threads", str(threads), "--processes", processes,
+                         "--warmup", warmup, "--iters", iters, "--json", files[name]]):
+            raise ValueError(f"the latency protocol failed for {name}")
+    return files
+
+
 def _slug(name: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in name.split(" (")[0]).lower()
 

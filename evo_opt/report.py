@@ -159,7 +159,10 @@ def main(argv=None) -> int:
     parser.add_argument("--groups", type=positive_int, default=3)
     parser.add_argument("--bubble-units", type=positive_int, default=3)
     parser.add_argument("--stress-episodes", type=count, default=0, help="run the single-unit stress test with this many episodes")
-    parser.add_argument("--workers", type=count, default=0, help="env worker processes per evaluation")
+    parser.add_argument("--workers", type=count, default=None,
+                        help="env worker processes per evaluation (default: 2 for robosuite, whose stepping dominates, else 0)")
+    parser.add_argument("--time-latency", action="store_true",
+                        help="then run the latency protocol (1 torch thread) for every cached method and DDIM: latency.md")
     parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--full-result", metavar="JSON",
                         help="use this full-precision evaluation (python -m evo_opt.evaluate --out) of the same checkpoint "
@@ -177,6 +180,8 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, type=output_folder, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
     use_threads(args.threads)
+    if args.workers is None:
+        args.workers = 0 if (args.task or checkpoint_task(args.checkpoint) or "pusht") == "pusht" else 2
     if args.redraw:
         try:
             print("\n".join(redraw(Path(args.out))))
@@ -227,6 +232,12 @@ def main(argv=None) -> int:
         return 2
     run_comparison(policy, args.checkpoint, args.task, args.m, methods, similarity, out, command, args.episodes,
                    args.groups, args.workers, done, args.stress_episodes)
+    if args.time_latency:
+        from evo_opt.methods import time_methods
+
+        table = latency_markdown(time_methods(out, args.checkpoint))
+        (out / "latency.md").write_text(table)
+        print(table)
     return 0
 
 

@@ -39,6 +39,7 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     from evo_opt.schedule import Schedule
     from evo_opt.samplers.encodings import ENCODINGS
     from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
+    from evo_opt.trial_schedule import SAMPLER_KEYS
 
     s = cfg.sampler
     n_units = 3 * n_layers
@@ -53,7 +54,7 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
             population_size=s.population_size, n_elites=s.n_elites, tournament_size=s.tournament_size,
             crossover_prob=s.crossover_prob, mutation_prob=s.mutation_prob, random_fraction=s.random_fraction,
             prior=prior.ravel() if (prior is not None and s.use_prior) else None,
-            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed,
+            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed, **SAMPLER_KEYS,
         )
         return sampler, None
     encoding = ENCODINGS[s.encoding](n_units * n_steps, k, required)
@@ -84,12 +85,12 @@ def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:
 
 def enqueue_seeds(study: optuna.Study, seeds: list) -> None:
     """Enqueue the seed schedules once per study, as its first trials, whatever the sampler."""
-    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+    from evo_opt.trial_schedule import seed_attrs
 
     if not seeds or "seed_schedules" in study.user_attrs:
         return
     for spec, schedule in seeds:
-        study.enqueue_trial({}, user_attrs={ITEMS_KEY: schedule.items(), ORIGIN_KEY: f"seed {spec}"})
+        study.enqueue_trial({}, user_attrs=seed_attrs(schedule, f"seed {spec}"))
     study.set_user_attr("seed_schedules", [spec for spec, _ in seeds])
 
 

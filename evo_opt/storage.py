@@ -54,7 +54,7 @@ def recover_trials(study: optuna.Study, log=print) -> None:
     the storage's grace period and enqueues it again.)"""
     from evo_opt.workers import worker_alive
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
-    from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+    from evo_opt.trial_schedule import ORIGIN_KEY, schedule_of, seed_attrs
 
     storage = study._storage
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
@@ -67,11 +67,11 @@ def recover_trials(study: optuna.Study, log=print) -> None:
     retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
     for t in trials:
         if t.state == TrialState.FAIL and t.user_attrs.get(INTERRUPTED_KEY) and t.number not in retried:
-            if ITEMS_KEY not in t.user_attrs:  # stopped before its schedule was drawn: nothing to evaluate again
+            schedule = schedule_of(t)
+            if schedule is None:  # stopped before its schedule was drawn: nothing to evaluate again
                 continue
-            attrs = {ITEMS_KEY: t.user_attrs[ITEMS_KEY], RETRY_OF_KEY: t.number,  # a seed stays a seed (verify_seeds)
-                     ORIGIN_KEY: t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")}
-            study.enqueue_trial({}, user_attrs=attrs)
+            origin = t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")  # a seed stays a seed (verify_seeds)
+            study.enqueue_trial({}, user_attrs=seed_attrs(schedule, origin, **{RETRY_OF_KEY: t.number}))
             log(f"trial {t.number} was interrupted: its schedule is evaluated again")
 
 

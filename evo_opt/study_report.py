@@ -21,9 +21,8 @@ from evo_opt.cli import write_json
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
 from evo_opt.results import brief
-from evo_opt.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.trial_schedule import schedule_of
 
 
 def trajectory_figure(study: optuna.Study) -> go.Figure:
@@ -75,7 +74,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
     """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`)."""
     run_dir = Path(run_dir)
     trial = best_trial(study)
-    schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], objective.n_layers, objective.n_steps)
+    schedule = schedule_of(trial)
     schedule.save(run_dir / "best_schedule.json")
     (run_dir / "best_schedule.txt").write_text(schedule.to_table() + "\n")
     evaluated = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))

@@ -7,6 +7,10 @@ and the exported EMA policy (safetensors + config) after every evaluation.
 
     python -m evo_opt.train --demos data/pusht_demos.npz --out runs/train/pusht --steps 20000
     # rerun the same command to resume; --export checkpoints/pusht copies the final EMA policy
+    python -m evo_opt.train --recipe scratch_cpu --demos data/lift_demos.npz --out runs/train/lift_cpu --steps 8000
+
+A recipe (``--recipe NAME``: ``evo_opt/conf/train/NAME.yaml``) sets the defaults of the options it names,
+so the shipped policies' training is one command each; options given on the command line win.
 """
 
 from __future__ import annotations
@@ -167,8 +171,27 @@ def train(args) -> Path:
     return out / "ema"
 
 
-def main(argv=None) -> int:
+RECIPES = Path(__file__).parent / "conf" / "train"
+
+
+def recipe_defaults(parser, name: str) -> dict:
+    """The option defaults of recipe ``name``; a name or key the parser does not know is refused in one line."""
+    from omegaconf import OmegaConf
+
+    path = RECIPES / f"{name}.yaml"
+    if not path.is_file():
+        parser.error(f"argument --recipe: no recipe {name!r}; known: {', '.join(sorted(p.stem for p in RECIPES.glob('*.yaml')))}")
+    values = OmegaConf.to_container(OmegaConf.load(path))
+    unknown = set(values) - {a.dest for a in parser._actions}
+    if unknown:
+        parser.error(f"recipe {name!r} sets unknown options: {', '.join(sorted(unknown))}")
+    return values
+
+
+def parse_args(argv=None):
     parser = Parser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--recipe", help=f"a training recipe of {RECIPES.relative_to(Path(__file__).parents[1])}/: "
+                                          "defaults for the options it sets")
     parser.add_argument("--demos", required=True, nargs="+", help="npz file(s) written by python -m evo_opt.demos")
     parser.add_argument("--out", required=True, help="run folder (resumes if it holds state.pt)")
     parser.add_argument("--task", default=None, help="task name if the demos do not record it")
@@ -190,7 +213,14 @@ def main(argv=None) -> int:
     parser.add_argument("--eval-episodes", type=count, default=20)
     parser.add_argument("--init-from", help="policy folder to fine-tune from (its size and normalizers; --preset is ignored)")
     parser.add_argument("--export", help="copy the final EMA policy folder here")
-    args = parser.parse_args(argv)
+    recipe, _ = parser.parse_known_args(argv)
+    if recipe.recipe:
+        parser.set_defaults(**recipe_defaults(parser, recipe.recipe))
+    return parser.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
     try:
         train(args)
     except (OSError, ValueError, KeyError) as exc:

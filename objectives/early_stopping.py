@@ -14,9 +14,8 @@ from __future__ import annotations
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from evo_opt.schedule import Schedule
 from evo_opt.objectives.rollout import RETRY_OF_KEY
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, ORIGIN_KEY
+from evo_opt.trial_schedule import ORIGIN_KEY, schedule_of
 
 Q_BASE = "q_base"
 VERIFICATIONS = "verifications"
@@ -90,7 +89,7 @@ class TargetEarlyStopping:
             return
         why = f">= q_base {q_base:.3f}" if trial.value >= q_base else "(a seed schedule)"
         self.log(f"trial {trial.number}: quick {trial.value:.3f} {why} -> formal evaluation")
-        schedule = Schedule.from_items(trial.user_attrs[ITEMS_KEY], self.objective.n_layers, self.objective.n_steps)
+        schedule = schedule_of(trial)
         result = self.objective.formal(schedule, study)
         accepted = result["mean_score"] >= q_base - self.delta_acc
         record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,

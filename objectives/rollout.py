@@ -1,8 +1,8 @@
 """Rollout objective: a trial's schedule, applied to a frozen policy, scored by closed-loop rollouts.
 
-The schedule comes from the sampler (``items`` user attribute, written by the GA sampler or an
-enqueued seed) or, for stock Optuna samplers, from an encoding's parameters. Every trial
-records its canonical schedule (``items``, ``signature``), K, GFLOPs, per-unit counts and the
+The schedule comes from the sampler (the GA's proposal or an enqueued seed, through
+:mod:`evo_opt.trial_schedule`) or, for stock Optuna samplers, from an encoding's parameters. Every trial
+records its canonical schedule (:func:`~evo_opt.trial_schedule.record_schedule`, ``signature``), K, GFLOPs, per-unit counts and the
 per-episode quick scores. A schedule whose signature another trial already evaluated (or is
 evaluating) is pruned without rollouts, so no schedule is evaluated twice in a study.
 
@@ -25,7 +25,7 @@ from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
 from evo_opt.workers import this_process
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, proposed_items
+from evo_opt.trial_schedule import proposed_items, record_schedule
 
 
 INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
@@ -84,7 +84,7 @@ class RolloutObjective:
         try:  # Ctrl-C at any point of the trial marks it, so a resumed search evaluates its schedule again
             trial.set_user_attr(WORKER_KEY, this_process())
             schedule = self.schedule_of(trial)
-            trial.set_user_attr(ITEMS_KEY, schedule.items())
+            record_schedule(trial, schedule)
             return self._evaluate(trial, schedule)
         except KeyboardInterrupt:
             trial.set_user_attr(INTERRUPTED_KEY, True)

@@ -1,10 +1,11 @@
 """A genetic sampler over subsets of exactly ``k`` of ``n_items`` (pure Optuna + numpy).
 
-Each trial's candidate is written by the sampler in ``before_trial`` as the user attribute
-``items``: the sorted list of chosen item indices (the objective reads it with
-:func:`proposed_items`; no Optuna params are
-used, since thousands of float params per trial are slow to store). Generations and parent
-populations live in storage (``BaseGASampler``), so many workers and resumed runs share them.
+The sampler draws each trial's candidate in ``before_trial``; the objective takes it with
+``trial.study.sampler.propose(trial)``, which records it on the trial (public ``Trial.set_user_attr``)
+as the user attribute ``items_attr`` (the sorted chosen item indices) and its origin as ``origin_attr``.
+No Optuna params are used: thousands of params per trial are slow to store. An enqueued trial that
+carries ``items_attr`` is taken as the candidate, repaired to the constraints (seeds). Generations
+and parent populations live in storage (``BaseGASampler``), so many workers and resumed runs share them.
 
 Operators (EVO): tournament selection on fitness, set crossover (positions both parents share
 are kept, the rest drawn from either parent), mutation that resamples a position from the whole
@@ -21,9 +22,10 @@ Example:
     >>> import optuna
     >>> sampler = FixedCardinalityGASampler(n_items=20, k=5, required=[0], population_size=4, n_elites=2, seed=0)
     >>> study = optuna.create_study(direction="maximize", sampler=sampler)
-    >>> study.optimize(lambda t: float(sum(proposed_items(t))), n_trials=12)
-    >>> all(len(t.user_attrs["items"]) == 5 and 0 in t.user_attrs["items"] for t in study.trials)
-    True
+    >>> study.optimize(lambda t: float(sum(sampler.propose(t))), n_trials=12)
+    >>> key = sampler.items_attr
+    >>> key, all(len(t.user_attrs[key]) == 5 and 0 in t.user_attrs[key] for t in study.trials)
+    ('FixedCardinalityGASampler:items', True)
 """
 
 from __future__ import annotations
@@ -34,10 +36,6 @@ import numpy as np
 import optuna
 from optuna.samplers import BaseGASampler, RandomSampler
 from optuna.trial import FrozenTrial, TrialState
-
-ITEMS_KEY = "items"
-ORIGIN_KEY = "origin"
-
 
 class FixedCardinalityGASampler(BaseGASampler):
     def __init__(
@@ -58,6 +56,8 @@ class FixedCardinalityGASampler(BaseGASampler):
         prior_eps: float = 0.005,
         prior_gamma: float = 1.0,
         max_retries: int = 200,
+        items_attr: str = "FixedCardinalityGASampler:items",
+        origin_attr: str = "FixedCardinalityGASampler:origin",
         seed: int | None = None,
     ):
         super().__init__(population_size=population_size)
@@ -90,6 +90,8 @@ class FixedCardinalityGASampler(BaseGASampler):
         self.n_elites, self.tournament_size = n_elites, tournament_size
         self.crossover_prob, self.mutation_prob, self.random_fraction = crossover_prob, mutation_prob, random_fraction
         self.max_retries, self._seed = max_retries, seed
+        self.items_attr, self.origin_attr = items_attr, origin_attr
+        self._proposals: dict[tuple[str, int], tuple[list[int], str | None]] = {}  # drawn, not yet taken
         if prior is not None:
             prior = np.asarray(prior, dtype=float)
             if prior.shape != (n_items,) or not np.all(np.isfinite(prior)) or prior.min() < 0:
@@ -110,20 +112,29 @@ class FixedCardinalityGASampler(BaseGASampler):
 
     def before_trial(self, study: optuna.Study, trial: FrozenTrial) -> None:
         generation = self.get_trial_generation(study, trial)  # tags enqueued trials too
-        if ITEMS_KEY in trial.user_attrs:
-            items = self.repair(np.asarray(trial.user_attrs[ITEMS_KEY], dtype=int), self._rng(trial))
-            _set_user_attr(study, trial, ITEMS_KEY, items.tolist())
-            return
         rng = self._rng(trial)
-        seen = self._seen(study, trial)
-        for attempt in range(self.max_retries):
-            items, origin = self._propose(study, generation, trial, rng)
-            if tuple(items) not in seen:
-                break
+        if self.items_attr in trial.user_attrs:  # enqueued: the origin is the enqueuer's
+            items, origin = self.repair(np.asarray(trial.user_attrs[self.items_attr], dtype=int), rng), None
         else:
-            raise RuntimeError(f"no unseen candidate after {self.max_retries} tries; the search space may be exhausted")
-        _set_user_attr(study, trial, ITEMS_KEY, items.tolist())
-        _set_user_attr(study, trial, ORIGIN_KEY, origin)
+            seen = self._seen(study, trial)
+            for attempt in range(self.max_retries):
+                items, origin = self._propose(study, generation, trial, rng)
+                if tuple(items) not in seen:
+                    break
+            else:
+                raise RuntimeError(f"no unseen candidate after {self.max_retries} tries; the search space may be exhausted")
+        self._proposals[(study.study_name, trial.number)] = (items.tolist(), origin)
+
+    def propose(self, trial: optuna.Trial) -> list[int]:
+        """The candidate drawn for ``trial`` (a running trial of a study that uses this sampler), recorded on it."""
+        items, origin = self._proposals.pop((trial.study.study_name, trial.number))
+        trial.set_user_attr(self.items_attr, items)
+        if origin is not None:
+            trial.set_user_attr(self.origin_attr, origin)
+        return items
+
+    def after_trial(self, study, trial, state, values) -> None:
+        self._proposals.pop((study.study_name, trial.number), None)  # drawn but never taken (the objective failed first)
 
     def select_parent(self, study: optuna.Study, generation: int) -> list[FrozenTrial]:
         """Elites of everything so far, then the best of the newest generation."""
@@ -192,10 +203,10 @@ class FixedCardinalityGASampler(BaseGASampler):
         if not parents:
             return self.random_individual(rng), "random"
         a, b = self._tournament(study, parents, rng), self._tournament(study, parents, rng)
-        items = np.asarray(a.user_attrs[ITEMS_KEY], dtype=int)
+        items = np.asarray(a.user_attrs[self.items_attr], dtype=int)
         origin = "mutation"
         if rng.random() < self.crossover_prob:
-            items = self.crossover(items, np.asarray(b.user_attrs[ITEMS_KEY], dtype=int), rng)
+            items = self.crossover(items, np.asarray(b.user_attrs[self.items_attr], dtype=int), rng)
             origin = "crossover+mutation"
         return self.mutate(items, rng), origin
 
@@ -203,35 +214,20 @@ class FixedCardinalityGASampler(BaseGASampler):
         picks = rng.choice(len(parents), size=min(self.tournament_size, len(parents)), replace=False)
         return self._rank(study, [parents[i] for i in picks])[0]
 
-    @staticmethod
-    def _rank(study, trials: list[FrozenTrial]) -> list[FrozenTrial]:
+    def _rank(self, study, trials: list[FrozenTrial]) -> list[FrozenTrial]:
+        """Completed trials with a candidate, best first."""
         maximize = study.direction == optuna.study.StudyDirection.MAXIMIZE
-        done = [t for t in trials if t.state == TrialState.COMPLETE and t.value is not None]
+        done = [t for t in trials if t.state == TrialState.COMPLETE and t.value is not None and self.items_attr in t.user_attrs]
         return sorted(done, key=lambda t: (-t.value if maximize else t.value, t.number))
 
     def _rng(self, trial: FrozenTrial) -> np.random.Generator:
         return np.random.default_rng(None if self._seed is None else [self._seed, trial.number])
 
-    @staticmethod
-    def _seen(study, trial: FrozenTrial) -> set[tuple]:
-        trials = study._get_trials(deepcopy=False, use_cache=False)
-        return {tuple(t.user_attrs[ITEMS_KEY]) for t in trials
-                if t.number != trial.number and ITEMS_KEY in t.user_attrs and t.state != TrialState.FAIL}
-
-
-def _set_user_attr(study, trial: FrozenTrial, key: str, value) -> None:
-    study._storage.set_trial_user_attr(trial._trial_id, key, value)
-    trial.user_attrs[key] = value  # the Trial handed to the objective caches this FrozenTrial
+    def _seen(self, study, trial: FrozenTrial) -> set[tuple]:
+        return {tuple(t.user_attrs[self.items_attr]) for t in study.get_trials(deepcopy=False)
+                if t.number != trial.number and self.items_attr in t.user_attrs and t.state != TrialState.FAIL}
 
 
 def trial_generation(trial: FrozenTrial) -> int | None:
     """The generation a GA sampler (this one, Optuna's NSGA-II, ...) gave ``trial``; ``None`` for others."""
     return next((v for k, v in trial.system_attrs.items() if k.endswith(":generation")), None)
-
-
-def proposed_items(trial: optuna.Trial) -> list[int] | None:
-    """The candidate a sampler wrote for ``trial`` (``None`` when the sampler proposes none)."""
-    items = trial.user_attrs.get(ITEMS_KEY)
-    if items is None:
-        items = trial.study._storage.get_trial_user_attrs(trial._trial_id).get(ITEMS_KEY)
-    return items

@@ -8,31 +8,19 @@
 #   EVO=docs/results/pusht_dart_m8_methods/schedule_evo.json bash scripts/methods.sh pusht_dart 8
 # The first argument names a policy folder under checkpoints/ (the shipped one of a task: its name);
 # EVO overrides where the searched schedule is read.
-# Env workers: WORKERS (default 0 for Push-T, 2 for robosuite, whose stepping dominates). Episodes per
+# Env workers: WORKERS (default: report's, 0 for Push-T, 2 for robosuite, whose stepping dominates). Episodes per
 # unit of the stress test: STRESS (default 10; 0 skips it: its schedules leave 23 of 24 units uncached, so
 # on robosuite it costs about as much as 24 x STRESS uncached episodes).
 set -euo pipefail
 policy=${1:?policy}; m=${2:?M}
 ckpt=checkpoints/$policy
-out=docs/results/${policy}_m${m}_methods
-task=$(python -c "from evo_opt.checkpoint import checkpoint_task; print(checkpoint_task('$ckpt'))")
-[ "$task" = pusht ] && workers=${WORKERS:-0} || workers=${WORKERS:-2}
 given=()
 evo=${EVO:-runs/${policy}_m${m}-evo/best_schedule.json}  # Random and TPE: the sampler table of docs/search.md
 [ -f "$evo" ] && given+=(--schedule "EVO=$evo")
 # the policy's own 3 x 50 evaluation (scripts/robosuite_policy.sh, docs/pusht.md), if it matches, is not run again
 full=docs/results/${policy}_full.json
 [ -f "$full" ] && given+=(--full-result "$full")
-python -m evo_opt.report --checkpoint "$ckpt" --m "$m" "${given[@]}" --stress-episodes "${STRESS:-10}" --workers "$workers" --out "$out"
-# wall clock, batch 1, 10 warm-up + 50 timed calls x 3 fresh processes, one thread
-for f in "$out"/schedule_*.json; do
-    case $f in *_latency.json) continue ;; esac
-    python -m evo_opt.latency --checkpoint "$ckpt" --schedule "$f" --threads 1 --json "${f%.json}_latency.json"
-done
-steps=$(python -c "import json; print(next(r['ddim_steps'] for r in json.load(open('$out/methods.json'))['rows'] if r['ddim_steps']))")
-python -m evo_opt.latency --checkpoint "$ckpt" --ddim-steps "$steps" --threads 1 --json "$out/ddim_latency.json"
-latency=()
-for f in "$out"/schedule_*_latency.json; do
-    name=$(basename "$f" _latency.json); latency+=(--latency "${name#schedule_}=$f")
-done
-python -m evo_opt.report "${latency[@]}" --latency "ddim=$out/ddim_latency.json" --skip-methods --out "$out"
+[ -n "${WORKERS:-}" ] && given+=(--workers "$WORKERS")
+# then the wall clock of every method: batch 1, 10 warm-up + 50 timed calls x 3 fresh processes, one thread
+python -m evo_opt.report --checkpoint "$ckpt" --m "$m" "${given[@]}" --stress-episodes "${STRESS:-10}" --time-latency \
+    --out "docs/results/${policy}_m${m}_methods"

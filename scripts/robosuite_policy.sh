@@ -15,6 +15,5 @@ run=runs/train/${task}_cpu
 ship=$task
 [ "$task" != square ] || ship=square_base
 [ -f "$demos" ] || python -m evo_opt.demos --task "$task" --episodes 200 --seed 0 --workers 2 --out "$demos"
-python -m evo_opt.train --demos "$demos" --out "$run" --preset cpu --steps "$steps" --lr 5e-4 --warmup 300 \
-    --p-drop-attn 0.1 --threads 1 --eval-every 2000 --eval-episodes 0
+python -m evo_opt.train --recipe scratch_cpu --demos "$demos" --out "$run" --steps "$steps"
 ship_policy "$run" "$ship"

@@ -22,6 +22,7 @@ import optuna
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.run_folder import load_run_study  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import trial_generation  # noqa: E402
+from evo_opt.trial_schedule import ORIGIN_KEY  # noqa: E402
 
 
 def trials_of(run_dir: Path) -> list[dict]:
@@ -29,7 +30,7 @@ def trials_of(run_dir: Path) -> list[dict]:
     rows = []
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
         rows.append({"number": t.number, "generation": trial_generation(t),
-                     "origin": t.user_attrs.get("origin"), "quick": t.value})
+                     "origin": t.user_attrs.get(ORIGIN_KEY), "quick": t.value})
     return rows
 
 

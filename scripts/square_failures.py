@@ -11,12 +11,30 @@ from __future__ import annotations
 
 import argparse
 
+import gymnasium as gym
 import numpy as np
 import torch
 
 from evo_opt.checkpoint import load_policy
-from evo_opt.recording import play_episode
-from evo_opt.tasks import get_task
+from evo_opt.evaluate import LockstepEvaluator
+
+
+class NutProbe(gym.Wrapper):
+    """After every step: how high the nut is above its start, and how far (in the table plane) from the peg."""
+
+    def reset(self, **kwargs):
+        out = self.env.reset(**kwargs)
+        e = self.env.unwrapped.env
+        self.nut, self.peg = e.obj_body_id[e.nuts[0].name], e.sim.model.body_name2id("peg1")
+        self.z0, self.lift, self.closest = e.sim.data.body_xpos[self.nut][2], 0.0, np.inf
+        return out
+
+    def step(self, action):
+        out = self.env.step(action)
+        xpos = self.env.unwrapped.env.sim.data.body_xpos
+        self.lift = max(self.lift, xpos[self.nut][2] - self.z0)
+        self.closest = min(self.closest, float(np.linalg.norm(xpos[self.nut][:2] - xpos[self.peg][:2])))
+        return out
 
 
 def main() -> None:
@@ -25,22 +43,16 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=6)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    policy, task = load_policy(args.checkpoint), get_task("square")
-    env = task.make_env()
-    sim = env.env.sim
-    nut, peg = env.env.obj_body_id[env.env.nuts[0].name], sim.model.body_name2id("peg1")
+    policy = load_policy(args.checkpoint)
+    probes = []
+    evaluator = LockstepEvaluator("square", 1, inner=lambda env: probes.append(NutProbe(env)) or probes[-1])
     for episode in range(args.episodes):
-        play = play_episode(policy, task, env, task.test_seed_start + episode, torch.Generator().manual_seed(episode))
-        next(play)  # the reset
-        z0, lift, closest, success, n = sim.data.body_xpos[nut][2], 0.0, np.inf, False, 0
-        for _, terminated in play:
-            n += 1
-            lift = max(lift, sim.data.body_xpos[nut][2] - z0)
-            closest = min(closest, float(np.linalg.norm(sim.data.body_xpos[nut][:2] - sim.data.body_xpos[peg][:2])))
-            success = bool(terminated)
-        print(f"seed {task.test_seed_start + episode}: {'success' if success else 'failure'} after {n} steps, "
-              f"nut lifted {lift * 100:.1f} cm at most, nut-peg distance {closest * 100:.1f} cm at least")
-    env.close()
+        seed = evaluator.task.test_seed_start + episode
+        e = evaluator.run(policy, [seed], noise_seed=episode, progress=False)[0]
+        probe = probes[-1]
+        print(f"seed {seed}: {'success' if e.success else 'failure'} after {e.steps} steps, "
+              f"nut lifted {probe.lift * 100:.1f} cm at most, nut-peg distance {probe.closest * 100:.1f} cm at least")
+    evaluator.close()
 
 
 if __name__ == "__main__":

@@ -7,15 +7,13 @@
 set -euo pipefail
 . "$(dirname "$0")/eval_lib.sh"
 export OMP_NUM_THREADS=1
-train() { python -m evo_opt.train --eval-episodes 0 --p-drop-attn 0.0 "$@"; }
 demos=data/square_demos.npz
+train() { python -m evo_opt.train "$@"; }
 # 1. without decoder dropout
-train --demos $demos --out runs/train/square_nodrop --init-from checkpoints/square_base \
-    --steps 6000 --lr 3e-4 --warmup 300 --threads 1 --eval-every 2000
+train --recipe finetune_nodrop --demos $demos --out runs/train/square_nodrop --init-from checkpoints/square_base --steps 6000
 # 2. re-targeted to predict the velocity: 4000 steps, then resumed on a longer cosine schedule
 for steps in 4000 8000; do
-    train --demos $demos --out runs/train/square_v --init-from runs/train/square_nodrop/ema --prediction-type v_prediction \
-        --steps $steps --lr 3e-4 --warmup 200 --threads 1 --eval-every 2000
+    train --recipe finetune_v --demos $demos --out runs/train/square_v --init-from runs/train/square_nodrop/ema --steps $steps
 done
 # 3. recovery demonstrations (DART): the expert under a small action offset, clean labels
 dart() { [ -f "$2" ] || python -m evo_opt.demos --task square --episodes 400 --seed "$1" --action-noise 0.05 \
@@ -23,9 +21,8 @@ dart() { [ -f "$2" ] || python -m evo_opt.demos --task square --episodes 400 --s
 dart 4 data/square_demos_dart.npz
 dart 6 data/square_demos_dart_s6.npz
 # 4. on the demonstrations plus the first DART set, then on both DART sets
-train --demos $demos data/square_demos_dart.npz --out runs/train/square_vdart --init-from runs/train/square_v/ema \
-    --prediction-type v_prediction --steps 5000 --lr 2e-4 --warmup 200 --threads 2 --eval-every 2500
-train --demos $demos data/square_demos_dart.npz data/square_demos_dart_s6.npz --out runs/train/square_vdart2 \
-    --init-from runs/train/square_vdart/ema --prediction-type v_prediction --steps 4000 --lr 1.5e-4 --warmup 200 \
-    --threads 2 --eval-every 2000
+train --recipe finetune_v --demos $demos data/square_demos_dart.npz --out runs/train/square_vdart \
+    --init-from runs/train/square_v/ema --steps 5000 --lr 2e-4 --threads 2 --eval-every 2500
+train --recipe finetune_v --demos $demos data/square_demos_dart.npz data/square_demos_dart_s6.npz \
+    --out runs/train/square_vdart2 --init-from runs/train/square_vdart/ema --steps 4000 --lr 1.5e-4 --threads 2
 ship_policy runs/train/square_vdart2 square

@@ -15,7 +15,8 @@ import optuna
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from evo_opt.storage import open_storage  # noqa: E402
 from evo_opt.objectives.early_stopping import TargetEarlyStopping  # noqa: E402
-from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items  # noqa: E402
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
+from evo_opt.trial_schedule import SAMPLER_KEYS, proposed_items  # noqa: E402
 
 N, K, REQUIRED, POPULATION, CAP = 60, 12, [0, 1, 2], 6, 30
 GOOD = set(range(40, 49))
@@ -48,7 +49,8 @@ def main(storage_url: str, study_name: str, mode: str) -> None:
             heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
     else:
         storage = open_storage(storage_url)
-    sampler = FixedCardinalityGASampler(n_items=N, k=K, required=REQUIRED, population_size=POPULATION, n_elites=2)
+    sampler = FixedCardinalityGASampler(n_items=N, k=K, required=REQUIRED, population_size=POPULATION, n_elites=2,
+                                        **SAMPLER_KEYS)
     study = optuna.load_study(study_name=study_name, storage=storage, sampler=sampler)
     if mode == "hang":
         study.optimize(lambda t: time.sleep(600) or 0.0, n_trials=1)  # killed mid-trial by the test

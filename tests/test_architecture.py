@@ -60,3 +60,12 @@ def test_a_sampler_importing_the_core_breaks_a_contract(tmp_path):
     assert proc.returncode != 0
     assert "samplers are pure Optuna: they import no other part of evo_opt BROKEN" in proc.stdout
     assert "evo_opt.samplers.fixed_cardinality -> evo_opt.schedule" in proc.stdout
+
+
+def test_samplers_and_objectives_use_only_public_optuna_apis():
+    """The sampler-objective contract (evo_opt/trial_schedule.py) stands on Optuna's public APIs: no module of
+    the samplers, the objectives or the contract reaches into a study's storage or a trial's private fields."""
+    private = ("._storage", "._trial_id", "._get_trials", "._cached_frozen_trial")
+    files = [*(ROOT / "samplers").glob("*.py"), *(ROOT / "objectives").glob("*.py"), ROOT / "evo_opt" / "trial_schedule.py"]
+    found = {f"{f.relative_to(ROOT)}: {name}" for f in files for name in private if name in f.read_text()}
+    assert found == set()

@@ -104,6 +104,14 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
     assert (out / "schedule_evo.png").stat().st_size > 1000
     md = (out / "methods.md").read_text()
     assert "| EVO | 12 |" in md and "layers.1.FFN" in md
+    # the latency protocol of every cached method and DDIM (report --time-latency), shortened to 1 process, 1 call
+    from evo_opt.methods import time_methods
+    from evo_opt.report import latency_markdown
+
+    files = time_methods(out, str(tmp_path / "policy"), protocol=(1, 0, 1))
+    assert set(files) == {"efficientvla", "bac", "evo", "ddim"}
+    assert json.loads(Path(files["evo"]).read_text())["k"] == 12 and json.loads(Path(files["ddim"]).read_text())["ddim_steps"] > 0
+    assert "| evo | " in latency_markdown(files)
 
 
 def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_path, capsys, monkeypatch):

@@ -27,8 +27,7 @@ def test_copied_state_steps_like_the_original():
     for _ in range(30):
         action = rng.uniform(150, 350, 2).astype(np.float32)
         a, b = source.step(action)[0], copy.step(action)[0]
-        np.testing.assert_array_equal(a["environment_state"], b["environment_state"])
-        np.testing.assert_array_equal(a["agent_pos"], b["agent_pos"])
+        np.testing.assert_array_equal(a, b)  # T keypoints and agent position
 
 
 def test_takeovers_are_expert_labels_and_reproducible(tiny_policy, tmp_path):
@@ -54,7 +53,7 @@ def test_takeover_length_does_not_depend_on_earlier_takeovers():
     from evo_opt.tasks.pusht_expert import PushTExpert
 
     task, shadow = get_task("pusht"), make_env()
-    obs = task.observe(shadow.reset(seed=0)[0])
+    obs = shadow.reset(seed=0)[0]
     for _ in range(300):  # as many steps as the env's time limit, as after many takeovers
         shadow.step(np.array([256.0, 400.0], dtype=np.float32))
     obs_l, act_l = expert_takeover(shadow, PushTExpert(np.random.default_rng(0)), task, obs, None, 5)

@@ -17,7 +17,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.trial_schedule import ITEMS_KEY
 from conftest import SERVERS, server_url
 
 WORKER = str(Path(__file__).with_name("distributed_worker.py"))

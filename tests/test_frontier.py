@@ -14,7 +14,7 @@ import pytest
 
 from evo_opt.frontier import FORMAT, METHODS
 from evo_opt.schedule import Schedule, ScheduleError
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY
 
 
 @pytest.mark.parametrize("weights", [None, "prior"])
@@ -93,14 +93,14 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
         # the descended seed is the first trial, verified at once and accepted (the preset's uniform seed never ran)
         assert upper.user_attrs["stop"] == {"reason": "accepted", "trial": 0, "formal": upper.user_attrs["verifications"][0]["formal"]}
         assert [t.number for t in upper.trials if t.state == optuna.trial.TrialState.COMPLETE] == [0]
-        assert upper.trials[0].user_attrs["origin"].endswith("descended_thin.json")
+        assert upper.trials[0].user_attrs[ORIGIN_KEY].endswith("descended_thin.json")
         # the rung is seeded with the accepted schedule above, cut down to its K
         lattice = (2, 10) if "ddim" not in name else (2, 5)
         accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
-        seeded = [t for t in study.trials if "descended" in t.user_attrs.get("origin", "")]
+        seeded = [t for t in study.trials if "descended" in t.user_attrs.get(ORIGIN_KEY, "")]
         assert [t.number for t in seeded] == [0, 2] and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
-        assert study.trials[1].user_attrs["origin"] == "seed uniform"  # the preset's seed, also verified at once
-        assert "descended_random1" in seeded[1].user_attrs["origin"]  # a random cut of the same schedule
+        assert study.trials[1].user_attrs[ORIGIN_KEY] == "seed uniform"  # the preset's seed, also verified at once
+        assert "descended_random1" in seeded[1].user_attrs[ORIGIN_KEY]  # a random cut of the same schedule
         assert set(seeded[1].user_attrs[ITEMS_KEY]) <= set(accepted.items()) and len(seeded[1].user_attrs[ITEMS_KEY]) == k
         assert all(len(set(t.user_attrs[ITEMS_KEY])) == k for t in study.trials)
     result = json.loads((folder / "frontier.json").read_text(), parse_constant=no_nan)

@@ -24,9 +24,9 @@ def env():
 
 
 def test_flatten_obs_shape_dtype(env):
-    obs, _ = env.reset(seed=0)
-    x = flatten_obs(obs)
-    assert x.shape == (18,) and x.dtype == np.float32
+    x, _ = env.reset(seed=0)  # make_env's observations are flat: flatten_obs of gym-pusht's dict
+    obs = env.unwrapped.get_obs()
+    assert x.shape == (18,) and x.dtype == np.float32 and np.array_equal(x, flatten_obs(obs))
     np.testing.assert_allclose(x[:16], obs["environment_state"], rtol=1e-6)
     np.testing.assert_allclose(x[16:], obs["agent_pos"], rtol=1e-6)
 
@@ -41,9 +41,9 @@ def test_keypoints_are_block_vertices(env):
 
 
 def test_same_seed_same_obs(env):
-    a = flatten_obs(env.reset(seed=123)[0])
-    b = flatten_obs(env.reset(seed=123)[0])
-    c = flatten_obs(env.reset(seed=124)[0])
+    a = env.reset(seed=123)[0]
+    b = env.reset(seed=123)[0]
+    c = env.reset(seed=124)[0]
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
 

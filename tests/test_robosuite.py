@@ -25,7 +25,7 @@ def test_lift_observation_layout_and_seeded_resets(lift):
     assert a.shape == (task.obs_dim,) == (19,) and env.action_space.shape == (7,)
     assert np.array_equal(a, b) and not np.allclose(a[:3], c[:3])  # the cube is placed from the seed
     assert np.array_equal(np.random.get_state()[1], state)  # the caller's global RNG is untouched
-    raw = env.raw_obs
+    raw = env.unwrapped.raw_obs
     assert np.allclose(c[:10], raw["object-state"]) and np.allclose(c[10:13], raw["robot0_eef_pos"])
 
 

@@ -12,15 +12,16 @@ import optuna
 import pytest
 
 from evo_opt.samplers.encodings import IndexEncoding, PriorityEncoding
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY, FixedCardinalityGASampler, proposed_items
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 N, K, REQUIRED = 60, 12, [0, 1, 2]
 GOOD = set(range(40, 49))
+ITEMS_KEY, ORIGIN_KEY = "FixedCardinalityGASampler:items", "FixedCardinalityGASampler:origin"  # the sampler's own keys
 
 
 def hidden_set_score(trial) -> float:
-    return float(len(GOOD & set(proposed_items(trial))))
+    return float(len(GOOD & set(trial.study.sampler.propose(trial))))
 
 
 def make_sampler(**kw):
@@ -80,7 +81,7 @@ def test_study_children_valid_no_duplicates_and_generations():
     assert len({tuple(t.user_attrs[ITEMS_KEY]) for t in trials}) == len(trials)
     generations = [t.system_attrs["FixedCardinalityGASampler:generation"] for t in trials]
     assert max(generations) >= 5 and all(generations.count(g) == 8 for g in range(max(generations)))
-    origins = {t.user_attrs["origin"] for t in trials}
+    origins = {t.user_attrs[ORIGIN_KEY] for t in trials}
     assert {"random", "guided"} <= origins and any("mutation" in o for o in origins)
 
 

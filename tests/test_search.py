@@ -16,7 +16,7 @@ from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
-from evo_opt.samplers.fixed_cardinality import ITEMS_KEY
+from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY, schedule_of, seed_attrs
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2)
@@ -56,7 +56,7 @@ class StandInObjective:
 
 def add_trial(study, value, seed):
     s = Schedule.random(12, np.random.default_rng(seed), n_layers=2, n_steps=10)
-    study.add_trial(optuna.trial.create_trial(value=value, user_attrs={ITEMS_KEY: s.items(), "signature": s.signature()}))
+    study.add_trial(optuna.trial.create_trial(value=value, user_attrs={**seed_attrs(s, "mutation"), "signature": s.signature()}))
     return s.signature(), study.trials[-1]
 
 
@@ -88,8 +88,8 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
 def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_path):
     study = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", direction="maximize")
     s = Schedule.random(12, np.random.default_rng(0), n_layers=2, n_steps=10)
-    study.add_trial(optuna.trial.create_trial(value=0.1, user_attrs={ITEMS_KEY: s.items(), "signature": s.signature(),
-                                                                      "origin": "seed descended.json"}))
+    study.add_trial(optuna.trial.create_trial(value=0.1, user_attrs={**seed_attrs(s, "seed descended.json"),
+                                                                      "signature": s.signature()}))
     sig_low, low = add_trial(study, 0.2, 1)  # a sampled schedule below q_base: never verified
     objective = StandInObjective({None: 0.8, s.signature(): 0.79})
     TargetEarlyStopping(objective, delta_acc=0.02)(study, study.trials[0])  # the paper's rule: 0.1 < q_base, no check
@@ -159,7 +159,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert prior.shape == (6, 10) and metric == "cosine" and "prior" not in study.user_attrs  # not in the attribute table
     # the preset's seed schedule (EfficientVLA at the study's M) is the first trial
     assert study.trials[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()
-    assert study.trials[0].user_attrs["origin"] == "seed uniform" and study.user_attrs["seed_schedules"] == ["uniform"]
+    assert study.trials[0].user_attrs[ORIGIN_KEY] == "seed uniform" and study.user_attrs["seed_schedules"] == ["uniform"]
     # the same command again: resumes the finished study, evaluates nothing new
     again = run_cli(tmp_path, tiny_checkpoint, *EVO_SMALL)
     assert again.returncode == 0, again.stderr[-2000:]
@@ -200,7 +200,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
             assert all({p["name"] for p in t["params"]} >= {"refreshes layers.0.SA", "refreshes layers.1.FFN"} for t in evaluated)
             # and its schedule as a note a person reads (and a .txt schedule file): per unit, its steps
             for t in evaluated:
-                schedule = Schedule.from_items(study_of(folder, name).trials[t["number"]].user_attrs[ITEMS_KEY], 2, 10)
+                schedule = schedule_of(study_of(folder, name).trials[t["number"]])
                 block = t["note"]["body"].split("```")[1]
                 assert Schedule.from_table(block, 2, 10) == schedule
                 assert all(int(line.split("#")[1]) == len(line.split(":")[1].split("#")[0].split(","))
@@ -387,19 +387,19 @@ def test_journal_storage_keeps_a_ga_study_across_processes(tmp_path):
     code = """
 import sys, optuna
 from evo_opt.storage import open_storage
-from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, proposed_items
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 storage = open_storage(sys.argv[1])
 sampler = FixedCardinalityGASampler(n_items=30, k=5, required=[0], population_size=4, n_elites=2, seed=0)
 study = optuna.create_study(study_name="j", storage=storage, direction="maximize", sampler=sampler, load_if_exists=True)
-study.optimize(lambda t: float(sum(proposed_items(t))), n_trials=6)
+study.optimize(lambda t: float(sum(sampler.propose(t))), n_trials=6)
 """
     url = f"journal:{tmp_path / 'study.journal'}"
     for _ in range(2):
         proc = subprocess.run([sys.executable, "-c", code, url], capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr[-2000:]
     trials = optuna.load_study(study_name="j", storage=open_storage(url)).trials
-    items = [tuple(t.user_attrs[ITEMS_KEY]) for t in trials]
+    items = [tuple(t.user_attrs["FixedCardinalityGASampler:items"]) for t in trials]  # the sampler's own key
     assert len(trials) == 12 and len(set(items)) == 12 and all(len(i) == 5 and i[0] == 0 for i in items)
     with pytest.raises(ValueError, match="cannot open storage"):
         open_storage(f"journal:{tmp_path / 'no' / 'such' / 'dir' / 'x.journal'}")
@@ -474,7 +474,7 @@ def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resum
     trials = optuna.load_study(study_name="pusht_m8-evo", storage=storage).trials
     assert [t.state for t in trials[1:]] == [optuna.trial.TrialState.COMPLETE]
     assert trials[1].user_attrs["retry_of"] == 0 and trials[1].user_attrs[ITEMS_KEY] == interrupted.user_attrs[ITEMS_KEY]
-    assert trials[1].user_attrs["origin"] == "seed uniform"  # still the preset's seed: verified at once (verify_seeds=1)
+    assert trials[1].user_attrs[ORIGIN_KEY] == "seed uniform"  # still the preset's seed: verified at once (verify_seeds=1)
     assert [v["trial"] for v in optuna.load_study(study_name="pusht_m8-evo", storage=storage).user_attrs[VERIFICATIONS]] == [1]
 
 

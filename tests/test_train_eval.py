@@ -1,5 +1,7 @@
 import json
 
+import gymnasium as gym
+
 import numpy as np
 import pytest
 import torch
@@ -56,6 +58,27 @@ def test_prediction_type_option(tmp_path, toy_demos):
 @pytest.fixture(scope="module")
 def evaluator():
     return LockstepEvaluator("pusht", batch_size=3)
+
+
+def test_training_recipes_set_the_options_of_the_commands_they_replace():
+    """A recipe (evo_opt/conf/train/) gives the same options as the flags the scripts used to spell out; the command
+    line still wins; an unknown recipe is refused in one line."""
+    from evo_opt.train import parse_args
+
+    common = ["--demos", "d.npz", "--out", "runs/x"]
+
+    def options(argv):
+        return {k: v for k, v in vars(parse_args(common + argv)).items() if k != "recipe"}
+
+    assert options(["--recipe", "scratch_cpu", "--steps", "8000"]) == options(
+        "--preset cpu --steps 8000 --lr 5e-4 --warmup 300 --p-drop-attn 0.1 --threads 1 --eval-every 2000 --eval-episodes 0".split())
+    assert options(["--recipe", "finetune_v", "--init-from", "p", "--steps", "5000", "--lr", "2e-4", "--threads", "2"]) == options(
+        "--init-from p --prediction-type v_prediction --steps 5000 --lr 2e-4 --warmup 200 --threads 2 --eval-every 2000 "
+        "--eval-episodes 0 --p-drop-attn 0.0".split())
+    assert options(["--recipe", "finetune_nodrop", "--init-from", "p", "--steps", "6000"]) == options(
+        "--init-from p --steps 6000 --lr 3e-4 --warmup 300 --threads 1 --eval-every 2000 --eval-episodes 0 --p-drop-attn 0.0".split())
+    with pytest.raises(SystemExit):
+        parse_args(common + ["--recipe", "no_such_recipe"])
 
 
 def test_evaluation_is_deterministic(tiny_policy, evaluator):
@@ -125,7 +148,7 @@ def test_schedule_of_a_frontier_point(tmp_path):
 def test_gif_of_an_episode(tiny_policy, tmp_path):
     from PIL import Image
 
-    from evo_opt.recording import record_gif
+    from evo_opt.evaluate import record_gif
 
     schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
     n = record_gif(tiny_policy, "pusht", [100000], tmp_path / "ep.gif", schedule=schedule, size=64)
@@ -141,23 +164,19 @@ class _ChunkCountingTask:
     name, obs_dim, action_dim, max_steps, default_batch_size = "chunks", 1, 1, 10_000, None
     chunks_of_seed = {0: 4, 1: 1, 2: 1, 3: 1, 4: 1}
 
-    class Env:
-        def reset(self, seed):
-            self.left, self.t = 8 * _ChunkCountingTask.chunks_of_seed[seed], 0
+    class Env(gym.Env):
+        observation_space = action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            self.left = 8 * _ChunkCountingTask.chunks_of_seed[seed]
             return np.zeros(1, dtype=np.float32), {}
 
         def step(self, action):
             self.left -= 1
             return np.zeros(1, dtype=np.float32), 1.0, self.left == 0, False, {}
 
-        def close(self):
-            pass
-
     def make_env(self):
         return self.Env()
-
-    def observe(self, obs):
-        return obs
 
     def episode_metrics(self, rewards, infos):
         return float(len(rewards)), True

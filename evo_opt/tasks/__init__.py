@@ -1,31 +1,59 @@
-"""Tasks: an environment factory plus the scoring protocol of its benchmark.
+"""Tasks: an environment factory plus the scoring protocol of its benchmark, behind one protocol and one registry.
 
-A task object has ``name``, ``obs_dim``, ``action_dim``, ``max_steps``, ``test_seed_start``,
-``default_batch_size`` (envs the evaluator keeps; None: one per episode),
-``make_env()`` (a gymnasium env), ``observe(obs) -> np.ndarray`` (the flat low-dim vector the
-policy sees), ``episode_metrics(rewards, infos) -> (score, success)``, and for scripted experts
-``progress(info)`` with ``success_progress`` (an expert episode succeeds once progress reaches it),
-and ``copy_state(src_env, dst_env)`` (DAgger's takeovers: dst then steps like src).
+A new task is one module with a class that satisfies :class:`Task` and one entry in :data:`TASKS`.
+The episode protocol a policy sees on top of ``make_env()`` (observation history, action chunks) is
+the same for every task: :mod:`evo_opt.tasks.wrappers`.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+from typing import Protocol
 
-TASKS = {"pusht": "evo_opt.tasks.pusht:PushTTask", "lift": "evo_opt.tasks.robosuite_tasks:LiftTask",
-         "can": "evo_opt.tasks.robosuite_tasks:CanTask", "square": "evo_opt.tasks.robosuite_tasks:SquareTask"}
-
-
-# the optional module a task's simulator needs, and the extra that installs it
-NEEDS = {"lift": ("robosuite", "robosuite"), "can": ("robosuite", "robosuite"), "square": ("robosuite", "robosuite")}
+import gymnasium as gym
+import numpy as np
 
 
-def get_task(name: str):
+class Task(Protocol):
+    name: str
+    obs_dim: int
+    action_dim: int
+    max_steps: int  # the TimeLimit of make_env's env
+    test_seed_start: int  # the benchmark's test seeds start here (final evaluations)
+    default_batch_size: int | None  # envs the evaluator keeps (None: one per episode)
+    success_progress: float  # a scripted expert's episode succeeds once progress(info) reaches it
+
+    def make_env(self, **kwargs) -> gym.Env:
+        """A Gymnasium env with flat float32 ``(obs_dim,)`` observations (``observe``) and a TimeLimit of
+        ``max_steps``; ``render_mode="rgb_array"`` for frames."""
+
+    def observe(self, raw_obs) -> np.ndarray:
+        """The flat observation of the bare env's (``env.unwrapped``) observation."""
+
+    def episode_metrics(self, rewards: list[float], infos: list[dict]) -> tuple[float, bool]:
+        """(score, success) of an episode from its per-step rewards and infos."""
+
+    def progress(self, info: dict) -> float:
+        """How far an episode is towards success (scripted experts)."""
+
+    def copy_state(self, src: gym.Env, dst: gym.Env) -> None:
+        """Put ``dst`` into ``src``'s state, so that it then steps like ``src`` (DAgger's takeovers)."""
+
+
+# name -> (the Task class as "module:attribute", the optional module its simulator needs, or None);
+# a task that needs a module is offered by the extra of the same name (pip install 'evo_opt[robosuite]')
+TASKS = {"pusht": ("evo_opt.tasks.pusht:PushTTask", None),
+         "lift": ("evo_opt.tasks.robosuite_tasks:LiftTask", "robosuite"),
+         "can": ("evo_opt.tasks.robosuite_tasks:CanTask", "robosuite"),
+         "square": ("evo_opt.tasks.robosuite_tasks:SquareTask", "robosuite")}
+
+
+def get_task(name: str) -> Task:
     if name not in TASKS:
         raise ValueError(f"unknown task {name!r}; known: {', '.join(sorted(TASKS))}")
-    module_needed, extra = NEEDS.get(name, (None, None))
-    if module_needed and importlib.util.find_spec(module_needed) is None:
-        raise ValueError(f"task {name!r} needs {module_needed}, not installed here: pip install 'evo_opt[{extra}]'")
-    module, cls = TASKS[name].split(":")
-    return getattr(importlib.import_module(module), cls)()
+    target, needs = TASKS[name]
+    if needs and importlib.util.find_spec(needs) is None:
+        raise ValueError(f"task {name!r} needs {needs}, not installed here: pip install 'evo_opt[{needs}]'")
+    module, attribute = target.split(":")
+    return getattr(importlib.import_module(module), attribute)()

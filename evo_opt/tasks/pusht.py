@@ -16,7 +16,8 @@ a dict with
   ``shape.get_vertices()`` really yields.)
 * ``agent_pos`` -- float64 (2,): the agent (pusher disc, radius 15) centre.
 
-``flatten_obs`` concatenates them into float32 (18,) = 16 keypoint coords + agent xy.
+``flatten_obs`` concatenates them into float32 (18,) = 16 keypoint coords + agent xy; ``make_env``
+returns the env with these flat observations.
 
 Action: (2,) absolute target position for the agent in [0, 512]; a PD controller
 (kp=100, kv=20, 10 physics sub-steps of 0.01 s per control step) drives the agent.
@@ -37,6 +38,8 @@ import gymnasium as gym
 import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
 import numpy as np
 
+from evo_opt.tasks.wrappers import flat_observations
+
 ENV_ID = "gym_pusht/PushT-v0"
 OBS_DIM = 18
 ACTION_DIM = 2
@@ -46,12 +49,12 @@ TEST_SEED_START = 100000  # Diffusion Policy's Push-T test seeds start here
 
 
 def make_env(**kwargs) -> gym.Env:
-    """Push-T with keypoint + agent-position observations and a 300-step limit."""
+    """Push-T with flat keypoint + agent-position observations (:func:`flatten_obs`) and a 300-step limit."""
     kwargs.setdefault("obs_type", "environment_state_agent_pos")
     kwargs.setdefault("max_episode_steps", MAX_EPISODE_STEPS)
     # gym-pusht's float64 keypoints trip the passive checker's float32 space check on every reset
     kwargs.setdefault("disable_env_checker", True)
-    return gym.make(ENV_ID, **kwargs)
+    return flat_observations(gym.make(ENV_ID, **kwargs), flatten_obs, OBS_DIM)
 
 
 def flatten_obs(obs: dict) -> np.ndarray:

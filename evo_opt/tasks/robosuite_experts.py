@@ -55,7 +55,7 @@ class WaypointExpert:
         """Take over an episode in progress (after ``reset``) in the phase the state shows, so that a
         takeover's labels agree with the demonstrations': the lift (phase 3) if the gripper holds
         the object, the descent (phase 1) if it is aligned over the grasp point, else the approach."""
-        e = env.env
+        e = env.unwrapped.env
         if e._check_grasp(gripper=e.robots[0].gripper, object_geoms=self.held_object(e)):
             self.phase = 3
             return
@@ -125,7 +125,7 @@ class LiftExpert(WaypointExpert):
 
     def grasp_points(self, env):
         """(eef, held point, above the grasp, grasp point, yaw error) from the raw observation."""
-        o = env.raw_obs
+        o = env.unwrapped.raw_obs
         eef, cube = np.asarray(o["robot0_eef_pos"]), np.asarray(o["cube_pos"])
         yaw_err = wrap(yaw_of(o["robot0_eef_quat"]) - yaw_of(o["cube_quat"]), np.pi / 2)
         return eef, cube, cube + [0, 0, self.hover], cube + [0, 0, self.grasp_dz], yaw_err
@@ -143,7 +143,7 @@ class CanExpert(WaypointExpert):
 
     def reset(self, env) -> None:
         super().reset(env)
-        e = env.env
+        e = env.unwrapped.env
         self.bin_xy = np.asarray(e.target_bin_placements[e.object_to_id[e.obj_to_use.lower()]][:2])
         self.bin_xy = self.bin_xy + self.rng.uniform(-0.03, 0.03, 2) * self.noise
         self.carry_z = 1.0 + 0.05 * self.rng.random() * self.noise
@@ -155,7 +155,7 @@ class CanExpert(WaypointExpert):
         return e.objects[e.object_id]
 
     def grasp_points(self, env):
-        o = env.raw_obs
+        o = env.unwrapped.raw_obs
         eef, can = np.asarray(o["robot0_eef_pos"]), np.asarray(o["Can_pos"])
         return eef, can, can + [0, 0, self.hover], can + [0, 0, self.grasp_dz], 0.0
 
@@ -190,7 +190,7 @@ class SquareExpert(WaypointExpert):
 
     def reset(self, env) -> None:
         super().reset(env)
-        e = env.env
+        e = env.unwrapped.env
         self.peg = np.array(e.sim.data.body_xpos[e.peg1_body_id])
         self.handle_site = e.sim.model.site_name2id(e.nuts[0].important_sites["handle"])
         self.table_z = float(e.table_offset[2])
@@ -203,15 +203,15 @@ class SquareExpert(WaypointExpert):
         return e.nuts[0]
 
     def grasp_points(self, env):
-        o = env.raw_obs
+        o = env.unwrapped.raw_obs
         eef = np.asarray(o["robot0_eef_pos"])
-        handle = np.array(env.env.sim.data.site_xpos[self.handle_site])
+        handle = np.array(env.unwrapped.env.sim.data.site_xpos[self.handle_site])
         # fingers close across the handle bar, whose direction is nut_yaw + GRASP_YAW
         yaw_err = wrap(yaw_of(o["robot0_eef_quat"]) - yaw_of(o["SquareNut_quat"]) - GRASP_YAW, np.pi)
         return eef, handle, handle + [0, 0, self.hover], handle + [0, 0, self.grasp_dz], yaw_err
 
     def act(self, env) -> np.ndarray:
-        o = env.raw_obs
+        o = env.unwrapped.raw_obs
         nut, nut_yaw = np.asarray(o["SquareNut_pos"]), yaw_of(o["SquareNut_quat"])
         eef, handle, above, grasp, yaw_err = self.grasp_points(env)
         action = self.grasp(eef, above, grasp, yaw_err)

@@ -4,7 +4,8 @@ Panda arm, OSC pose controller with delta input (robosuite's ``BASIC`` composite
 actions ``[dx, dy, dz, droll, dpitch, dyaw, gripper]`` in [-1, 1], 20 Hz, at most 400 steps.
 The observation is robomimic's low-dim layout, in its order: ``object`` (robosuite's
 ``object-state``), ``robot0_eef_pos`` (3), ``robot0_eef_quat`` (4, xyzw) and
-``robot0_gripper_qpos`` (2). Success is the env's own ``_check_success()``; an episode ends at
+``robot0_gripper_qpos`` (2): the task's ``make_env`` flattens the bare env's dict observation so
+(``RobosuiteTask.observe``) and adds Gymnasium's ``TimeLimit``. Success is the env's own ``_check_success()``; an episode ends at
 its first success (score 1) or after 400 steps (score 0), so the score is the max reward of
 Diffusion Policy's runner.
 
@@ -22,6 +23,9 @@ from contextlib import contextmanager
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import TimeLimit
+
+from evo_opt.tasks.wrappers import flat_observations
 
 MAX_EPISODE_STEPS = 400
 TEST_SEED_START = 100000
@@ -50,7 +54,8 @@ def _quiet_robosuite() -> None:
 
 
 class RobosuiteEnv(gym.Env):
-    """A robosuite env behind the gymnasium API (reset(seed) -> obs, info; step -> 5-tuple)."""
+    """A robosuite env behind the gymnasium API (reset(seed) -> obs, info; step -> 5-tuple), with robosuite's
+    dict observation of :data:`OBS_KEYS` (the step limit is the task's TimeLimit)."""
 
     metadata = {"render_modes": ["rgb_array"]}
     camera, render_size = "agentview", 256
@@ -66,12 +71,10 @@ class RobosuiteEnv(gym.Env):
                 has_renderer=False, has_offscreen_renderer=render_mode == "rgb_array", use_camera_obs=False, use_object_obs=True,
                 reward_shaping=False, control_freq=20, horizon=max_episode_steps, ignore_done=True, hard_reset=False)
             obs = self.env.reset()
-        self.max_episode_steps = max_episode_steps
         low, high = self.env.action_spec
         self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
-        dim = sum(np.asarray(obs[k]).size for k in OBS_KEYS)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
-        self._t = 0
+        self.observation_space = gym.spaces.Dict(
+            {k: gym.spaces.Box(-np.inf, np.inf, np.shape(obs[k]), np.float32) for k in OBS_KEYS})
         self.raw_obs: dict = obs
         self.render_mode = render_mode
 
@@ -80,10 +83,6 @@ class RobosuiteEnv(gym.Env):
         image = self.env.sim.render(camera_name=self.camera, width=self.render_size, height=self.render_size)
         return image[::-1]  # MuJoCo's rows run bottom to top
 
-    def _flat(self, obs: dict) -> np.ndarray:
-        self.raw_obs = obs
-        return np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in OBS_KEYS])
-
     def reset(self, *, seed: int | None = None, options=None):
         super().reset(seed=seed)
         if seed is None:
@@ -91,15 +90,14 @@ class RobosuiteEnv(gym.Env):
         else:
             with _global_np_seed(seed):
                 obs = self.env.reset()
-        self._t = 0
-        return self._flat(obs), {"success": False}
+        self.raw_obs = obs
+        return obs, {"success": False}
 
     def step(self, action):
         obs, _, _, info = self.env.step(np.asarray(action, dtype=np.float64))
-        self._t += 1
+        self.raw_obs = obs
         success = bool(self.env._check_success())
-        info = dict(info, success=success)
-        return self._flat(obs), float(success), success, self._t >= self.max_episode_steps, info
+        return obs, float(success), success, False, dict(info, success=success)
 
     def copy_state_from(self, src: "RobosuiteEnv") -> None:
         """Put this env into ``src``'s state, so that both step alike from here (same task).
@@ -129,7 +127,7 @@ class RobosuiteEnv(gym.Env):
         for name, observable in s._observables.items():
             d._observables[name]._time_since_last_sample = observable._time_since_last_sample
             d._observables[name]._current_observed_value = copy.deepcopy(observable._current_observed_value)
-        self._t, self.raw_obs = src._t, src.raw_obs
+        self.raw_obs = src.raw_obs
 
     def close(self):
         self.env.close()
@@ -149,15 +147,17 @@ class RobosuiteTask:
         self.env_name, object_dim = ENVS[name]
         self.obs_dim = object_dim + 3 + 4 + 2
 
-    def make_env(self, **kwargs) -> RobosuiteEnv:
-        return RobosuiteEnv(self.env_name, **kwargs)
-
-    def observe(self, obs) -> np.ndarray:
-        return np.asarray(obs, dtype=np.float32)
+    def make_env(self, **kwargs) -> gym.Env:
+        env = TimeLimit(RobosuiteEnv(self.env_name, max_episode_steps=self.max_steps, **kwargs), self.max_steps)
+        return flat_observations(env, self.observe, self.obs_dim)
 
     @staticmethod
-    def copy_state(src: RobosuiteEnv, dst: RobosuiteEnv) -> None:
-        dst.copy_state_from(src)
+    def observe(obs: dict) -> np.ndarray:
+        return np.concatenate([np.asarray(obs[k], dtype=np.float32).ravel() for k in OBS_KEYS])
+
+    @staticmethod
+    def copy_state(src: gym.Env, dst: gym.Env) -> None:
+        dst.unwrapped.copy_state_from(src.unwrapped)
 
     success_progress = 1.0
 

@@ -1,0 +1,96 @@
+"""Environments of one task hosted for the lockstep evaluator: in this process (:class:`EnvGroup`) or in a
+worker process (:class:`WorkerEnvGroup`, requests and replies over a pipe), each env as a policy sees it
+(``evo_opt.tasks.wrappers.policy_env``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from evo_opt.tasks import get_task
+from evo_opt.tasks.wrappers import policy_env
+
+
+class EnvGroup:
+    """Environments of one task, stepped in this process, as a policy sees them (``policy_env``).
+
+    ``reset({env index: seed}, (n_obs_steps, n_action_steps))`` starts episodes and returns their
+    observation histories; ``run_chunk(chunks)`` executes, for each env index in ``chunks``, its
+    action chunk until the episode ends, and returns per env ``(history, rewards, infos, done)``.
+    ``inner`` wraps each per-step env (a GIF's frames, DAgger's takeovers); ``env_kwargs`` go to
+    ``task.make_env``.
+    """
+
+    def __init__(self, task, n_envs: int, inner: Callable | None = None, env_kwargs: dict | None = None):
+        self.task = get_task(task) if isinstance(task, str) else task
+        self.base = [self.task.make_env(**(env_kwargs or {})) for _ in range(n_envs)]
+        self.inner, self.envs, self.shape = inner, None, None
+        self._result = None
+
+    def reset(self, seeds: dict[int, int], shape: tuple[int, int]) -> dict[int, np.ndarray]:
+        """Start an episode with reset seed ``seeds[i]`` on env ``i``; its observation history per env."""
+        if shape != self.shape:  # the policy's n_obs_steps and n_action_steps
+            self.envs, self.shape = [policy_env(env, *shape, inner=self.inner) for env in self.base], shape
+        return {i: self.envs[i].reset(seed=int(seed))[0] for i, seed in seeds.items()}
+
+    def run_chunk(self, chunks: dict[int, np.ndarray]) -> dict[int, tuple]:
+        out = {}
+        for i, actions in chunks.items():
+            history, _, terminated, truncated, info = self.envs[i].step(actions)
+            out[i] = (history, info["rewards"], info["infos"], terminated or truncated)
+        return out
+
+    # the same calls split in two, so that a worker process can step while the policy runs
+    def send(self, chunks):
+        self._result = self.run_chunk(chunks)
+
+    def receive(self):
+        result, self._result = self._result, None
+        return result
+
+    def close(self):
+        for env in self.base:
+            env.close()
+
+
+def _env_worker(conn, task_name: str, n_envs: int) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
+    group = EnvGroup(task_name, n_envs)
+    while True:
+        try:
+            command, payload = conn.recv()
+        except EOFError:  # the parent is gone
+            group.close()
+            return
+        if command == "close":
+            group.close()
+            return
+        conn.send(getattr(group, command)(*payload))
+
+
+class WorkerEnvGroup:
+    """An :class:`EnvGroup` living in a worker process (requests and replies over a pipe)."""
+
+    def __init__(self, task_name: str, n_envs: int, context):
+        self.conn, child = context.Pipe()
+        self.process = context.Process(target=_env_worker, args=(child, task_name, n_envs), daemon=True)
+        self.process.start()
+        child.close()
+
+    def reset(self, seeds, shape):
+        self.conn.send(("reset", (dict(seeds), shape)))
+        return self.conn.recv()
+
+    def send(self, chunks):
+        self.conn.send(("run_chunk", (chunks,)))
+
+    def receive(self):
+        return self.conn.recv()
+
+    def close(self):
+        if self.process.is_alive():
+            self.conn.send(("close", None))
+            self.process.join(timeout=10)

@@ -1,0 +1,54 @@
+"""The episode protocol of a diffusion policy as Gymnasium wrappers, the same for every task and caller.
+
+A task's ``make_env()`` is a Gymnasium env with flat float32 observations (:func:`flat_observations`)
+and its step limit (Gymnasium's ``TimeLimit``). :func:`policy_env` adds what Diffusion Policy's
+``MultiStepWrapper`` does: an observation history of ``n_obs_steps`` (Gymnasium's
+``FrameStackObservation``, the first observation repeated at reset) and :class:`ActionChunking`, which
+executes a chunk of actions per ``step`` until the episode ends. Callers that look at the simulator
+between steps (GIFs, DAgger's takeovers, failure probes) put their own wrapper under the chunking
+(``inner``), so the loop that plays episodes (``evo_opt.evaluate.LockstepEvaluator``) stays one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.wrappers import FrameStackObservation, TransformObservation
+
+
+def flat_observations(env: gym.Env, observe: Callable, obs_dim: int) -> gym.Env:
+    """``env`` with observations mapped by ``observe`` to flat float32 ``(obs_dim,)`` vectors."""
+    space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+    return TransformObservation(env, observe, space)
+
+
+class ActionChunking(gym.Wrapper):
+    """``step(actions)`` executes the rows of ``actions`` (an action chunk) one by one until the episode
+    terminates or is truncated. It returns the last observation, the max reward of the executed steps,
+    the flags, and an info with each executed step's ``rewards`` and ``infos``."""
+
+    def __init__(self, env: gym.Env, n_action_steps: int):
+        super().__init__(env)
+        self.action_space = gym.spaces.Box(np.repeat(env.action_space.low[None], n_action_steps, 0),
+                                           np.repeat(env.action_space.high[None], n_action_steps, 0))
+
+    def step(self, actions):
+        rewards, infos = [], []
+        for action in actions:
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            rewards.append(float(reward))
+            infos.append(info)
+            if terminated or truncated:
+                break
+        return obs, max(rewards), terminated, truncated, {"rewards": rewards, "infos": infos}
+
+
+def policy_env(env: gym.Env, n_obs_steps: int, n_action_steps: int,
+               inner: Callable[[gym.Env], gym.Env] | None = None) -> ActionChunking:
+    """A task env as a policy with ``n_obs_steps`` of history and chunks of ``n_action_steps`` sees it;
+    ``inner`` wraps the per-step env first (e.g. ``gymnasium.wrappers.RenderCollection``)."""
+    if inner is not None:
+        env = inner(env)
+    return ActionChunking(FrameStackObservation(env, n_obs_steps, padding_type="reset"), n_action_steps)
