@@ -1,6 +1,7 @@
 """``python -m evo_opt.report``: the project's result tables and figures from its evaluations and searches.
 
 * the method comparison at one budget (``--checkpoint``, ``--m``, ``--schedule NAME=FILE``: evo_opt.methods),
+  or at a finished search's budget with its best schedule as EVO (``--run RUN_DIR``, read from its run.json),
   and its single-unit stress test (``--stress-episodes``, ``--stress-only``);
 * the ablation of finished searches (``--study NAME=RUN_DIR``), the wall-clock table (``--latency NAME=JSON``)
   and the main table over tasks (``--summary TASK=JSON``), with ``--skip-methods`` to evaluate nothing;
@@ -150,9 +151,12 @@ def main(argv=None) -> int:
     from evo_opt.checkpoint import checkpoint_task, load_policy
 
     parser = Parser(description="Compare cache-schedule methods at one budget: tables and figures.")
-    parser.add_argument("--checkpoint", default="checkpoints/pusht")
+    parser.add_argument("--checkpoint", default=None, help="policy folder (default: --run's, else checkpoints/pusht)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--m", type=positive_int, default=8, help="refreshes per unit (K = M x 24)")
+    parser.add_argument("--m", type=positive_int, default=None, help="refreshes per unit (K = M x 24; default: --run's, else 8)")
+    parser.add_argument("--run", metavar="RUN_DIR",
+                        help="a finished search (python -m evo_opt.run): compare at its budget, on its checkpoint, "
+                             "with its best schedule as EVO")
     parser.add_argument("--schedule", action="append", default=[], metavar="NAME=FILE",
                         help="a searched schedule to compare (e.g. 'EVO=runs/pusht_m8-evo/best_schedule.json'); repeatable")
     parser.add_argument("--episodes", type=positive_int, default=50)
@@ -179,6 +183,13 @@ def main(argv=None) -> int:
     parser.add_argument("--redraw", action="store_true", help="only draw the figures of --out again from its JSON files")
     parser.add_argument("--out", required=True, type=output_folder, help="folder for the JSON, Markdown and figures")
     args = parser.parse_args(argv)
+    try:
+        if args.run:
+            _take_run(args)
+    except (ValueError, KeyError, json.JSONDecodeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    args.checkpoint, args.m = args.checkpoint or "checkpoints/pusht", args.m or 8
     use_threads(args.threads)
     if args.workers is None:
         args.workers = 0 if (args.task or checkpoint_task(args.checkpoint) or "pusht") == "pusht" else 2
@@ -239,6 +250,26 @@ def main(argv=None) -> int:
         (out / "latency.md").write_text(table)
         print(table)
     return 0
+
+
+def _take_run(args) -> None:
+    """Fill --checkpoint, --task, --m and the EVO schedule from a finished search's run folder (refusing a search
+    on another lattice than the policy's own, or an explicit option that disagrees with the run's)."""
+    from evo_opt.run_folder import run_record
+
+    run = Path(args.run)
+    record, settings = run_record(run), load_run_study(run).user_attrs.get("settings")
+    best = run / "best_schedule.json"
+    if settings is None or not best.is_file():
+        raise ValueError(f"{run}: the search has not finished (no settings in its study, or no best_schedule.json)")
+    if settings["study"].get("ddim_steps") is not None:
+        raise ValueError(f"{run}: its search ran on a DDIM lattice; the comparison runs on the policy's own steps")
+    m = settings["study"]["refreshes_per_unit"]
+    for option, value in (("checkpoint", record["checkpoint"]), ("task", settings["study"]["task"]), ("m", m)):
+        if getattr(args, option) not in (None, value):
+            raise ValueError(f"--{option} {getattr(args, option)} differs from the run's {value} ({run / 'run.json'})")
+        setattr(args, option, value)
+    args.schedule = [f"EVO={best}", *args.schedule]
 
 
 def _pairs(items: list[str]) -> dict[str, str]:

@@ -213,10 +213,27 @@ def parse_args(argv=None):
     parser.add_argument("--eval-episodes", type=count, default=20)
     parser.add_argument("--init-from", help="policy folder to fine-tune from (its size and normalizers; --preset is ignored)")
     parser.add_argument("--export", help="copy the final EMA policy folder here")
+    parser.add_argument("--time-budget", type=float, metavar="SECONDS",
+                        help="train as many steps as take this long at --probe-log's step time (a multiple of 500, "
+                             "at least --steps; warm-up a tenth of them below 2000)")
+    parser.add_argument("--probe-log", metavar="LOG_JSONL", help="a short training run's log.jsonl, for --time-budget")
     recipe, _ = parser.parse_known_args(argv)
     if recipe.recipe:
         parser.set_defaults(**recipe_defaults(parser, recipe.recipe))
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.time_budget is not None:
+        if not args.probe_log:
+            parser.error("--time-budget needs --probe-log")
+        args.steps = budget_steps(args.probe_log, args.time_budget, args.steps)
+        args.warmup = args.warmup if args.steps >= 2000 else args.steps // 10
+    return args
+
+
+def budget_steps(probe_log: str | Path, seconds: float, min_steps: int) -> int:
+    """Training steps that take ``seconds`` at the step time of a probe run's last log line: a multiple of 500,
+    at least ``min_steps``."""
+    s_per_step = json.loads(Path(probe_log).read_text().splitlines()[-1])["s_per_step"]
+    return max(min_steps, int(seconds / s_per_step) // 500 * 500)
 
 
 def main(argv=None) -> int:

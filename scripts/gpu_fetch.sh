@@ -7,4 +7,4 @@ mkdir -p "$to"
 cat "$from"/model.safetensors.part* > "$to/model.safetensors"
 cp "$from/config.json" "$to/"
 sha256sum "$to/model.safetensors"   # compare with the digest in the device call's output
-python -c "import sys; from evo_opt.checkpoint import load_policy; p = load_policy(sys.argv[1]); print(p.config)" "$to"
+python -m evo_opt.flops --checkpoint "$to"   # it loads, and its FLOPs per query

@@ -32,12 +32,9 @@ common=(--device "$device" --preset "$preset" --demos "data/${task}_demos.npz" -
 # shipped CPU policies' decoder dropout 0.1 (Diffusion Policy: 0.3)
 quietly python3 -m evo_opt.train "${common[@]}" --out "$tmp"/probe --steps $((min_steps < 150 ? min_steps : 150)) \
     --lr 1e-4 --warmup 50 --eval-every 100000
-# as many steps (multiples of 500, at least min_steps) as the measured step time allows in the budget
-steps=$(python3 -c 'import json, sys; r = json.loads(open(sys.argv[1]).read().splitlines()[-1]); print(max(int(sys.argv[3]), int(float(sys.argv[2]) / r["s_per_step"]) // 500 * 500))' \
-    "$tmp"/probe/log.jsonl "$budget_s" "$min_steps")
-echo "step time $(tail -1 "$tmp"/probe/log.jsonl); training $steps steps"
-quietly python3 -m evo_opt.train "${common[@]}" --out "$tmp"/run --steps "$steps" --lr 1e-4 \
-    --warmup $((steps < 2000 ? steps / 10 : 1000)) --eval-every 5000
+# as many steps (multiples of 500, at least min_steps) as the probe's step time allows in the budget
+quietly python3 -m evo_opt.train "${common[@]}" --out "$tmp"/run --steps "$min_steps" --time-budget "$budget_s" \
+    --probe-log "$tmp"/probe/log.jsonl --lr 1e-4 --warmup 1000 --eval-every 5000
 tail -1 "$tmp"/run/log.jsonl
 cp "$tmp"/run/ema/config.json "$tmp"/run/log.jsonl "$out/"
 split -b 15M -d "$tmp"/run/ema/model.safetensors "$out/model.safetensors.part"  # 3 parts for 9.0 M parameters

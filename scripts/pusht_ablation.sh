@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The ablation searches of docs/RESULTS.md on the Push-T M=8 preset, two at a time, one torch thread
 # each; then the ablation table (search steps to target, evaluation hours, final 3 x 50) beside the
-# EVO, Random and TPE searches of scripts/pusht_search.sh.
+# EVO, Random and TPE searches of scripts/pusht_search.sh, under RESULTS (default runs/results).
 #   bash scripts/pusht_ablation.sh [extra hydra overrides, e.g. study.max_evaluations=100]
 set -euo pipefail
 . "$(dirname "$0")/search_lib.sh"
@@ -22,4 +22,4 @@ for pair in "EVO=evo" "Random search=random" "TPE search=tpe" "Block-wise GA=evo
     dir=runs/pusht_m8-${pair#*=}
     [ -f "$dir/summary.json" ] && studies+=(--study "${pair%%=*}=$dir")
 done
-python -m evo_opt.report "${studies[@]}" --skip-methods --out docs/results/pusht_m8_ablation
+python -m evo_opt.report "${studies[@]}" --skip-methods --out "${RESULTS:-runs/results}/pusht_m8_ablation"

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The Push-T measurements quoted in docs/pusht.md, in one go (about 15 minutes on 2 cores).
+# The Push-T measurements quoted in docs/pusht.md, in one go (about 15 minutes on 2 cores), under RESULTS
+# (default runs/results).
 #   bash scripts/pusht_results.sh [checkpoint]
 set -euo pipefail
 ckpt=${1:-checkpoints/pusht}
-out=docs/results
+out=${RESULTS:-runs/results}
 mkdir -p "$out"
 for spec in full uniform:8 random:192:0; do
     name=pusht_$(echo "$spec" | tr ':' '_')

@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # An EVO search on a robosuite preset (default can_m8: Can at M = 8, the task where the paper shows
-# fixed-interval caching collapsing), then the method comparison with EVO's schedule beside
-# EfficientVLA, BAC and DDIM. One study process, two env worker processes (the preset's protocol).
-#   bash scripts/robosuite_search.sh [PRESET] [extra hydra overrides]
+# fixed-interval caching collapsing), then the method comparison at the search's budget with its
+# schedule beside EfficientVLA, BAC and DDIM (report --run). One study process, two env worker
+# processes (the preset's protocol). Outputs under RESULTS (default runs/results).
+#   [FULL=docs/results/can_full.json] bash scripts/robosuite_search.sh [PRESET] [extra hydra overrides]
+# FULL: the policy's 3 x 50 made before (scripts/robosuite_policy.sh), used instead of running it again.
+# STRESS: episodes per unit of the single-unit stress test (default 10; 0 skips it).
 set -euo pipefail
 . "$(dirname "$0")/search_lib.sh"
 preset=${1:-can_m8}; shift || true
-full=docs/results/${preset%_m*}_full.json  # the policy's 3 x 50 (scripts/robosuite_policy.sh) is not run again
-[ -f "$full" ] && set -- "full_result=$full" "$@"
-search "$preset" evo sampler=evo "$@"
-python -m evo_opt.report --study "EVO=runs/$preset-evo" --skip-methods --out "docs/results/${preset}_search"
-bash "$(dirname "$0")/methods.sh" "${preset%_m*}" "${preset##*_m}"
+results=${RESULTS:-runs/results}
+search "$preset" evo sampler=evo ${FULL:+"full_result=$FULL"} "$@"
+python -m evo_opt.report --study "EVO=runs/$preset-evo" --skip-methods --out "$results/${preset}_search"
+python -m evo_opt.report --run "runs/$preset-evo" ${FULL:+--full-result "$FULL"} --stress-episodes "${STRESS:-10}" \
+    --time-latency --out "$results/${preset}_methods"

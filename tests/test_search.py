@@ -173,6 +173,16 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert len({t.user_attrs["signature"] for t in study.trials}) == 7
     assert study.user_attrs["stop"] == {"reason": "cap", "evaluations": 7}
     summary = json.loads((run_dir / "summary.json").read_text())
+    # the method comparison at the search's budget, on its checkpoint, its best schedule as EVO (report --run)
+    from evo_opt.report import main as report_main
+
+    small = ["--episodes", "1", "--groups", "1", "--bubble-units", "1"]
+    assert report_main(["--run", str(run_dir), "--m", "3", *small, "--out", str(tmp_path / "m3")]) == 2
+    assert not (tmp_path / "m3").exists()  # another budget than the run's: refused before any rollout
+    assert report_main(["--run", str(run_dir), *small, "--out", str(tmp_path / "methods")]) == 0
+    compared = json.loads((tmp_path / "methods" / "methods.json").read_text())
+    assert compared["checkpoint"] == str(tiny_checkpoint) and compared["m"] == 2
+    assert compared["schedules"]["EVO"] == Schedule.load(run_dir / "best_schedule.json").to_dict()
     # a stock sampler searches the same space through the encoding
     tpe = run_cli(tmp_path, tiny_checkpoint, "sampler=tpe", "sampler.n_startup_trials=2", "final_eval=false")
     assert tpe.returncode == 0, tpe.stderr[-2000:]

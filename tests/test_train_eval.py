@@ -81,6 +81,21 @@ def test_training_recipes_set_the_options_of_the_commands_they_replace():
         parse_args(common + ["--recipe", "no_such_recipe"])
 
 
+def test_time_budget_sets_the_steps_from_a_probe_runs_step_time(tmp_path):
+    from evo_opt.train import parse_args
+
+    log = tmp_path / "log.jsonl"
+    log.write_text('{"step": 50, "s_per_step": 0.5}\n{"step": 150, "s_per_step": 0.02}\n')  # the last line counts
+    common = ["--demos", "d.npz", "--out", "runs/x", "--probe-log", str(log)]
+    long = parse_args(common + ["--steps", "1000", "--time-budget", "300"])  # 15000 steps fit
+    assert (long.steps, long.warmup) == (15000, 1000)
+    short = parse_args(common + ["--steps", "1000", "--time-budget", "25"])  # 1250 fit: 1000 (a multiple of 500)
+    assert (short.steps, short.warmup) == (1000, 100)
+    assert parse_args(common + ["--steps", "1500", "--time-budget", "1"]).steps == 1500  # at least --steps
+    with pytest.raises(SystemExit):
+        parse_args(["--demos", "d.npz", "--out", "runs/x", "--time-budget", "300"])  # no probe log
+
+
 def test_evaluation_is_deterministic(tiny_policy, evaluator):
     kwargs = dict(n_episodes=3, n_groups=1, seed_start=100000, progress=False, evaluator=evaluator)
     a, b = evaluate(tiny_policy, "pusht", **kwargs), evaluate(tiny_policy, "pusht", **kwargs)
