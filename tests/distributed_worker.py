@@ -53,7 +53,8 @@ def main(storage_url: str, study_name: str, mode: str) -> None:
                                         **SAMPLER_KEYS)
     study = optuna.load_study(study_name=study_name, storage=storage, sampler=sampler)
     if mode == "hang":
-        study.optimize(lambda t: time.sleep(600) or 0.0, n_trials=1)  # killed mid-trial by the test
+        # takes its schedule, as the rollout objective does first, then is killed mid-trial by the test
+        study.optimize(lambda t: proposed_items(t) and time.sleep(600) or 0.0, n_trials=1)
         return
     # NoFormal makes q_base unreachable, so the cap (a storage flag) is what stops every worker
     stopper = TargetEarlyStopping(NoFormal(), delta_acc=0.0, max_evaluations=CAP, log=lambda *_: None)
