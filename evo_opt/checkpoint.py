@@ -2,11 +2,12 @@
 
 Diffusion Policy workspace ``.ckpt`` files (torch/dill pickles holding ``cfg`` and
 ``state_dicts['ema_model']``) load only with ``trust_pickle=True``: unpickling runs arbitrary
-code from the file.
+code from the file. Low-dim DP-T loads (DDPM or DDIM, with or without EMA); every other policy
+class, and anything else that cannot be read, is refused in one line (:class:`CheckpointError`).
 
 Example:
     >>> import tempfile
-    >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    >>> from evo_opt.policy import SCHEDULERS, DiffusionPolicy, PolicyConfig
     >>> policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=64))
     >>> folder = tempfile.mkdtemp()
     >>> save_policy(policy, folder, metadata={"task": "pusht"})
@@ -16,7 +17,9 @@ Example:
 
 from __future__ import annotations
 
+import ast
 import hashlib
+import inspect
 import json
 from pathlib import Path
 
@@ -24,7 +27,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from evo_opt.policy import DiffusionPolicy, PolicyConfig
+from evo_opt.policy import SCHEDULERS, DiffusionPolicy, PolicyConfig
 
 WEIGHTS, CONFIG = "model.safetensors", "config.json"
 
@@ -97,8 +100,19 @@ def load_state_strict(module: torch.nn.Module, state: dict, source: str) -> None
     module.load_state_dict(state, strict=True)
 
 
+# Diffusion Policy's other policy classes, and why their checkpoints are refused here
+UNSUPPORTED_POLICIES = {
+    "DiffusionUnetLowdimPolicy": "a UNet (DP-C) has no transformer residual branches for the cache",
+    "DiffusionUnetImagePolicy": "a UNet (DP-C) has no transformer residual branches for the cache",
+    "DiffusionUnetHybridImagePolicy": "a UNet (DP-C) has no transformer residual branches for the cache",
+    "DiffusionTransformerHybridImagePolicy": "image observations: its ResNet-18 observation encoder is not built here yet",
+}
+LOWDIM_DPT = "DiffusionTransformerLowdimPolicy"
+
+
 def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) -> DiffusionPolicy:
-    """Load the EMA policy of a Diffusion Policy low-dim transformer workspace checkpoint."""
+    """Load a Diffusion Policy low-dim transformer workspace checkpoint: its EMA policy, or with
+    ``training.use_ema: False`` its trained model; the cfg resolved as Diffusion Policy's training script does."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
@@ -112,27 +126,45 @@ def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) 
     except Exception as exc:  # pickle raises many kinds; one message for all
         raise CheckpointError(f"{path}: cannot unpickle ({type(exc).__name__}: {exc})") from None
     try:
-        cfg, state = payload["cfg"], payload["state_dicts"]["ema_model"]
+        raw, state_dicts = payload["cfg"], payload["state_dicts"]
+        raw["policy"]
     except (KeyError, TypeError):
-        raise CheckpointError(f"{path}: not a Diffusion Policy workspace checkpoint (no cfg / state_dicts['ema_model'])") from None
-    return policy_from_diffusion_policy(_plain(cfg["policy"]), state, source=str(path))
+        raise CheckpointError(f"{path}: not a Diffusion Policy workspace checkpoint (no cfg.policy / state_dicts)") from None
+    cfg = _resolved(raw, ("policy", "training"), str(path))
+    policy_cfg = cfg["policy"]
+    use_ema = (cfg.get("training") or {}).get("use_ema", True)
+    key = "ema_model" if use_ema else "model"
+    if key not in state_dicts:
+        raise CheckpointError(f"{path}: training.use_ema is {use_ema} but state_dicts holds no {key!r} "
+                              f"(it holds {', '.join(map(repr, state_dicts)) or 'nothing'})")
+    return policy_from_diffusion_policy(policy_cfg, state_dicts[key], source=str(path))
 
 
 def policy_from_diffusion_policy(policy_cfg: dict, state: dict, source: str = "state dict") -> DiffusionPolicy:
-    """Build a policy from Diffusion Policy's ``cfg.policy`` and its ``ema_model`` state dict."""
-    model_cfg = policy_cfg["model"]
-    if model_cfg.get("n_cond_layers", 0) or not model_cfg.get("obs_as_cond", True) or not model_cfg.get("time_as_cond", True):
-        raise CheckpointError(f"{source}: only DP-T with obs_as_cond, time_as_cond and the MLP cond encoder is supported")
-    sched = {k: policy_cfg["noise_scheduler"][k] for k in (
-        "num_train_timesteps", "beta_start", "beta_end", "beta_schedule", "variance_type", "clip_sample", "prediction_type")}
-    emb = model_cfg["n_emb"]
-    config = PolicyConfig(
-        obs_dim=policy_cfg["obs_dim"], action_dim=policy_cfg["action_dim"], horizon=policy_cfg["horizon"],
-        n_obs_steps=policy_cfg["n_obs_steps"], n_action_steps=policy_cfg["n_action_steps"],
-        num_inference_steps=policy_cfg.get("num_inference_steps") or sched["num_train_timesteps"],
-        n_layer=model_cfg["n_layer"], n_head=model_cfg["n_head"], n_emb=emb,
-        p_drop_emb=model_cfg.get("p_drop_emb", 0.0), p_drop_attn=model_cfg.get("p_drop_attn", 0.3), scheduler=sched,
-    )
+    """Build a policy from Diffusion Policy's (resolved) ``cfg.policy`` and its model's state dict."""
+    kind = str(policy_cfg.get("_target_", LOWDIM_DPT)).rsplit(".", 1)[-1]
+    if kind != LOWDIM_DPT:
+        why = UNSUPPORTED_POLICIES.get(kind, f"only Diffusion Policy's {LOWDIM_DPT} (low-dim DP-T) is supported")
+        raise CheckpointError(f"{source}: policy class {kind} cannot be cached here: {why}")
+    try:
+        model_cfg, sched_cfg = policy_cfg["model"], policy_cfg["noise_scheduler"]
+        if model_cfg.get("n_cond_layers", 0) or not model_cfg.get("obs_as_cond", True) or not model_cfg.get("time_as_cond", True):
+            raise CheckpointError(f"{source}: only DP-T with obs_as_cond, time_as_cond and the MLP cond encoder is supported")
+        scheduler_class, sched = _scheduler(sched_cfg, source)
+        config = PolicyConfig(
+            obs_dim=policy_cfg["obs_dim"], action_dim=policy_cfg["action_dim"], horizon=policy_cfg["horizon"],
+            n_obs_steps=policy_cfg["n_obs_steps"], n_action_steps=policy_cfg["n_action_steps"],
+            num_inference_steps=policy_cfg.get("num_inference_steps") or sched_cfg["num_train_timesteps"],
+            n_layer=model_cfg["n_layer"], n_head=model_cfg["n_head"], n_emb=model_cfg["n_emb"],
+            p_drop_emb=model_cfg.get("p_drop_emb", 0.0), p_drop_attn=model_cfg.get("p_drop_attn", 0.3), scheduler=sched,
+            scheduler_class=scheduler_class,
+        )
+    except KeyError as exc:
+        raise CheckpointError(f"{source}: its cfg.policy has no {exc.args[0]!r} (a {LOWDIM_DPT} cfg has it)") from None
+    except CheckpointError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{source}: invalid cfg.policy ({exc})") from None
     policy = DiffusionPolicy.build(config)
     model_state = {k[len("model."):]: v for k, v in state.items() if k.startswith("model.")}
     load_state_strict(policy.model, model_state, source=source)
@@ -145,14 +177,42 @@ def policy_from_diffusion_policy(policy_cfg: dict, state: dict, source: str = "s
     return policy.eval()
 
 
-def _plain(cfg) -> dict:
-    """OmegaConf (or dict) -> plain dict."""
-    try:
-        from omegaconf import OmegaConf
+def _scheduler(sched_cfg: dict, source: str) -> tuple[str, dict]:
+    """The diffusers scheduler a ``noise_scheduler`` cfg names (``_target_``; DDPM when none) and its arguments."""
+    name = str(sched_cfg.get("_target_", "DDPMScheduler")).rsplit(".", 1)[-1]
+    if name not in SCHEDULERS:
+        raise CheckpointError(f"{source}: noise scheduler {name}: the cache reproduces {' and '.join(SCHEDULERS)} only")
+    accepted = inspect.signature(SCHEDULERS[name].__init__).parameters
+    unknown = sorted(set(sched_cfg) - set(accepted) - {"_target_"})
+    if unknown:
+        raise CheckpointError(f"{source}: noise scheduler {name} takes no {', '.join(unknown)}")
+    return name, {k: v for k, v in sched_cfg.items() if k != "_target_"}
 
-        return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
-    except ImportError:
-        return dict(cfg)
+
+def _arithmetic(expression) -> float | int:
+    """Diffusion Policy's ``${eval:'...'}`` cfg resolver, for arithmetic only (its training script registers
+    Python's ``eval``, which would run any code from the file)."""
+    tree = ast.parse(str(expression), mode="eval")
+    allowed = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Constant, ast.operator, ast.unaryop)
+    if not all(isinstance(node, allowed) for node in ast.walk(tree)):
+        raise ValueError(f"not arithmetic: {expression!r}")
+    return eval(compile(tree, "<cfg>", "eval"), {"__builtins__": {}})
+
+
+def _resolved(cfg, keys: tuple[str, ...], source: str) -> dict:
+    """These top-level keys of a Diffusion Policy cfg (OmegaConf or dict, resolved or not), resolved against the
+    whole cfg into plain dicts (only these: others, as ``logging.name``'s ``${now:...}``, need Hydra's resolvers)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    if not OmegaConf.has_resolver("eval"):
+        OmegaConf.register_new_resolver("eval", _arithmetic)
+    try:
+        cfg = cfg if OmegaConf.is_config(cfg) else OmegaConf.create(cfg)
+        return {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+                for k in keys if k in cfg}
+    except (OmegaConfBaseException, ValueError) as exc:
+        raise CheckpointError(f"{source}: its cfg does not resolve ({str(exc).splitlines()[0]})") from None
 
 
 def checkpoint_task(folder: str) -> str | None:

@@ -32,6 +32,8 @@ DP_SCHEDULER = dict(
 
 # what the model outputs: the noise, the clean actions, or the velocity (diffusers' v-prediction)
 PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")
+# the diffusers schedulers a policy samples with: those whose update the cache reproduces exactly
+SCHEDULERS = {"DDPMScheduler": DDPMScheduler, "DDIMScheduler": DDIMScheduler}
 
 
 @dataclass(frozen=True)
@@ -51,8 +53,11 @@ class PolicyConfig:
     p_drop_emb: float = 0.0
     p_drop_attn: float = 0.3
     scheduler: dict = field(default_factory=lambda: dict(DP_SCHEDULER))
+    scheduler_class: str = "DDPMScheduler"  # a key of SCHEDULERS; ``scheduler`` holds its arguments
 
     def __post_init__(self):
+        if self.scheduler_class not in SCHEDULERS:
+            raise ValueError(f"scheduler_class={self.scheduler_class!r}: the cache reproduces {' and '.join(SCHEDULERS)} only")
         if not 1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1:
             raise ValueError(
                 f"n_action_steps={self.n_action_steps} must be in [1, horizon - n_obs_steps + 1 = "
@@ -124,7 +129,7 @@ class DiffusionPolicy(nn.Module):
         self.model = model
         self.obs_normalizer = MinMaxNormalizer(config.obs_dim)
         self.action_normalizer = MinMaxNormalizer(config.action_dim)
-        self.noise_scheduler = DDPMScheduler(**config.scheduler)
+        self.noise_scheduler = SCHEDULERS[config.scheduler_class](**config.scheduler)
         self.cache = None  # set by evo_opt.cache.apply_schedule
 
     @classmethod

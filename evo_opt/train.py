@@ -25,7 +25,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from diffusers import DDPMScheduler
 from diffusers.optimization import get_cosine_schedule_with_warmup
 from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
@@ -125,7 +124,7 @@ def train(args) -> Path:
         ema.copy_to(ema_policy.model.parameters())
         ema_policy = ema_policy.cpu().eval()  # exported and evaluated on the CPU
         if cuda:  # diffusers' add_noise moved the scheduler's tables to the GPU
-            ema_policy.noise_scheduler = DDPMScheduler.from_config(policy.noise_scheduler.config)
+            ema_policy.noise_scheduler = type(policy.noise_scheduler).from_config(policy.noise_scheduler.config)
         save_policy(ema_policy, out / "ema", metadata=meta | {"step": step, "eval": eval_result})
         return ema_policy
 

@@ -131,3 +131,87 @@ def test_min_max_normalizer_semantics():
     assert torch.allclose(out[:, 0], torch.tensor([-1.0, 1.0]))
     assert torch.allclose(out[:, 1], torch.tensor([0.0, 0.0]))  # constant dim maps to 0
     assert torch.allclose(norm.unnormalize(out), data)
+
+
+DP_DDIM_SCHEDULER = {"_target_": "diffusers.schedulers.scheduling_ddim.DDIMScheduler", "num_train_timesteps": 100,
+                     "beta_start": 0.0001, "beta_end": 0.02, "beta_schedule": "squaredcos_cap_v2", "clip_sample": True,
+                     "set_alpha_to_one": True, "steps_offset": 0, "prediction_type": "epsilon"}
+
+
+def workspace_ckpt(path, cfg, **state_dicts):
+    torch.save({"cfg": cfg, "state_dicts": state_dicts or {"ema_model": dp_ema_state()}}, path)
+    return path
+
+
+def test_a_ddim_checkpoint_samples_with_ddim_on_its_own_lattice(tmp_path):
+    """A DP-T whose noise_scheduler is DDIM: that scheduler, its num_inference_steps as the lattice; the full
+    schedule reproduces it, and a saved copy keeps it."""
+    import numpy as np
+
+    from evo_opt.cache import apply_schedule
+    from evo_opt.schedule import Schedule
+
+    cfg = {"policy": DP_POLICY_CFG | {"noise_scheduler": DP_DDIM_SCHEDULER, "num_inference_steps": 8}}
+    policy = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "ddim.ckpt", cfg), trust_pickle=True)
+    assert type(policy.noise_scheduler).__name__ == "DDIMScheduler" and policy.config.num_inference_steps == 8
+    obs = {"obs": torch.randn(2, 2, 18, generator=torch.Generator().manual_seed(1))}
+
+    def act(p):
+        return p.predict_action(obs, generator=torch.Generator().manual_seed(0))["action_pred"]
+
+    reference = act(policy)
+    ddpm = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "ddpm.ckpt", {"policy": DP_POLICY_CFG}), trust_pickle=True)
+    assert torch.allclose(act(ddpm.with_ddim(8)), reference, atol=1e-6)  # the same sampler as the DDIM peer of DDPM
+    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=8)):
+        assert (act(policy) - reference).abs().max().item() <= 1e-6
+    with apply_schedule(policy, Schedule.random(20, np.random.default_rng(0), n_layers=2, n_steps=8)):
+        assert (act(policy) - reference).abs().max().item() > 1e-6  # a sparse schedule does cache
+    save_policy(policy, tmp_path / "saved")
+    again = load_policy(tmp_path / "saved")
+    assert again.config.scheduler_class == "DDIMScheduler" and torch.equal(act(again), reference)
+
+
+def test_a_checkpoint_trained_without_ema_loads_its_model(tmp_path):
+    cfg = {"policy": DP_POLICY_CFG, "training": {"use_ema": False}}
+    state = dp_ema_state()
+    policy = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "a.ckpt", cfg, model=state), trust_pickle=True)
+    assert torch.equal(policy.model.head.weight, state["model.head.weight"])
+    with pytest.raises(CheckpointError, match=r"training.use_ema is True but state_dicts holds no 'ema_model' \(it holds 'model'\)"):
+        load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "b.ckpt", {"policy": DP_POLICY_CFG}, model=state), trust_pickle=True)
+
+
+def test_an_unresolved_cfg_resolves_as_diffusion_policys_training_script_does(tmp_path):
+    """Interpolations and Diffusion Policy's ${eval:...} (arithmetic only), against the whole cfg; the rest of
+    the cfg (here a ${now:...} that needs Hydra) is left alone."""
+    from omegaconf import OmegaConf
+
+    policy_cfg = DP_POLICY_CFG | {"obs_dim": "${task.obs_dim}", "horizon": "${horizon}",
+                                  "n_action_steps": "${eval:'${n_action_steps}+${n_latency_steps}'}"}
+    cfg = OmegaConf.create({"task": {"obs_dim": 18}, "horizon": 16, "n_action_steps": 6, "n_latency_steps": 2,
+                            "logging": {"name": "${now:%Y.%m.%d}"}, "policy": policy_cfg})
+    policy = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "a.ckpt", cfg), trust_pickle=True)
+    assert (policy.config.obs_dim, policy.config.horizon, policy.config.n_action_steps) == (18, 16, 8)
+    bad = OmegaConf.create({"policy": DP_POLICY_CFG | {"horizon": "${eval:'__import__(\"os\").getpid()'}"}})
+    with pytest.raises(CheckpointError, match="its cfg does not resolve"):
+        load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "b.ckpt", bad), trust_pickle=True)
+    missing = OmegaConf.create({"policy": DP_POLICY_CFG | {"horizon": "${no_such_key}"}})
+    with pytest.raises(CheckpointError, match="its cfg does not resolve"):
+        load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "c.ckpt", missing), trust_pickle=True)
+
+
+@pytest.mark.parametrize("cfg, message", [
+    ({"_target_": "diffusion_policy.policy.diffusion_unet_lowdim_policy.DiffusionUnetLowdimPolicy", "model": {}},
+     "policy class DiffusionUnetLowdimPolicy cannot be cached here: a UNet"),
+    ({"_target_": "diffusion_policy.policy.diffusion_transformer_hybrid_image_policy.DiffusionTransformerHybridImagePolicy"},
+     "policy class DiffusionTransformerHybridImagePolicy cannot be cached here: image observations"),
+    ({"_target_": "my.own.Policy"}, "policy class Policy cannot be cached here: only Diffusion Policy's DiffusionTransformerLowdimPolicy"),
+    (DP_POLICY_CFG | {"noise_scheduler": {"_target_": "diffusers.DPMSolverMultistepScheduler"}},
+     "noise scheduler DPMSolverMultistepScheduler: the cache reproduces DDPMScheduler and DDIMScheduler only"),
+    (DP_POLICY_CFG | {"noise_scheduler": DP_DDIM_SCHEDULER | {"variance_type": "fixed_small"}},
+     "noise scheduler DDIMScheduler takes no variance_type"),
+    ({k: v for k, v in DP_POLICY_CFG.items() if k != "horizon"}, "its cfg.policy has no 'horizon'"),
+])
+def test_every_other_checkpoint_kind_is_refused_in_one_line(tmp_path, cfg, message):
+    with pytest.raises(CheckpointError, match=message) as refused:
+        load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "x.ckpt", {"policy": cfg}), trust_pickle=True)
+    assert "\n" not in str(refused.value)
