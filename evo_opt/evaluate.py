@@ -36,7 +36,7 @@ from tqdm.auto import tqdm
 
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.env_groups import EnvGroup, WorkerEnvGroup
-from evo_opt.tasks import get_task
+from evo_opt.tasks import check_policy_fits, get_task
 
 
 @dataclass
@@ -86,6 +86,7 @@ class LockstepEvaluator:
     def run(self, policy, seeds, noise_seed: int = 0, progress: bool | None = None, desc: str = "episodes") -> list[Episode]:
         """Play one episode per reset seed; the episodes come back in the order of ``seeds``.
         ``progress``: a bar of finished episodes (None: only on a terminal)."""
+        check_policy_fits(self.task, policy.config.obs_dim, policy.config.action_dim)
         seeds = [int(s) for s in seeds]
         generator = torch.Generator().manual_seed(noise_seed)
         queue = deque(enumerate(seeds))  # (position in seeds, seed)
@@ -290,6 +291,7 @@ def main(argv=None) -> int:
         task = args.task or checkpoint_task(args.checkpoint)
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")
+        check_policy_fits(get_task(task), policy.config.obs_dim, policy.config.action_dim)
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
                           args.batch_size, args.noise_seed, workers=args.workers)
     except (CheckpointError, ScheduleError, ValueError) as exc:

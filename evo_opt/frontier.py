@@ -50,6 +50,7 @@ _SAME = (*UNCACHED_SETTINGS, ("study", "delta_acc"))
 
 def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
+    from evo_opt.tasks import check_policy_fits, get_task
     from evo_opt.objectives.early_stopping import TargetEarlyStopping
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
@@ -67,13 +68,14 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
     check_study_settings(cfg.study)
+    policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
+    check_policy_fits(get_task(cfg.study.task), policy.config.obs_dim, policy.config.action_dim)
     earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
     use_threads(threads_setting(cfg.threads))
     folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"
     folder.mkdir(parents=True, exist_ok=True)
     storage_url = cfg.storage or default_storage(folder)
     storage = open_storage(storage_url)
-    policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     pc, task = policy.config, cfg.study.task
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     points_study = optuna.create_study(study_name=f"{cfg.study_name}-frontier", storage=storage,

@@ -137,6 +137,7 @@ class Interrupted(Exception):
 
 def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
+    from evo_opt.tasks import check_policy_fits, get_task
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.results import matching_evaluation
@@ -154,6 +155,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     threads = threads_setting(cfg.threads)
     use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
+    check_policy_fits(get_task(cfg.study.task), policy.config.obs_dim, policy.config.action_dim)
     ddim_steps = cfg.study.get("ddim_steps")
     if ddim_steps is not None:
         if not isinstance(ddim_steps, int) or not 1 <= ddim_steps <= policy.config.num_inference_steps:

@@ -103,3 +103,39 @@ def test_every_registered_task_keeps_the_protocol(name):
     finally:
         env.close()
 
+
+
+# Diffusion Policy's 9 Push-T keypoints in the T's body frame, as evo_opt.tasks.pusht_keypoints computes them (equal
+# to Diffusion Policy's own PymunkKeypointManager.create_from_pusht_env: docs/own_checkpoint.md)
+DP_BLOCK_KEYPOINTS = [[9.26978671, 90.04097352], [-60.98347236, -1.18672976], [60.91275558, -1.39336422],
+                      [-0.27050344, 25.54362499], [-14.06492758, 122.81585355], [39.0027385, 32.85740428],
+                      [-39.96641442, 32.72965545], [-16.82434438, 62.86317892], [23.54146122, -1.70028811]]
+
+
+def test_pusht_keypoints_are_diffusion_policys_and_follow_the_block():
+    from evo_opt.tasks.pusht_keypoints import block_keypoints, farthest_points, keypoint_observation
+
+    kp = block_keypoints()
+    assert np.allclose(kp, DP_BLOCK_KEYPOINTS, atol=1e-8, rtol=0)
+    # on the drawn T (bar 120 x 30 over a 30 x 90 stem, a 2-pixel outline, plus the [0, 1) shift)
+    assert (kp[:, 0] > -63).all() and (kp[:, 0] < 63).all() and (kp[:, 1] > -3).all() and (kp[:, 1] < 124).all()
+    # farthest point sampling: each point is the farthest from those before it
+    line = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0], [7.0, 0.0]])
+    assert farthest_points(line, 3, 0).tolist() == [[0.0, 0.0], [7.0, 0.0], [3.0, 0.0]]
+    # placed by the block's pose: rotated about the body origin, then moved; the agent position last
+    angle, position, agent = 0.7, np.array([200.0, 310.0]), np.array([50.0, 60.0])
+    obs = keypoint_observation(np.array([*agent, *position, angle]))
+    rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    assert obs.shape == (20,) and obs.dtype == np.float32
+    assert np.allclose(obs[:18].reshape(9, 2), kp @ rotation.T + position, atol=1e-4) and obs[18:].tolist() == [50.0, 60.0]
+    # in an episode: the task's observation of the simulator's state, the block's pose from its body
+    task = get_task("pusht_keypoints")
+    env = task.make_env()
+    try:
+        obs, _ = env.reset(seed=100000)
+        block = env.unwrapped.block
+        expected = kp @ np.array([[np.cos(block.angle), -np.sin(block.angle)], [np.sin(block.angle), np.cos(block.angle)]]).T
+        assert np.allclose(obs[:18].reshape(9, 2), expected + np.array(block.position), atol=1e-3)
+        assert np.allclose(obs[18:], env.unwrapped.agent.position)
+    finally:
+        env.close()

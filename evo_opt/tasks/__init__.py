@@ -44,6 +44,7 @@ class Task(Protocol):
 # name -> (the Task class as "module:attribute", the optional module its simulator needs, or None);
 # a task that needs a module is offered by the extra of the same name (pip install 'evo_opt[robosuite]')
 TASKS = {"pusht": ("evo_opt.tasks.pusht:PushTTask", None),
+         "pusht_keypoints": ("evo_opt.tasks.pusht_keypoints:PushTKeypointsTask", None),
          "lift": ("evo_opt.tasks.robosuite_tasks:LiftTask", "robosuite"),
          "can": ("evo_opt.tasks.robosuite_tasks:CanTask", "robosuite"),
          "square": ("evo_opt.tasks.robosuite_tasks:SquareTask", "robosuite")}
@@ -57,3 +58,14 @@ def get_task(name: str) -> Task:
         raise ValueError(f"task {name!r} needs {needs}, not installed here: pip install 'evo_opt[{needs}]'")
     module, attribute = target.split(":")
     return getattr(importlib.import_module(module), attribute)()
+
+
+def check_policy_fits(task: Task, obs_dim: int, action_dim: int) -> None:
+    """ValueError (one line) when a policy's observation or action size is not ``task``'s, naming the tasks
+    (of those that need no extra simulator) it would fit."""
+    if (obs_dim, action_dim) == (task.obs_dim, task.action_dim):
+        return
+    fits = [n for n, (_, needs) in TASKS.items() if needs is None and n != task.name
+            and (get_task(n).obs_dim, get_task(n).action_dim) == (obs_dim, action_dim)]
+    raise ValueError(f"the policy observes {obs_dim} numbers and acts with {action_dim}; task {task.name!r} observes "
+                     f"{task.obs_dim} and acts with {task.action_dim}" + (f" (task {', '.join(fits)} fits it)" if fits else ""))

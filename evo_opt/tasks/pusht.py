@@ -48,13 +48,14 @@ SUCCESS_COVERAGE = 0.95
 TEST_SEED_START = 100000  # Diffusion Policy's Push-T test seeds start here
 
 
-def make_env(**kwargs) -> gym.Env:
-    """Push-T with flat keypoint + agent-position observations (:func:`flatten_obs`) and a 300-step limit."""
+def make_env(observe=None, obs_dim: int = OBS_DIM, **kwargs) -> gym.Env:
+    """Push-T with flat observations and a 300-step limit: by default the vertices + agent position
+    (:func:`flatten_obs`); ``observe`` maps gym-pusht's ``obs_type`` observation to ``obs_dim`` numbers instead."""
     kwargs.setdefault("obs_type", "environment_state_agent_pos")
     kwargs.setdefault("max_episode_steps", MAX_EPISODE_STEPS)
     # gym-pusht's float64 keypoints trip the passive checker's float32 space check on every reset
     kwargs.setdefault("disable_env_checker", True)
-    return flat_observations(gym.make(ENV_ID, **kwargs), flatten_obs, OBS_DIM)
+    return flat_observations(gym.make(ENV_ID, **kwargs), observe or flatten_obs, obs_dim)
 
 
 def flatten_obs(obs: dict) -> np.ndarray:
