@@ -69,7 +69,7 @@ def test_a_new_task_is_one_registry_entry(monkeypatch):
 
     class ZeroPolicy:  # stand-in for a policy: chunks of zero actions
         class config:
-            n_obs_steps, n_action_steps = 2, 4
+            n_obs_steps, n_action_steps, obs_dim, action_dim = 2, 4, 1, 1
 
         def predict_action(self, obs_dict, generator=None):
             return {"action": torch.zeros(obs_dict["obs"].shape[0], 4, 1)}

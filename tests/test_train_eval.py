@@ -203,7 +203,7 @@ class _BatchRecordingPolicy:
     def __init__(self):
         from types import SimpleNamespace
 
-        self.config = SimpleNamespace(n_obs_steps=2, n_action_steps=8)
+        self.config = SimpleNamespace(n_obs_steps=2, n_action_steps=8, obs_dim=1, action_dim=1)
         self.batches = []
 
     def predict_action(self, obs_dict, generator=None):
