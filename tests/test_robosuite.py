@@ -160,3 +160,36 @@ def test_a_robosuite_task_without_robosuite_says_which_extra_installs_it(monkeyp
     with pytest.raises(ValueError, match=r"^task 'can' needs robosuite, not installed here: pip install 'evo_opt\[robosuite\]'$"):
         get_task("can")
     assert get_task("pusht").name == "pusht"  # Push-T needs no extra
+
+
+def test_camera_observations_as_robomimic_images():
+    """robomimic's two cameras at 84 x 84, rendered headless (EGL) into the observation beside the low-dim keys;
+    and gym-pusht's 96 x 96 pixels. In a fresh process: the OpenGL backend is chosen when robosuite is imported."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import json, numpy as np, gymnasium as gym
+from evo_opt.tasks.robosuite_tasks import ROBOMIMIC_CAMERAS, OBS_KEYS, RobosuiteEnv
+from evo_opt.tasks.pusht import ENV_ID
+env = RobosuiteEnv("Lift", cameras=ROBOMIMIC_CAMERAS, camera_size=84)
+obs, _ = env.reset(seed=0)
+out = {k: [list(np.shape(obs[k])), str(np.asarray(obs[k]).dtype), float(np.asarray(obs[k]).std())] for k in obs}
+out["space"] = sorted(env.observation_space.spaces)
+pixels, _ = gym.make(ENV_ID, obs_type="pixels_agent_pos", disable_env_checker=True).reset(seed=0)
+out["pusht"] = [list(pixels["pixels"].shape), str(pixels["pixels"].dtype), list(pixels["agent_pos"].shape)]
+out["keys"] = list(OBS_KEYS)
+print(json.dumps(out))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          env=os.environ | {"MUJOCO_GL": "egl"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for camera in ("agentview", "robot0_eye_in_hand"):
+        shape, dtype, std = out[f"{camera}_image"]
+        assert shape == [84, 84, 3] and dtype == "uint8" and std > 5  # an image of a scene, not a blank
+        assert f"{camera}_image" in out["space"]
+    assert set(out["keys"]) <= set(out["space"])
+    assert out["pusht"] == [[96, 96, 3], "uint8", [2]]

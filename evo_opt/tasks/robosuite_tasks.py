@@ -30,6 +30,7 @@ from evo_opt.tasks.wrappers import flat_observations
 MAX_EPISODE_STEPS = 400
 TEST_SEED_START = 100000
 OBS_KEYS = ("object-state", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+ROBOMIMIC_CAMERAS = ("agentview", "robot0_eye_in_hand")  # robomimic's image datasets, 84 x 84
 # robosuite env name and the size of its object-state vector
 ENVS = {"lift": ("Lift", 10), "can": ("PickPlaceCan", 14), "square": ("NutAssemblySquare", 14)}
 
@@ -55,12 +56,15 @@ def _quiet_robosuite() -> None:
 
 class RobosuiteEnv(gym.Env):
     """A robosuite env behind the gymnasium API (reset(seed) -> obs, info; step -> 5-tuple), with robosuite's
-    dict observation of :data:`OBS_KEYS` (the step limit is the task's TimeLimit)."""
+    dict observation of :data:`OBS_KEYS` (the step limit is the task's TimeLimit). ``cameras`` adds their
+    images to it (``<camera>_image``, uint8 ``camera_size`` x ``camera_size`` x 3, robosuite's rows bottom to
+    top), as robomimic's image datasets observe (:data:`ROBOMIMIC_CAMERAS` at 84 x 84)."""
 
     metadata = {"render_modes": ["rgb_array"]}
     camera, render_size = "agentview", 256
 
-    def __init__(self, env_name: str, max_episode_steps: int = MAX_EPISODE_STEPS, render_mode: str | None = None):
+    def __init__(self, env_name: str, max_episode_steps: int = MAX_EPISODE_STEPS, render_mode: str | None = None,
+                 cameras: tuple[str, ...] = (), camera_size: int = 84):
         import robosuite as suite
         from robosuite.controllers import load_composite_controller_config
 
@@ -68,13 +72,16 @@ class RobosuiteEnv(gym.Env):
         with _global_np_seed(CONSTRUCTION_SEED):
             self.env = suite.make(
                 env_name, robots="Panda", controller_configs=load_composite_controller_config(controller="BASIC"),
-                has_renderer=False, has_offscreen_renderer=render_mode == "rgb_array", use_camera_obs=False, use_object_obs=True,
+                has_renderer=False, has_offscreen_renderer=render_mode == "rgb_array" or bool(cameras),
+                use_camera_obs=bool(cameras), camera_names=list(cameras) or "agentview", camera_heights=camera_size,
+                camera_widths=camera_size, use_object_obs=True,
                 reward_shaping=False, control_freq=20, horizon=max_episode_steps, ignore_done=True, hard_reset=False)
             obs = self.env.reset()
         low, high = self.env.action_spec
         self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
         self.observation_space = gym.spaces.Dict(
-            {k: gym.spaces.Box(-np.inf, np.inf, np.shape(obs[k]), np.float32) for k in OBS_KEYS})
+            {k: gym.spaces.Box(-np.inf, np.inf, np.shape(obs[k]), np.float32) for k in OBS_KEYS}
+            | {f"{c}_image": gym.spaces.Box(0, 255, np.shape(obs[f"{c}_image"]), np.uint8) for c in cameras})
         self.raw_obs: dict = obs
         self.render_mode = render_mode
 
