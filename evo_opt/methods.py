@@ -136,17 +136,17 @@ def stress_test(policy, task: str, refreshes_per_unit: int, similarity: np.ndarr
     mean_similarity = similarity.mean(axis=(1, 2))
     return {"base": base, "episodes": episodes, "refreshes_per_unit": refreshes_per_unit, "drops": drops,
             "mean_similarity": mean_similarity.tolist(), "units": [unit_name(b) for b in range(3 * L)],
-            "pearson": _pearson(mean_similarity, drops), "spearman": _pearson(_ranks(mean_similarity), _ranks(drops))}
+            "pearson": pearson(mean_similarity, drops), "spearman": pearson(ranks(mean_similarity), ranks(drops))}
 
 
-def _pearson(x, y) -> float | None:
+def pearson(x, y) -> float | None:
     x, y = np.asarray(x, float), np.asarray(y, float)
     if x.std() == 0 or y.std() == 0:  # undefined (e.g. no unit's caching changed the score)
         return None
     return float(np.corrcoef(x, y)[0, 1])
 
 
-def _ranks(x) -> np.ndarray:
+def ranks(x) -> np.ndarray:
     """Average ranks (ties share their mean rank), for Spearman's correlation."""
     x = np.asarray(x, float)
     order = np.argsort(x, kind="stable")

@@ -161,12 +161,12 @@ def test_report_rejects_bad_schedule_argument(tiny_policy, tmp_path, capsys):
 
 
 def test_rank_correlation_helpers():
-    from evo_opt.methods import _pearson, _ranks
+    from evo_opt.methods import pearson, ranks
 
-    assert _ranks([3.0, 1.0, 3.0, 2.0]).tolist() == [2.5, 0.0, 2.5, 1.0]
-    assert _pearson([1, 2, 3], [2, 4, 7]) == pytest.approx(np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
-    assert _pearson(_ranks([1, 5, 9]), _ranks([0.1, 0.2, 30])) == pytest.approx(1.0)
-    assert _pearson([1, 1, 1], [1, 2, 3]) is None
+    assert ranks([3.0, 1.0, 3.0, 2.0]).tolist() == [2.5, 0.0, 2.5, 1.0]
+    assert pearson([1, 2, 3], [2, 4, 7]) == pytest.approx(np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
+    assert pearson(ranks([1, 5, 9]), ranks([0.1, 0.2, 30])) == pytest.approx(1.0)
+    assert pearson([1, 1, 1], [1, 2, 3]) is None
 
 
 def test_summary_table_averages_over_tasks(tmp_path):
