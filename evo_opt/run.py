@@ -54,7 +54,8 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
             population_size=s.population_size, n_elites=s.n_elites, tournament_size=s.tournament_size,
             crossover_prob=s.crossover_prob, mutation_prob=s.mutation_prob, random_fraction=s.random_fraction,
             prior=prior.ravel() if (prior is not None and s.use_prior) else None,
-            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed, **SAMPLER_KEYS,
+            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed, n_steps=n_steps,
+            aligned_rate=s.get("aligned_rate", 0.0), aligned_fraction=s.get("aligned_fraction", 0.0), **SAMPLER_KEYS,
         )
         return sampler, None
     encoding = ENCODINGS[s.encoding](n_units * n_steps, k, required)

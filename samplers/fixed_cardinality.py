@@ -18,6 +18,14 @@ in a study. The initial population mixes *guided* individuals drawn with
 per item) with ``group_quota`` (items per group, required ones included) makes the block-wise
 variant: every group keeps exactly its quota.
 
+Step-aligned operators, for items laid out as a lattice (``n_steps`` columns: item = row x n_steps + step,
+as cache units x denoising steps): with probability ``aligned_rate`` a child is made by them instead of
+the position-level ones: *column crossover* (whole step columns from either parent while they fit K),
+then one *column shift* (the units refreshing at one step refresh at another, where none of them did)
+or *group shift* (the same for a random group of them). A fraction ``aligned_fraction`` of generation 0
+is *structured*: every row at the same steps, drawn from the prior's per-step profile (its sum over
+rows), the rows left over by K at one more shared step. All of them keep exactly K unique positions.
+
 Example:
     >>> import optuna
     >>> sampler = FixedCardinalityGASampler(n_items=20, k=5, required=[0], population_size=4, n_elites=2, seed=0)
@@ -55,6 +63,9 @@ class FixedCardinalityGASampler(BaseGASampler):
         prior: Sequence[float] | None = None,
         prior_eps: float = 0.005,
         prior_gamma: float = 1.0,
+        n_steps: int | None = None,
+        aligned_rate: float = 0.0,
+        aligned_fraction: float = 0.0,
         max_retries: int = 200,
         items_attr: str = "FixedCardinalityGASampler:items",
         origin_attr: str = "FixedCardinalityGASampler:origin",
@@ -83,9 +94,15 @@ class FixedCardinalityGASampler(BaseGASampler):
                 raise ValueError(f"group {g}: quota {quota} impossible with {len(members)} items, {n_req} required")
         if not 1 <= n_elites <= population_size or tournament_size < 1:
             raise ValueError("need 1 <= n_elites <= population_size and tournament_size >= 1")
-        for name, p in (("crossover_prob", crossover_prob), ("mutation_prob", mutation_prob), ("random_fraction", random_fraction)):
+        for name, p in (("crossover_prob", crossover_prob), ("mutation_prob", mutation_prob), ("random_fraction", random_fraction),
+                        ("aligned_rate", aligned_rate), ("aligned_fraction", aligned_fraction)):
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {p}")
+        if (aligned_rate or aligned_fraction) and (n_steps is None or n_items % n_steps or len(self._free) > 1):
+            raise ValueError("step-aligned operators need n_steps dividing n_items, and no groups")
+        if aligned_fraction + random_fraction > 1.0:
+            raise ValueError(f"aligned_fraction + random_fraction must be at most 1, got {aligned_fraction + random_fraction}")
+        self.n_steps, self.aligned_rate, self.aligned_fraction = n_steps, aligned_rate, aligned_fraction
         self.n_items, self.k, self.required = n_items, k, required
         self.n_elites, self.tournament_size = n_elites, tournament_size
         self.crossover_prob, self.mutation_prob, self.random_fraction = crossover_prob, mutation_prob, random_fraction
@@ -193,20 +210,84 @@ class FixedCardinalityGASampler(BaseGASampler):
             parts.append(mine)
         return np.sort(np.concatenate(parts).astype(int))
 
+    # ---- step-aligned operators (items on a rows x n_steps lattice) ---------------------
+    def structured_individual(self, rng: np.random.Generator) -> np.ndarray:
+        """Every row at the same free steps, drawn by the prior's per-step profile; the rows K leaves over at one
+        more shared step."""
+        mask = self._mask(self.required)
+        rows, free = mask.shape[0], self._need[0]
+        open_steps = np.flatnonzero(~mask.any(axis=0))  # steps no required item takes
+        profile = np.ones(self.n_steps) if self.prior is None else self.prior.reshape(rows, -1).sum(axis=0)
+        p = profile[open_steps] / profile[open_steps].sum()
+        shared, extra = divmod(free, rows)
+        steps = rng.choice(open_steps, size=min(shared + (extra > 0), len(open_steps)), replace=False, p=p)
+        mask[:, steps[:shared]] = True
+        if extra:
+            mask[rng.choice(rows, size=extra, replace=False), steps[shared]] = True
+        return self.repair(self._flat(mask), rng)
+
+    def column_crossover(self, a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Whole step columns of either parent, in random order, while they fit K; the rest repaired."""
+        child, budget = self._mask(self.required), self._need[0]
+        columns = [(s, col) for m in (self._mask(a), self._mask(b)) for s, col in enumerate(m.T) if (col & ~child[:, s]).any()]
+        for i in rng.permutation(len(columns)):
+            s, col = columns[i]
+            new = col & ~child[:, s]
+            if new.sum() <= budget:
+                child[:, s] |= col
+                budget -= int(new.sum())
+        return self.repair(self._flat(child), rng)
+
+    def shift_step(self, items: np.ndarray, rng: np.random.Generator, whole_column: bool = True) -> np.ndarray:
+        """The rows refreshing at one step (all of them, or a random group of them) refresh at another step instead,
+        where none of them did; required items stay."""
+        mask, fixed = self._mask(items), self._mask(self.required)
+        movable = mask & ~fixed
+        steps = np.flatnonzero(movable.any(axis=0))
+        if not len(steps):
+            return items
+        s = rng.choice(steps)
+        rows = np.flatnonzero(movable[:, s])
+        if not whole_column:
+            rows = rng.choice(rows, size=rng.integers(1, len(rows) + 1), replace=False)
+        targets = np.flatnonzero(~mask[rows].any(axis=0))
+        if not len(targets):
+            return items
+        t = rng.choice(targets)
+        mask[rows, s], mask[rows, t] = False, True
+        return self._flat(mask)
+
+    def _mask(self, items) -> np.ndarray:
+        mask = np.zeros(self.n_items, dtype=bool)
+        mask[np.asarray(items, dtype=int)] = True
+        return mask.reshape(-1, self.n_steps)
+
+    @staticmethod
+    def _flat(mask: np.ndarray) -> np.ndarray:
+        return np.flatnonzero(mask.ravel())
+
     # ---- helpers -----------------------------------------------------------------------
     def _propose(self, study, generation: int, trial: FrozenTrial, rng) -> tuple[np.ndarray, str]:
         if generation == 0:
-            n_random = round(self.random_fraction * self.population_size)
-            guided = self.prior is not None and trial.number % self.population_size >= n_random
+            slot = trial.number % self.population_size
+            n_random, n_aligned = round(self.random_fraction * self.population_size), round(self.aligned_fraction * self.population_size)
+            if slot >= self.population_size - n_aligned:
+                return self.structured_individual(rng), "structured"
+            guided = self.prior is not None and slot >= n_random
             return self.random_individual(rng, guided=guided), "guided" if guided else "random"
         parents = self.get_parent_population(study, generation)
         if not parents:
             return self.random_individual(rng), "random"
         a, b = self._tournament(study, parents, rng), self._tournament(study, parents, rng)
-        items = np.asarray(a.user_attrs[self.items_attr], dtype=int)
+        items, other = (np.asarray(t.user_attrs[self.items_attr], dtype=int) for t in (a, b))
+        if self.aligned_rate and rng.random() < self.aligned_rate:
+            origin = "aligned mutation"
+            if rng.random() < self.crossover_prob:
+                items, origin = self.column_crossover(items, other, rng), "aligned crossover+mutation"
+            return self.shift_step(items, rng, whole_column=bool(rng.random() < 0.5)), origin
         origin = "mutation"
         if rng.random() < self.crossover_prob:
-            items = self.crossover(items, np.asarray(b.user_attrs[self.items_attr], dtype=int), rng)
+            items = self.crossover(items, other, rng)
             origin = "crossover+mutation"
         return self.mutate(items, rng), origin
 

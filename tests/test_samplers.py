@@ -194,3 +194,70 @@ def test_index_encoding_collisions_move_to_next_free():
     assert enc.decode([3, 3, 3, 8]) == [0, 4, 5, 6, 9]  # free items are 1..9
     assert enc.decode([8, 8, 8, 8]) == [0, 1, 2, 3, 9]  # wraps around
     assert PriorityEncoding(10, 3, required=[0]).decode(np.array([0, 0, 0.9, 0, 0, 0, 0, 0.9, 0])) == [0, 3, 8]
+
+
+# 6 units x 10 steps (item = 10 x unit + step), step 0 of every unit required, K = 18: 2 more steps per unit on average
+ROWS, STEPS, K_LATTICE = 6, 10, 18
+LATTICE_REQUIRED = list(range(0, ROWS * STEPS, STEPS))
+
+
+def lattice_sampler(**kw):
+    base = dict(n_items=ROWS * STEPS, k=K_LATTICE, required=LATTICE_REQUIRED, population_size=8, n_elites=3, seed=0,
+                n_steps=STEPS, aligned_rate=0.5, aligned_fraction=0.25)
+    return FixedCardinalityGASampler(**(base | kw))
+
+
+def steps_per_unit(items) -> list[tuple]:
+    items = np.asarray(items)
+    return [tuple(sorted(items[items // STEPS == u] % STEPS)) for u in range(ROWS)]
+
+
+def lattice_valid(items) -> bool:
+    return len(items) == K_LATTICE == len(set(items)) and set(LATTICE_REQUIRED) <= set(items)
+
+
+def test_step_aligned_operators_keep_exactly_k_and_aligned_units_aligned():
+    s = lattice_sampler()
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        # structured individuals: every unit at the same steps (K - 6 = 12 = 2 shared steps for all 6)
+        a, b = s.structured_individual(rng), s.structured_individual(rng)
+        assert lattice_valid(a.tolist()) and len(set(steps_per_unit(a))) == 1
+        # column crossover of aligned parents: whole columns, so the child is aligned too
+        child = s.column_crossover(a, b, rng)
+        assert lattice_valid(child.tolist()) and len(set(steps_per_unit(child))) == 1
+        assert set(child) <= set(a) | set(b)
+        # a column shift keeps them aligned; a group shift keeps the group together
+        shifted = s.shift_step(child, rng, whole_column=True)
+        assert lattice_valid(shifted.tolist()) and len(set(steps_per_unit(shifted))) == 1
+        moved = s.shift_step(shifted, rng, whole_column=False)
+        assert lattice_valid(moved.tolist()) and len(set(steps_per_unit(moved))) <= 2
+        # on any schedule, exactly K unique valid positions
+        c, d = s.random_individual(rng), s.random_individual(rng)
+        for items in (s.column_crossover(c, d, rng), s.shift_step(c, rng), s.shift_step(d, rng, whole_column=False)):
+            assert lattice_valid(items.tolist())
+    # K leaving rows over (K = 20: 2 shared steps for all, a third for 2 of the 6 units)
+    odd = lattice_sampler(k=20)
+    counts = sorted(len(t) for t in steps_per_unit(odd.structured_individual(rng)))
+    assert counts == [3, 3, 3, 3, 4, 4]
+
+
+def test_a_study_with_step_aligned_operators_is_valid_reproducible_and_has_each_origin():
+    def score(trial):
+        return float(sum(trial.study.sampler.propose(trial)) % 7)
+
+    def study(seed):
+        st = optuna.create_study(direction="maximize", sampler=lattice_sampler(seed=seed))
+        st.optimize(score, n_trials=40)
+        return [t.user_attrs[ITEMS_KEY] for t in st.trials], {t.user_attrs[ORIGIN_KEY] for t in st.trials}
+
+    (a, origins), (b, _), (c, _) = study(1), study(1), study(2)
+    assert all(lattice_valid(x) for x in a) and len({tuple(x) for x in a}) == len(a)  # no schedule twice
+    assert a == b and a != c
+    assert {"structured", "random", "aligned crossover+mutation", "crossover+mutation"} <= origins
+    # the paper's operators alone stay available: the defaults draw no structured individual nor aligned child
+    plain = optuna.create_study(direction="maximize", sampler=lattice_sampler(aligned_rate=0.0, aligned_fraction=0.0))
+    plain.optimize(score, n_trials=40)
+    assert not {t.user_attrs[ORIGIN_KEY] for t in plain.trials} & {"structured", "aligned mutation", "aligned crossover+mutation"}
+    with pytest.raises(ValueError, match="step-aligned operators need n_steps"):
+        lattice_sampler(n_steps=7)
