@@ -146,7 +146,7 @@ def main(argv=None) -> int:
         schedule = draw(kind, policy, args.m, prior, rng)
         quick = evaluate(policy, task, QUICK["n_episodes"], 1, seed_start=QUICK["seed_start"], schedule=schedule,
                          noise_seed=QUICK["noise_seed"], progress=False)["mean_score"]
-        rows.append({"kind": kind, "signature": schedule.signature(), "openloop_error": bank.error(policy, schedule), "quick": quick})
+        rows.append({"kind": kind, "signature": schedule.signature(), "items": schedule.items(), "openloop_error": bank.error(policy, schedule), "quick": quick})
         write_json(args.json, _result(args, task, len(bank.obs), rows))  # kept as it goes: a long run can be read early
     result = _result(args, task, len(bank.obs), rows)
     print(f"| schedules (K = {3 * policy.config.n_layer * args.m}) | n | Spearman (open-loop error, quick score) |\n|---|---|---|")
