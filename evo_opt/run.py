@@ -260,11 +260,13 @@ def check_study_settings(study: DictConfig) -> None:
     p = study.protocol
     for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
         checks.append((f"protocol.{name}", p[name], "a positive integer", integer(p[name], 1)))
-    for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers"):
+    for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers", "confirm_episodes", "confirm_seed_start"):
         value = p.get(name, 0)
         checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
     batch = p.get("batch_size")
     checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
+    top = p.get("confirm_top", 3)
+    checks.append(("protocol.confirm_top", top, "a positive integer", integer(top, 1)))
     chunks = p.get("formal_chunks", 1)
     checks.append(("protocol.formal_chunks", chunks, f"a positive integer that divides formal_episodes ({p.formal_episodes})",
                    integer(chunks, 1) and integer(p.formal_episodes, 1) and p.formal_episodes % chunks == 0))

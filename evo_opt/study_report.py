@@ -21,7 +21,7 @@ from evo_opt.cli import write_json
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
 from evo_opt.results import brief
-from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
+from evo_opt.objectives.early_stopping import CONFIRMATIONS, Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
 from evo_opt.trial_schedule import schedule_of
 
 
@@ -62,18 +62,19 @@ def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
             upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
 
 
-def best_trial(study: optuna.Study):
+def best_trial(study: optuna.Study, objective, log=print):
+    """The accepted trial, else the best (confirmed on fresh episodes if the protocol says so)."""
     stop = stop_record(study)
     if stop and stop.get("reason") == "accepted":
         return study.trials[stop["trial"]]
-    return study.best_trial
+    return TargetEarlyStopping(objective, log=log).honest_best(study)
 
 
 def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print,
                        full_result: dict | None = None) -> dict:
     """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`)."""
     run_dir = Path(run_dir)
-    trial = best_trial(study)
+    trial = best_trial(study, objective, log)
     schedule = schedule_of(trial)
     schedule.save(run_dir / "best_schedule.json")
     (run_dir / "best_schedule.txt").write_text(schedule.to_table() + "\n")
@@ -86,6 +87,9 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         "threads": torch.get_num_threads(),
         **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
     }
+    confirmed = study.user_attrs.get(CONFIRMATIONS, {}).get(schedule.signature())
+    if confirmed is not None:  # honest selection: the score over quick and fresh episodes
+        summary["best_confirmed"] = confirmed["pooled"]
     if final_eval:
         size = f"{objective.protocol.final_groups} x {objective.protocol.final_episodes}"
         if "final_uncached" not in study.user_attrs:
@@ -122,8 +126,11 @@ def _markdown(s: dict) -> str:
              f"- best trial {s['best_trial']}: quick {s['best_quick']:.3f}, K={s['k']}, "
              f"{s['gflops_cached']:.3f} GFLOP vs {s['gflops_uncached']:.3f} uncached ({s['flops_ratio']:.2f}x)",
              f"- search wall time: {s['search_wall_time_s'] / 60:.1f} min"]
+    if "best_confirmed" in s:
+        lines.insert(-1, f"- best trial's score confirmed on fresh episodes (over quick and confirmation): {s['best_confirmed']:.3f}")
     for v in s["verifications"]:
-        lines.append(f"- formal check trial {v['trial']}: quick {v['quick']:.3f}, formal {v['formal']:.3f} -> "
+        confirmed = f", confirmed {v['confirmed']:.3f}" if "confirmed" in v else ""
+        lines.append(f"- formal check trial {v['trial']}: quick {v['quick']:.3f}{confirmed}, formal {v['formal']:.3f} -> "
                      f"{'accepted' if v['accepted'] else 'rejected'}")
     if "final" in s:
         f, u = s["final"], s["final_uncached"]

@@ -7,6 +7,12 @@ verification is recorded in the study's user attributes (not as a trial, so the 
 is untouched) and only once it has finished, so a crash mid-verification never counts as an
 acceptance; :meth:`TargetEarlyStopping.verify_pending` redoes unfinished ones on resume. A stop
 is a flag in storage that every worker checks, not only ``study.stop()`` of one process.
+
+Honest selection (``protocol.confirm_episodes`` > 0): the best of many noisy quick scores overstates
+its schedule, so a quick score that reaches ``q_base`` is first confirmed on fresh episodes and
+triggers the formal evaluation only if the mean over its quick and confirmation episodes still does;
+a search that accepts nothing reports the best of its top ``confirm_top`` quick scores so confirmed.
+Confirmations are kept in the study (by signature), so none is played twice.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from evo_opt.trial_schedule import ORIGIN_KEY, schedule_of
 
 Q_BASE = "q_base"
 VERIFICATIONS = "verifications"
+CONFIRMATIONS = "confirmations"
 STOP = "stop"
 
 
@@ -36,11 +43,39 @@ class TargetEarlyStopping:
         self.objective, self.delta_acc, self.max_evaluations, self.log = objective, delta_acc, max_evaluations, log
         self.verify_seeds = verify_seeds
 
-    def _triggers(self, trial: FrozenTrial, q_base: float) -> bool:
-        """Paper Eq. 8 (quick >= q_base), or one of the first ``verify_seeds`` seed schedules."""
+    def _triggers(self, study: optuna.Study, trial: FrozenTrial, q_base: float) -> bool:
+        """Paper Eq. 8 (quick >= q_base, confirmed if the protocol says so), or one of the first
+        ``verify_seeds`` seed schedules."""
         number = trial.user_attrs.get(RETRY_OF_KEY, trial.number)  # a retried seed is still that seed
-        seeded = number < self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed")
-        return trial.value >= q_base or seeded
+        if number < self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed"):
+            return True
+        if trial.value < q_base:
+            return False
+        return self.objective.protocol.confirm_episodes == 0 or self.confirmed(study, trial) >= q_base
+
+    def confirmed(self, study: optuna.Study, trial: FrozenTrial) -> float:
+        """The trial's score over its quick and its fresh confirmation episodes (played once per schedule)."""
+        signature = trial.user_attrs["signature"]
+        if signature not in study.user_attrs.get(CONFIRMATIONS, {}):
+            p = self.objective.protocol
+            confirm = self.objective.confirm(schedule_of(trial))["mean_score"]
+            pooled = (trial.value * p.quick_episodes + confirm * p.confirm_episodes) / (p.quick_episodes + p.confirm_episodes)
+            record = {"trial": trial.number, "quick": trial.value, "confirm": confirm, "pooled": pooled}
+            # re-read just before writing: another worker may have added one meanwhile
+            study.set_user_attr(CONFIRMATIONS, {**study.user_attrs.get(CONFIRMATIONS, {}), signature: record})
+            self.log(f"trial {trial.number}: quick {trial.value:.3f}, on {p.confirm_episodes} fresh episodes "
+                     f"{confirm:.3f} -> {pooled:.3f} over both")
+        return study.user_attrs[CONFIRMATIONS][signature]["pooled"]
+
+    def honest_best(self, study: optuna.Study) -> FrozenTrial:
+        """The search's best when nothing was accepted: with confirmation on, the best confirmed of the
+        top ``confirm_top`` quick scores (and of any confirmed before), else the best quick score."""
+        if self.objective.protocol.confirm_episodes == 0:
+            return study.best_trial
+        done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: -t.value)
+        for trial in done[:self.objective.protocol.confirm_top]:
+            self.confirmed(study, trial)
+        return best_confirmed(study)
 
     def q_base(self, study: optuna.Study) -> float:
         if Q_BASE not in study.user_attrs:
@@ -56,7 +91,7 @@ class TargetEarlyStopping:
         if stop_record(study) is not None:
             _stop_this_worker(study)
             return
-        if trial.state == TrialState.COMPLETE and self._triggers(trial, self.q_base(study)):
+        if trial.state == TrialState.COMPLETE and self._triggers(study, trial, self.q_base(study)):
             self._verify(study, trial)
         if stop_record(study) is None and self.max_evaluations is not None:
             evaluated = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
@@ -79,7 +114,7 @@ class TargetEarlyStopping:
         for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
             if stop_record(study) is not None:
                 return
-            if self._triggers(trial, q_base) and trial.number not in done:
+            if self._triggers(study, trial, q_base) and trial.number not in done:
                 self._verify(study, trial)
 
     def _verify(self, study: optuna.Study, trial: FrozenTrial) -> None:
@@ -92,8 +127,9 @@ class TargetEarlyStopping:
         schedule = schedule_of(trial)
         result = self.objective.formal(schedule, study)
         accepted = result["mean_score"] >= q_base - self.delta_acc
+        confirmation = study.user_attrs.get(CONFIRMATIONS, {}).get(trial.user_attrs["signature"])
         record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
-                  "formal": result["mean_score"], "q_base": q_base, "delta_acc": self.delta_acc, "accepted": accepted,
+                  **({"confirmed": confirmation["pooled"]} if confirmation else {}), "formal": result["mean_score"], "q_base": q_base, "delta_acc": self.delta_acc, "accepted": accepted,
                   "evaluations_before": len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))}
         # re-read just before writing: another worker may have appended meanwhile
         study.set_user_attr(VERIFICATIONS, study.user_attrs.get(VERIFICATIONS, []) + [record])
@@ -106,6 +142,12 @@ class TargetEarlyStopping:
     def _stop(study: optuna.Study, record: dict) -> None:
         if stop_record(study) is None:
             study.set_user_attr(STOP, record)  # __call__ then stops this worker; the others at their next trial
+
+
+def best_confirmed(study: optuna.Study) -> FrozenTrial | None:
+    """The trial whose schedule has the best confirmed score (None if none was confirmed)."""
+    kept = study.user_attrs.get(CONFIRMATIONS, {})
+    return study.trials[max(kept.values(), key=lambda c: c["pooled"])["trial"]] if kept else None
 
 
 def _stop_this_worker(study: optuna.Study) -> None:

@@ -8,7 +8,8 @@ evaluating) is pruned without rollouts, so no schedule is evaluated twice in a s
 
 The evaluation protocol (paper): quick = 20 episodes on fixed seeds, used as fitness; formal =
 50 episodes on independent seeds (early-stopping verification and q_base); final = 3 seed
-groups × 50 episodes on the task's test seeds.
+groups × 50 episodes on the task's test seeds. Optional (off by default): confirm = fresh episodes
+that a high quick score must hold on before it counts (:mod:`evo_opt.objectives.early_stopping`).
 """
 
 from __future__ import annotations
@@ -53,6 +54,13 @@ class Protocol:
     # envs in lockstep (None: the task's default_batch_size, else one per episode); also part of
     # the protocol, for the same reason
     batch_size: int | None = None
+    # honest selection: a quick score that reaches q_base, or the best of a search that accepted nothing, is
+    # first confirmed on this many fresh episodes (seeds from confirm_seed_start) and judged by the mean of
+    # its quick and confirmation episodes; the best is chosen among the top confirm_top quick scores so
+    # confirmed. 0: the paper's rule (the quick score alone)
+    confirm_episodes: int = 0
+    confirm_seed_start: int = 600000
+    confirm_top: int = 3
 
 
 class RolloutObjective:
@@ -129,6 +137,10 @@ class RolloutObjective:
     def quick(self, schedule) -> dict:
         p = self.protocol
         return self._run(schedule, p.quick_episodes, p.quick_seed_start, "quick", evaluator=self._worker.evaluator)
+
+    def confirm(self, schedule) -> dict:
+        p = self.protocol
+        return self._run(schedule, p.confirm_episodes, p.confirm_seed_start, "confirm", evaluator=self._worker.evaluator)
 
     def formal(self, schedule, study: optuna.Study | None = None) -> dict:
         """The formal seeds, in ``formal_chunks`` chunks; with ``study`` (and more than one chunk), each

@@ -37,13 +37,19 @@ def test_objective_records_schedule_and_prunes_duplicates(tiny_policy):
 
 
 class StandInObjective:
-    """Stands in for RolloutObjective: quick score = trial value given by the test, formal = table lookup."""
+    """Stands in for RolloutObjective: quick score = trial value given by the test, formal and confirmation
+    scores = table lookups."""
 
     n_layers, n_steps = 2, 10
 
-    def __init__(self, formal_by_signature):
-        self.formal_by_signature = formal_by_signature
-        self.formal_calls = []
+    def __init__(self, formal_by_signature, confirm_by_signature=None, protocol=Protocol()):
+        self.formal_by_signature, self.confirm_by_signature = formal_by_signature, confirm_by_signature or {}
+        self.protocol = protocol
+        self.formal_calls, self.confirm_calls = [], []
+
+    def confirm(self, schedule):
+        self.confirm_calls.append(schedule.signature())
+        return {"mean_score": self.confirm_by_signature[schedule.signature()]}
 
     def formal(self, schedule, study=None):
         key = None if schedule is None else schedule.signature()
@@ -121,6 +127,37 @@ def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
         _, last = add_trial(capped, 0.1, 10 + i)
     TargetEarlyStopping(StandInObjective({None: 0.8}), 0.02, max_evaluations=3)(capped, last)
     assert stop_record(capped) == {"reason": "cap", "evaluations": 3}
+
+
+def test_honest_selection_confirms_a_high_quick_score_on_fresh_episodes(tmp_path):
+    """confirm_episodes > 0: a quick score that reaches q_base triggers the formal evaluation only if its mean
+    over the quick and the fresh episodes still does; a schedule is confirmed once; with nothing accepted, the
+    best is the best confirmed of the top confirm_top quick scores, not the luckiest quick score."""
+    study = optuna.create_study(storage=f"sqlite:///{tmp_path}/confirm.db", direction="maximize")
+    sig_lucky, lucky = add_trial(study, 0.9, 0)
+    sig_good, good = add_trial(study, 0.85, 1)
+    sig_low, low = add_trial(study, 0.5, 2)
+    objective = StandInObjective({None: 0.8, sig_good: 0.7}, {sig_lucky: 0.6, sig_good: 0.85, sig_low: 0.5},
+                                 Protocol(quick_episodes=20, confirm_episodes=20, confirm_top=3))
+    stopper = TargetEarlyStopping(objective, delta_acc=0.02)
+    stopper(study, lucky)  # (0.9 + 0.6) / 2 = 0.75 < q_base 0.8: no formal evaluation
+    assert objective.formal_calls == [None] and VERIFICATIONS not in study.user_attrs
+    stopper(study, good)  # 0.85 holds: formal 0.70 < 0.78, rejected
+    assert objective.formal_calls == [None, sig_good]
+    assert study.user_attrs[VERIFICATIONS][0]["confirmed"] == pytest.approx(0.85)
+    stopper(study, low)  # below q_base: not even confirmed
+    stopper.verify_pending(study)  # nothing played again
+    assert objective.confirm_calls == [sig_lucky, sig_good] and objective.formal_calls == [None, sig_good]
+    assert study.best_trial.number == lucky.number  # the paper's rule would report the lucky one
+    assert stopper.honest_best(study).number == good.number and objective.confirm_calls == [sig_lucky, sig_good, sig_low]
+    assert TargetEarlyStopping(StandInObjective({})).honest_best(study).number == lucky.number  # off: the quick score
+
+
+def test_confirmation_plays_fresh_seeds(tiny_policy):
+    protocol = Protocol(quick_episodes=2, confirm_episodes=3, confirm_seed_start=600000)
+    objective = RolloutObjective(tiny_policy, "pusht", k=12, protocol=protocol)
+    result = objective.confirm(Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2))
+    assert result["seed_start"] == 600000 and result["n_episodes"] == 3 and 0 <= result["mean_score"] <= 1
 
 
 def run_cli(runs, ckpt, *overrides):
