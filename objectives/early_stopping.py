@@ -59,7 +59,7 @@ class TargetEarlyStopping:
         if signature not in study.user_attrs.get(CONFIRMATIONS, {}):
             p = self.objective.protocol
             confirm = self.objective.confirm(schedule_of(trial))["mean_score"]
-            pooled = (trial.value * p.quick_episodes + confirm * p.confirm_episodes) / (p.quick_episodes + p.confirm_episodes)
+            pooled = confirmed_score(trial.value, confirm, p)
             record = {"trial": trial.number, "quick": trial.value, "confirm": confirm, "pooled": pooled}
             # re-read just before writing: another worker may have added one meanwhile
             study.set_user_attr(CONFIRMATIONS, {**study.user_attrs.get(CONFIRMATIONS, {}), signature: record})
@@ -142,6 +142,11 @@ class TargetEarlyStopping:
     def _stop(study: optuna.Study, record: dict) -> None:
         if stop_record(study) is None:
             study.set_user_attr(STOP, record)  # __call__ then stops this worker; the others at their next trial
+
+
+def confirmed_score(quick, confirm, protocol):
+    """The mean score over a schedule's quick and confirmation episodes (numbers or arrays)."""
+    return (quick * protocol.quick_episodes + confirm * protocol.confirm_episodes) / (protocol.quick_episodes + protocol.confirm_episodes)
 
 
 def best_confirmed(study: optuna.Study) -> FrozenTrial | None:

@@ -4,8 +4,10 @@ schedule's actions on it under the same noise, and its probe against the quick s
 import json
 
 import numpy as np
+import pytest
 
 from evo_opt.openloop import ObservationBank, draw, main
+from evo_opt import selection
 from evo_opt.schedule import Schedule
 
 
@@ -42,3 +44,26 @@ def test_the_probe_writes_its_table(tiny_checkpoint, tmp_path, capsys):
     assert "| all | 3 |" in capsys.readouterr().out
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "11", "--json", str(tmp_path / "x.json")]) == 2
     assert capsys.readouterr().err.startswith("error: --m 11 is outside [1, 10]") and not (tmp_path / "x.json").exists()
+
+
+def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint, tmp_path, capsys):
+    """evo_opt.selection: the best quick score of an open-loop run's pool and the best confirmed of its top few,
+    each against its formal score."""
+    probe, out = tmp_path / "probe.json", tmp_path / "selection.json"
+    assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "3", "--bank-episodes", "1",
+                 "--threads", "1", "--json", str(probe)]) == 0
+    assert selection.main(["--openloop", str(probe), "--top", "2", "--confirm-top", "2", "--formal-episodes", "2",
+                           "--confirm-episodes", "2", "--pool", "2", "--draws", "4", "--threads", "1", "--json", str(out)]) == 0
+    result, rows = json.loads(out.read_text()), json.loads(probe.read_text())["rows"]
+    quick_rule, confirmed = result["whole_pool"]["quick_rule"], result["whole_pool"]["confirmed_rule"]
+    assert quick_rule["score"] == max(r["quick"] for r in rows) and quick_rule["row"] == int(np.argmax([r["quick"] for r in rows]))
+    evaluated = {e["row"]: e for e in result["evaluated"]}
+    assert len(evaluated) == 2 and confirmed["row"] in evaluated
+    e = evaluated[confirmed["row"]]
+    assert confirmed["score"] == pytest.approx((20 * e["quick"] + 2 * e["confirm"]) / 22)  # the probe's 20 quick episodes
+    assert confirmed["overstatement"] == pytest.approx(confirmed["score"] - e["formal"])
+    assert "| quick score alone |" in capsys.readouterr().out
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps({"rows": [{"quick": 0.5}]}))
+    assert selection.main(["--openloop", str(bare), "--json", str(tmp_path / "x.json")]) == 2
+    assert "hold no schedules" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
