@@ -150,9 +150,12 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.workers import threads_setting, use_threads
     from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.openloop_pruner import OpenLoopPruner
+    from evo_opt.fidelity import study_bank
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
     check_study_settings(cfg.study)
+    pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
     threads = threads_setting(cfg.threads)
     use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
@@ -203,8 +206,9 @@ def search(cfg: DictConfig, log=print) -> dict:
         publish_files(study, run_dir, {"redundancy.html": prior_heatmap(prior, metric),
                                          "prior.json": {"metric": metric, "units": units, "weights": prior.tolist()}})
     sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
-    study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler)
-    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding)
+    study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler, pruner=pruner)
+    bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner else None
+    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank)
     stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log,
                                   verify_seeds=cfg.study.verify_seeds)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")

@@ -26,6 +26,7 @@ from evo_opt.flops import flops_report
 from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
 from evo_opt.workers import this_process
+from evo_opt.objectives.openloop_pruner import ERROR_STEP
 from evo_opt.trial_schedule import proposed_items, record_schedule
 
 
@@ -33,6 +34,7 @@ INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evalua
 RETRY_OF_KEY = "retry_of"  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
 REFRESHES_PARAM = "refreshes"  # the params every sampler's trials report: refreshes per unit
 WORKER_KEY = "worker"  # host:pid:start of the process evaluating the trial (evo_opt.workers.this_process)
+OPENLOOP_KEY = "openloop_error"  # the schedule's open-loop error, where the objective has a fidelity bank
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,11 @@ class Protocol:
 
 
 class RolloutObjective:
-    def __init__(self, policy, task: str, k: int, protocol: Protocol = Protocol(), encoding=None):
-        self.policy, self.task, self.k, self.protocol = policy, task, k, protocol
+    """``fidelity``: an :class:`~evo_opt.fidelity.ObservationBank`; each schedule's open-loop error on it is then
+    reported (intermediate value at step 0) before its rollouts, which the study's pruner may skip."""
+
+    def __init__(self, policy, task: str, k: int, protocol: Protocol = Protocol(), encoding=None, fidelity=None):
+        self.policy, self.task, self.k, self.protocol, self.fidelity = policy, task, k, protocol, fidelity
         cfg = policy.config
         self.n_layers, self.n_steps = cfg.n_layer, cfg.num_inference_steps
         self.encoding = encoding
@@ -112,6 +117,12 @@ class RolloutObjective:
         for unit, count in schedule.unit_counts().items():  # single-valued: recorded as is, whatever the sampler
             trial.suggest_int(f"{REFRESHES_PARAM} {unit}", count, count)  # (the dashboard's params and importances)
         save_trial_note(trial, schedule, report["gflops_cached"])
+        if self.fidelity is not None:
+            error = self.fidelity.error(self._worker.policy, schedule)
+            trial.set_user_attr(OPENLOOP_KEY, error)
+            trial.report(error, ERROR_STEP)
+            if trial.should_prune():
+                raise optuna.TrialPruned(f"open-loop error {error:.3g}: clearly worse than the parents'")
         result = self.quick(schedule)
         duplicate = self._earlier_with(trial, signature)  # two workers that drew it at the same moment: the lower number's counts
         if duplicate is not None:

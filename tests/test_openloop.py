@@ -1,4 +1,4 @@
-"""The open-loop fidelity of a schedule (evo_opt.openloop): a bank of uncached rollouts' observations, the error of a
+"""The open-loop fidelity of a schedule (evo_opt.fidelity, evo_opt.openloop): a bank of uncached rollouts' observations, the error of a
 schedule's actions on it under the same noise, and its probe against the quick score."""
 
 import json
@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from evo_opt.openloop import ObservationBank, draw, main
+from evo_opt.fidelity import ObservationBank
+from evo_opt.openloop import draw, main
 from evo_opt import selection
 from evo_opt.schedule import Schedule
 

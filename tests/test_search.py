@@ -153,6 +153,25 @@ def test_honest_selection_confirms_a_high_quick_score_on_fresh_episodes(tmp_path
     assert TargetEarlyStopping(StandInObjective({})).honest_best(study).number == lucky.number  # off: the quick score
 
 
+def test_open_loop_error_comes_first_and_a_clearly_worse_schedule_is_pruned_without_rollouts(tiny_policy):
+    from evo_opt.fidelity import ObservationBank
+    from evo_opt.objectives.openloop_pruner import OpenLoopPruner
+
+    bank = ObservationBank.record(tiny_policy, "pusht", n_episodes=1, seed_start=400000)
+    objective = RolloutObjective(tiny_policy, "pusht", k=None, protocol=TINY_PROTOCOL, fidelity=bank)
+    study = optuna.create_study(direction="maximize", pruner=OpenLoopPruner(parents=1, ratio=1.0))
+    dense = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=8)
+    sparse = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
+    for s in (dense, sparse):
+        study.enqueue_trial({}, user_attrs={ITEMS_KEY: s.items()})
+    study.optimize(objective, n_trials=2)
+    first, second = study.trials
+    assert first.state == optuna.trial.TrialState.COMPLETE and first.intermediate_values[0] == bank.error(tiny_policy, dense)
+    assert second.intermediate_values[0] == bank.error(tiny_policy, sparse) > first.intermediate_values[0]
+    assert second.state == optuna.trial.TrialState.PRUNED and "episode_scores" not in second.user_attrs  # no rollout
+    assert second.user_attrs["openloop_error"] == second.intermediate_values[0]
+
+
 def test_confirmation_plays_fresh_seeds(tiny_policy):
     protocol = Protocol(quick_episodes=2, confirm_episodes=3, confirm_seed_start=600000)
     objective = RolloutObjective(tiny_policy, "pusht", k=12, protocol=protocol)
@@ -271,6 +290,25 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     (out / "trajectories.png").unlink()
     assert report_main(["--redraw", "--out", str(out)]) == 0 and (out / "trajectories.png").exists()
     assert report_main(["--study", f"X={tmp_path / 'missing'}", "--skip-methods", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp_path, tiny_checkpoint):
+    options = (*EVO_SMALL, "final_eval=false", "openloop.prune=true", "openloop.bank_episodes=1",
+               "openloop.parents=2", "openloop.ratio=1.0")
+    proc = run_cli(tmp_path, tiny_checkpoint, *options)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run_dir = tmp_path / "pusht_m8-evo"
+    assert (run_dir / "openloop_bank_1.npz").exists() and proc.stdout.count("recording the open-loop bank") == 1
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
+    from optuna.artifacts import get_all_artifact_meta
+
+    assert "openloop_bank_1.npz" in {m.filename for m in get_all_artifact_meta(study)}
+    done = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    assert len(done) == 6 and all(0 in t.intermediate_values for t in study.trials)
+    skipped = [t for t in study.trials if t.state == optuna.trial.TrialState.PRUNED and "duplicate_of" not in t.user_attrs]
+    assert all("episode_scores" not in t.user_attrs for t in skipped)
+    bad = run_cli(tmp_path / "bad", tiny_checkpoint, "openloop.prune=true", "openloop.parents=0")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: OpenLoopPruner: need parents >= 1")
 
 
 def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, tiny_checkpoint):

@@ -20,6 +20,14 @@ final_eval: true
 # --out, e.g. docs/results/can_full.json), used instead of running it again; checked against the preset
 full_result: null
 progress: true
+# open-loop pruning (docs/search.md): each schedule's open-loop error on a bank of uncached rollouts' observations
+# first, and the rollouts of one whose error is above ratio x the worst of the `parents` best schedules' skipped;
+# use it only where the error predicts the score (python -m evo_opt.openloop)
+openloop:
+  prune: false
+  bank_episodes: 4
+  parents: 10
+  ratio: 1.5
 # allow a Diffusion Policy .ckpt (a pickle: loading it runs code from the file)
 trust_pickle: false
 # only create the study, q_base and the prior, then exit (run once before parallel workers)
