@@ -129,7 +129,8 @@ class TargetEarlyStopping:
         accepted = result["mean_score"] >= q_base - self.delta_acc
         confirmation = study.user_attrs.get(CONFIRMATIONS, {}).get(trial.user_attrs["signature"])
         record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
-                  **({"confirmed": confirmation["pooled"]} if confirmation else {}), "formal": result["mean_score"], "q_base": q_base, "delta_acc": self.delta_acc, "accepted": accepted,
+                  **({"confirmed": confirmation["pooled"]} if confirmation else {}),
+                  "formal": result["mean_score"], "q_base": q_base, "delta_acc": self.delta_acc, "accepted": accepted,
                   "evaluations_before": len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))}
         # re-read just before writing: another worker may have appended meanwhile
         study.set_user_attr(VERIFICATIONS, study.user_attrs.get(VERIFICATIONS, []) + [record])
