@@ -77,21 +77,3 @@ class _Recorder:
         self.obs.append(torch.as_tensor(obs_dict["obs"], dtype=torch.float32)[:, : self.config.n_obs_steps].clone())
         return self.policy.predict_action(obs_dict, generator=generator)
 
-
-def study_bank(policy, task: str, n_episodes: int, run_dir, study, log=print) -> ObservationBank:
-    """A search's bank: recorded once (``n_episodes`` uncached rollouts from :data:`BANK_SEED_START`), kept in the
-    run folder and uploaded as an artifact of the study; a resumed search reads it back."""
-    from pathlib import Path
-
-    from optuna.artifacts import FileSystemArtifactStore, upload_artifact
-
-    path = Path(run_dir) / f"openloop_bank_{n_episodes}.npz"
-    if path.exists():
-        return ObservationBank.from_npz(path)
-    log(f"recording the open-loop bank: {n_episodes} uncached rollouts ...")
-    bank = ObservationBank.record(policy, task, n_episodes, BANK_SEED_START)
-    bank.to_npz(path)
-    (Path(run_dir) / "artifacts").mkdir(parents=True, exist_ok=True)
-    upload_artifact(artifact_store=FileSystemArtifactStore(str(Path(run_dir) / "artifacts")), file_path=str(path),
-                    study_or_trial=study)
-    return bank

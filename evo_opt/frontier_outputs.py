@@ -66,20 +66,14 @@ def markdown(result: dict) -> str:
 
 
 def write_frontier(result: dict, folder: Path, studies: list) -> None:
-    from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
-
     from evo_opt.figures import write_figure
+    from evo_opt.run_folder import upload_once
 
     (folder / "frontier.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
     (folder / "frontier.md").write_text(markdown(result))
     written = write_figure(figure(result), folder / "frontier")
-    store = FileSystemArtifactStore(str(folder / "artifacts"))
-    (folder / "artifacts").mkdir(exist_ok=True)
     for study in {s.study_name: s for s in studies}.values():
-        names = {meta.filename for meta in get_all_artifact_meta(study)}
-        for path in written:
-            if Path(path).name not in names:  # a rerun rewrites the files, not the artifacts
-                upload_artifact(artifact_store=store, file_path=path, study_or_trial=study)
+        upload_once(study, folder, written)
 
 
 def fmt(value) -> str:

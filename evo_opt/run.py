@@ -142,7 +142,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.dashboard import LiveDashboard
     from evo_opt.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.results import matching_evaluation
-    from evo_opt.run_folder import default_storage, this_command, write_run_record
+    from evo_opt.run_folder import default_storage, study_bank, this_command, write_run_record
     from evo_opt.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
                                  wait_for_running)
     from evo_opt.study_report import publish_files, write_study_report
@@ -151,7 +151,6 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
     from evo_opt.objectives.openloop_pruner import OpenLoopPruner
-    from evo_opt.fidelity import study_bank
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
     check_study_settings(cfg.study)

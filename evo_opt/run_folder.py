@@ -1,5 +1,6 @@
 """A search's run folder (``runs/<study>/``): its ``run.json`` says where the study lives (storage URL, study name),
-which preset and weights it searches, so every reader opens the study from it instead of guessing."""
+which preset and weights it searches, so every reader opens the study from it instead of guessing; its
+``artifacts/`` holds the files uploaded as the study's artifacts; its open-loop bank, where a search prunes by it."""
 
 from __future__ import annotations
 
@@ -50,3 +51,32 @@ def run_record(run_dir: str | Path) -> dict:
 def load_run_study(run_dir: str | Path, **kwargs) -> optuna.Study:
     record = run_record(run_dir)
     return optuna.load_study(study_name=record["study"], storage=record["storage"], **kwargs)
+
+
+def upload_once(study: optuna.Study, folder: str | Path, paths) -> None:
+    """Upload each file of ``paths`` as an artifact of ``study`` into ``folder/artifacts`` (``optuna-dashboard ...
+    --artifact-dir <folder>/artifacts`` lists them), once per file name: a rerun rewrites the files, not the artifacts."""
+    from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
+
+    (Path(folder) / "artifacts").mkdir(parents=True, exist_ok=True)
+    store = FileSystemArtifactStore(str(Path(folder) / "artifacts"))
+    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
+    for path in paths:
+        if Path(path).name not in uploaded:
+            upload_artifact(artifact_store=store, file_path=str(path), study_or_trial=study)
+
+
+def study_bank(policy, task: str, n_episodes: int, run_dir, study, log=print):
+    """A search's open-loop bank (:class:`~evo_opt.fidelity.ObservationBank`): recorded once (``n_episodes``
+    uncached rollouts from :data:`~evo_opt.fidelity.BANK_SEED_START`), kept in the run folder and uploaded as an
+    artifact of the study; a resumed search reads it back."""
+    from evo_opt.fidelity import BANK_SEED_START, ObservationBank
+
+    path = Path(run_dir) / f"openloop_bank_{n_episodes}.npz"
+    if path.exists():
+        return ObservationBank.from_npz(path)
+    log(f"recording the open-loop bank: {n_episodes} uncached rollouts ...")
+    bank = ObservationBank.record(policy, task, n_episodes, BANK_SEED_START)
+    bank.to_npz(path)
+    upload_once(study, run_dir, [path])
+    return bank

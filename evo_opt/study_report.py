@@ -14,13 +14,13 @@ import numpy as np
 import optuna
 import plotly.graph_objects as go
 import torch
-from optuna.artifacts import FileSystemArtifactStore, get_all_artifact_meta, upload_artifact
 from optuna.trial import TrialState
 
 from evo_opt.cli import write_json
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
 from evo_opt.results import brief
+from evo_opt.run_folder import upload_once
 from evo_opt.objectives.early_stopping import CONFIRMATIONS, Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
 from evo_opt.trial_schedule import schedule_of
 
@@ -50,16 +50,12 @@ def trajectory_figure(study: optuna.Study) -> go.Figure:
 def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
     """Write ``files`` ({file name: plotly figure (HTML) or data (JSON)}) into ``run_dir`` and upload each once as an
     artifact of the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
-    store = FileSystemArtifactStore(str(run_dir / "artifacts"))
-    (run_dir / "artifacts").mkdir(parents=True, exist_ok=True)
-    uploaded = {meta.filename for meta in get_all_artifact_meta(study)}
     for name, content in files.items():
         if isinstance(content, go.Figure):
             content.write_html(run_dir / name, include_plotlyjs="cdn")
         else:
             write_json(run_dir / name, content, indent=None)
-        if name not in uploaded:  # a rerun rewrites the files, not the artifacts
-            upload_artifact(artifact_store=store, file_path=str(run_dir / name), study_or_trial=study)
+    upload_once(study, run_dir, [run_dir / name for name in files])
 
 
 def best_trial(study: optuna.Study, objective, log=print):
