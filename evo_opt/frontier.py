@@ -10,7 +10,9 @@ and each method's cheapest accepted point with its final 3 × 50.
   cuts down the full schedule), the preset's seed schedules, and random cuts of the accepted one,
   plus the sampler's usual initial population. The cut and the preset's seeds get a formal evaluation
   at once, so a rung where one of them still holds costs a quick and a formal evaluation each. The ladder stops at the first rung that reaches its cap
-  without an accepted schedule; that rung's best schedule still gets a formal evaluation.
+  without an accepted schedule; that rung's best schedule still gets a formal evaluation. An accepted rung's
+  final 3 × 50 runs after its point is stored, so a ladder cut off during a final keeps the rung and, resumed
+  (also from a ``frontier.json``), goes on with the final.
 * ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
   with DDIM at N steps, uncached.
 * ``evo_ddim`` — EVO on a DDIM lattice: the policy sampled with DDIM at ``lattice_steps`` and
@@ -39,6 +41,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, write_frontier
 from evo_opt.frontier_points import Points, adopt_frontier, earlier_frontier
+from evo_opt.results import brief
 from evo_opt.run import _check_groups, check_study_settings, run_job, search
 from evo_opt.run_folder import default_storage
 from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_key
@@ -117,11 +120,13 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         if accepted:
             best = min(accepted, key=lambda p: p["gflops"])
             if best.get("final") is None and not f.report_only:  # the baselines' final 3 x 50, once (searches made their own)
-                log(f"final evaluation of {method}'s cheapest accepted point ({best['key']}) ...")
-                best = _with_final(best, policy, task, protocol, point)
+                best = _with_final(best, policy, task, protocol, point, log)
                 points = [best if p["key"] == best["key"] else p for p in points]
             cheapest[method] = best["key"]
-    adopt_shared_evaluations(points_study, storage, settings, log=lambda *_: None)  # a rung's search computed the final
+    adopt_shared_evaluations(points_study, storage, settings, log=lambda *_: None)  # e.g. from a run's search
+    if "final_uncached" not in points_study.user_attrs and not f.report_only:
+        log("final evaluation of the uncached policy ...")
+        points_study.set_user_attr("final_uncached", brief(objective.final(None, points_study)))
     full = _full_point(policy, points_study)
     result = {
         "format": FORMAT, "task": task, "checkpoint": cfg.study.checkpoint, "weights_sha256": settings["weights_sha256"],
@@ -185,13 +190,16 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             above = _accepted(done, storage)
             if "schedule" not in done:  # stored before points held their schedule: add it, for a later resume_from
                 done = point.amend(done | {"schedule": above[0].to_dict()})
+            if done.get("final") is None and not point.report_only:  # accepted, its final cut off: go on with it
+                done = _with_final(done, policy, cfg.study.task, protocol, point, log)
             points.append(done)
             continue
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
             rung.study.ddim_steps = lattice_steps
-            rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), True
+            # the final 3 x 50 comes after the point is stored, so a ladder cut off during it keeps the formal result
+            rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), False
             # seeds: the cut of the schedule accepted above and the preset's own (each verified at once), random cuts
             thin, *cuts = descended_seeds(*above, cfg.frontier, m, folder / name)
             preset = list(cfg.study.seed_schedules or [])
@@ -207,6 +215,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         points.append(point(f"{method}:M{m}", lambda: _search_record(summary, study, method, m, lattice_steps, best, formal())))
         if not accepted:
             break
+        points[-1] = _with_final(points[-1], policy, cfg.study.task, protocol, point, log)
         above = _accepted(points[-1], storage)
     return points
 
@@ -283,12 +292,13 @@ def _uncached_record(policy, task, protocol, n: int) -> dict:
             "final": None}
 
 
-def _with_final(p: dict, policy, task, protocol, point: Points) -> dict:
-    from evo_opt.results import brief
+def _with_final(p: dict, policy, task, protocol, point: Points, log) -> dict:
+    """``p`` with its final 3 x 50 (finished seed groups are kept in the frontier study: a cut-off one goes on)."""
     from evo_opt.schedule import Schedule
     from evo_opt.objectives.rollout import RolloutObjective
 
-    peer = policy.with_ddim(p["n"]) if p["method"] == "ddim" else policy
+    log(f"final evaluation of {p['key']} ({protocol.final_groups} x {protocol.final_episodes}) ...")
+    peer = policy.with_ddim(p["n"]) if p["n"] else policy  # DDIM-N, or EVO on the DDIM-N lattice
     schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None
     return point.amend(p | {"final": brief(RolloutObjective(peer, task, 0, protocol).final(schedule, point.study))})
 

@@ -153,14 +153,21 @@ def test_a_frontier_goes_on_from_an_earlier_frontier_json_without_evaluating_it_
     methods = "frontier.methods=[efficientvla,evo]"
     first = frontier_cli(tmp_path / "a", tiny_checkpoint, "study.delta_acc=1", methods, "frontier.rungs=[4]")
     assert first.returncode == 0, first.stderr[-3000:]
-    earlier = tmp_path / "a" / "pusht_m8-evo-frontier" / "frontier.json"
-    adopted = {p["key"]: p for p in json.loads(earlier.read_text())["points"]}
+    written = json.loads((tmp_path / "a" / "pusht_m8-evo-frontier" / "frontier.json").read_text())
+    assert {p["key"]: p["final"]["n_episodes"] for p in written["points"]} == {"efficientvla:M4": 2, "evo:M4": 2}
+    # as if machine A had been cut off during the accepted rung's final: its point holds no final yet
+    for p in written["points"]:
+        p["final"] = None if p["key"] == "evo:M4" else p["final"]
+    earlier = tmp_path / "a" / "cut_off.json"
+    earlier.write_text(json.dumps(written))
+    adopted = {p["key"]: p for p in written["points"]}
     # machine B, a new storage: the earlier points and q_base are taken over, the ladder goes on below them
     proc = frontier_cli(tmp_path / "b", tiny_checkpoint, "study.delta_acc=1", methods, f"frontier.resume_from={earlier}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert f"adopted from {earlier}: q_base, q_base_eval, final_uncached, efficientvla:M4, evo:M4" in proc.stdout
     assert "computing q_base" not in proc.stdout and "efficientvla:M4: formal" not in proc.stdout
     assert "efficientvla:M2: formal" in proc.stdout and "rung M=4" not in proc.stdout
+    assert "final evaluation of evo:M4 (2 x 1)" in proc.stdout  # the cut-off final goes on, the rung is not searched again
     storage = f"sqlite:///{tmp_path / 'b' / 'pusht_m8-evo-frontier' / 'study.db'}"
     assert {s.study_name for s in optuna.get_all_study_summaries(storage)} == {"pusht_m8-evo-frontier", "pusht_m8-evo-M2"}
     rung = optuna.load_study(study_name="pusht_m8-evo-M2", storage=storage)
@@ -168,8 +175,10 @@ def test_a_frontier_goes_on_from_an_earlier_frontier_json_without_evaluating_it_
     assert rung.trials[0].user_attrs[ITEMS_KEY] == above.cut_to(12).items()  # descended from the adopted schedule
     result = json.loads((tmp_path / "b" / "pusht_m8-evo-frontier" / "frontier.json").read_text())
     points = {p["key"]: p for p in result["points"]}
-    for key, p in adopted.items():  # unchanged, with who evaluated them and where they came from
-        assert points[key] == p | {"adopted_from": str(earlier)} and p["command"] == points[key]["command"]
+    for key, p in adopted.items():  # unchanged but for the final, with who evaluated them and where they came from
+        final = points[key]["final"] if key == "evo:M4" else p["final"]
+        assert points[key] == p | {"adopted_from": str(earlier), "final": final} and p["command"] == points[key]["command"]
+    assert points["evo:M4"]["final"]["n_episodes"] == 2
     assert result["q_base"] == 0.0 and result["full"]["final"] == json.loads(earlier.read_text())["full"]["final"]
     # a frontier of another target is refused before any work
     other = frontier_cli(tmp_path / "c", tiny_checkpoint, "study.delta_acc=0.5", f"frontier.resume_from={earlier}")
