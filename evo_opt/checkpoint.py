@@ -2,7 +2,7 @@
 
 Diffusion Policy workspace ``.ckpt`` files (torch/dill pickles holding ``cfg`` and
 ``state_dicts['ema_model']``) load only with ``trust_pickle=True``: unpickling runs arbitrary
-code from the file. Low-dim DP-T loads (DDPM or DDIM, with or without EMA); every other policy
+code from the file. DP-T loads, low-dim or hybrid image (DDPM or DDIM, with or without EMA); every other policy
 class, and anything else that cannot be read, is refused in one line (:class:`CheckpointError`).
 
 Example:
@@ -25,9 +25,10 @@ from pathlib import Path
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save_model
 
 from evo_opt.policy import SCHEDULERS, DiffusionPolicy, PolicyConfig
+from evo_opt.vision import encoder_output_dim
 
 WEIGHTS, CONFIG = "model.safetensors", "config.json"
 
@@ -39,8 +40,7 @@ class CheckpointError(ValueError):
 def save_policy(policy: DiffusionPolicy, folder: str | Path, metadata: dict | None = None) -> None:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    tensors = {k: v.detach().contiguous() for k, v in policy.state_dict().items()}
-    save_file(tensors, folder / WEIGHTS)
+    save_model(policy, str(folder / WEIGHTS), force_contiguous=True)  # a tensor held under two names is written once
     (folder / CONFIG).write_text(json.dumps({"policy": policy.config.to_dict(), "metadata": metadata or {}}, indent=1) + "\n")
 
 
@@ -82,8 +82,17 @@ def _a_file(path: Path) -> str:
 
 
 def load_state_strict(module: torch.nn.Module, state: dict, source: str) -> None:
-    """``load_state_dict`` with one clear error naming missing, unexpected or mis-shaped keys."""
+    """``load_state_dict`` with one clear error naming missing, unexpected or mis-shaped keys. A tensor the module
+    holds under several names (the hybrid encoder's trunk) may be given under one of them."""
     expected = module.state_dict()
+    aliases = {}
+    for k, v in expected.items():
+        aliases.setdefault((v.untyped_storage().data_ptr(), v.storage_offset(), tuple(v.shape)), []).append(k)
+    state = dict(state)
+    for names in aliases.values():
+        given = [n for n in names if n in state]
+        for name in names if given else ():
+            state.setdefault(name, state[given[0]])
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
     shapes = [f"{k} {tuple(state[k].shape)} != {tuple(v.shape)}" for k, v in expected.items()
@@ -105,13 +114,12 @@ UNSUPPORTED_POLICIES = {
     "DiffusionUnetLowdimPolicy": "a UNet (DP-C) has no transformer residual branches for the cache",
     "DiffusionUnetImagePolicy": "a UNet (DP-C) has no transformer residual branches for the cache",
     "DiffusionUnetHybridImagePolicy": "a UNet (DP-C) has no transformer residual branches for the cache",
-    "DiffusionTransformerHybridImagePolicy": "image observations: its ResNet-18 observation encoder is not built here yet",
 }
-LOWDIM_DPT = "DiffusionTransformerLowdimPolicy"
+LOWDIM_DPT, HYBRID_DPT = "DiffusionTransformerLowdimPolicy", "DiffusionTransformerHybridImagePolicy"
 
 
 def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) -> DiffusionPolicy:
-    """Load a Diffusion Policy low-dim transformer workspace checkpoint: its EMA policy, or with
+    """Load a Diffusion Policy transformer workspace checkpoint (low-dim or hybrid image): its EMA policy, or with
     ``training.use_ema: False`` its trained model; the cfg resolved as Diffusion Policy's training script does."""
     path = Path(path)
     if not path.is_file():
@@ -141,40 +149,71 @@ def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) 
 
 
 def policy_from_diffusion_policy(policy_cfg: dict, state: dict, source: str = "state dict") -> DiffusionPolicy:
-    """Build a policy from Diffusion Policy's (resolved) ``cfg.policy`` and its model's state dict."""
+    """Build a policy from Diffusion Policy's (resolved) ``cfg.policy`` and its model's state dict: a low-dim DP-T,
+    or a hybrid image DP-T (its ``obs_encoder`` and per-key normalizers too)."""
     kind = str(policy_cfg.get("_target_", LOWDIM_DPT)).rsplit(".", 1)[-1]
-    if kind != LOWDIM_DPT:
-        why = UNSUPPORTED_POLICIES.get(kind, f"only Diffusion Policy's {LOWDIM_DPT} (low-dim DP-T) is supported")
+    if kind not in (LOWDIM_DPT, HYBRID_DPT):
+        why = UNSUPPORTED_POLICIES.get(kind, f"only Diffusion Policy's {LOWDIM_DPT} and {HYBRID_DPT} (DP-T) are supported")
         raise CheckpointError(f"{source}: policy class {kind} cannot be cached here: {why}")
     try:
-        model_cfg, sched_cfg = policy_cfg["model"], policy_cfg["noise_scheduler"]
+        model_cfg, sched_cfg = (policy_cfg, policy_cfg["noise_scheduler"]) if kind == HYBRID_DPT else (
+            policy_cfg["model"], policy_cfg["noise_scheduler"])
         if model_cfg.get("n_cond_layers", 0) or not model_cfg.get("obs_as_cond", True) or not model_cfg.get("time_as_cond", True):
             raise CheckpointError(f"{source}: only DP-T with obs_as_cond, time_as_cond and the MLP cond encoder is supported")
         scheduler_class, sched = _scheduler(sched_cfg, source)
+        images = _hybrid_observations(policy_cfg, source) if kind == HYBRID_DPT else {}
+        # the hybrid policy's cfg may leave its architecture to its constructor's defaults (the paper's DP-T)
+        arch = {name: model_cfg.get(name, default) if images else model_cfg[name]
+                for name, default in (("n_layer", 8), ("n_head", 4), ("n_emb", 256))}
         config = PolicyConfig(
-            obs_dim=policy_cfg["obs_dim"], action_dim=policy_cfg["action_dim"], horizon=policy_cfg["horizon"],
-            n_obs_steps=policy_cfg["n_obs_steps"], n_action_steps=policy_cfg["n_action_steps"],
+            obs_dim=encoder_output_dim(images["obs_shapes"]) if images else policy_cfg["obs_dim"],
+            action_dim=policy_cfg["shape_meta"]["action"]["shape"][0] if images else policy_cfg["action_dim"],
+            horizon=policy_cfg["horizon"], n_obs_steps=policy_cfg["n_obs_steps"], n_action_steps=policy_cfg["n_action_steps"],
             num_inference_steps=policy_cfg.get("num_inference_steps") or sched_cfg["num_train_timesteps"],
-            n_layer=model_cfg["n_layer"], n_head=model_cfg["n_head"], n_emb=model_cfg["n_emb"],
-            p_drop_emb=model_cfg.get("p_drop_emb", 0.0), p_drop_attn=model_cfg.get("p_drop_attn", 0.3), scheduler=sched,
-            scheduler_class=scheduler_class,
+            **arch, p_drop_emb=model_cfg.get("p_drop_emb", 0.0), p_drop_attn=model_cfg.get("p_drop_attn", 0.3), scheduler=sched,
+            scheduler_class=scheduler_class, **images,
         )
     except KeyError as exc:
-        raise CheckpointError(f"{source}: its cfg.policy has no {exc.args[0]!r} (a {LOWDIM_DPT} cfg has it)") from None
+        raise CheckpointError(f"{source}: its cfg.policy has no {exc.args[0]!r} (a {kind} cfg has it)") from None
     except CheckpointError:
         raise
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, IndexError) as exc:
         raise CheckpointError(f"{source}: invalid cfg.policy ({exc})") from None
     policy = DiffusionPolicy.build(config)
-    model_state = {k[len("model."):]: v for k, v in state.items() if k.startswith("model.")}
-    load_state_strict(policy.model, model_state, source=source)
-    for name, norm in (("obs", policy.obs_normalizer), ("action", policy.action_normalizer)):
+    parts = [(policy.model, "model.")] + ([(policy.obs_encoder, "obs_encoder.")] if images else [])
+    for module, prefix in parts:
+        load_state_strict(module, {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}, source=source)
+    normalizers = dict(policy.obs_normalizers) if images else {"obs": policy.obs_normalizer}
+    for name, norm in normalizers.items() | {("action", policy.action_normalizer)}:
         for field in ("scale", "offset"):
             key = f"normalizer.params_dict.{name}.{field}"
-            if key not in state:
-                raise CheckpointError(f"{source} does not match its config: missing {key}")
+            if key not in state or state[key].numel() != getattr(norm, field).numel():
+                raise CheckpointError(f"{source} does not match its config: "
+                                      + (f"missing {key}" if key not in state else f"{key} holds {state[key].numel()} numbers"))
             getattr(norm, field).copy_(state[key].reshape(-1))
     return policy.eval()
+
+
+def _hybrid_observations(policy_cfg: dict, source: str) -> dict:
+    """The hybrid image policy's observation keys (``shape_meta.obs``, in order) and crop, for :class:`PolicyConfig`;
+    the encoders this project does not reproduce are refused in one line."""
+    # (option, its default in Diffusion Policy, the value built here, why another is refused)
+    for option, default, wanted, why in (
+            ("obs_encoder_group_norm", False, True, "its ResNet-18 keeps BatchNorm (only GroupNorm is built here)"),
+            ("eval_fixed_crop", False, True, "it crops at random at evaluation (only the fixed centre crop is built here)"),
+            ("pred_action_steps_only", False, False, "it predicts only the executed actions")):
+        if policy_cfg.get(option, default) != wanted:
+            raise CheckpointError(f"{source}: {HYBRID_DPT} with {option}={policy_cfg.get(option, default)} "
+                                  f"cannot be loaded here: {why}")
+    obs_shapes = {}
+    for key, attr in policy_cfg["shape_meta"]["obs"].items():
+        kind = attr.get("type", "low_dim")
+        if kind not in ("rgb", "low_dim") or (kind == "rgb") != (len(attr["shape"]) == 3):
+            raise CheckpointError(f"{source}: observation {key} of type {kind} and shape {list(attr['shape'])}: "
+                                  "only rgb (C, H, W) and low_dim (D,) observations are supported")
+        obs_shapes[key] = tuple(attr["shape"])
+    crop = policy_cfg.get("crop_shape", (76, 76))
+    return {"obs_shapes": obs_shapes, "crop_shape": None if crop is None else tuple(crop)}
 
 
 def _scheduler(sched_cfg: dict, source: str) -> tuple[str, dict]:

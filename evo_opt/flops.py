@@ -1,7 +1,8 @@
 """Analytic FLOPs of one action query, uncached and under a cache schedule.
 
 Counted as ``torch.utils.flop_counter.FlopCounterMode`` counts: 2 FLOPs per multiply-add of
-every matrix product (linear layers and the two products of attention); element-wise work
+every matrix product (linear layers, the two products of attention and, in a hybrid image policy's
+encoder, the convolutions); element-wise work
 (norms, softmax, activations, the DDPM update) is not counted. The test suite checks these
 formulas against FlopCounterMode on both the reference path and the cached path.
 
@@ -55,15 +56,47 @@ def _io_per_step(cfg, batch: int) -> int:
     return 2 * batch * m.horizon * m.input_dim * m.n_emb + 2 * batch * m.horizon * m.n_emb * m.output_dim
 
 
+def _conv(in_channels: int, out_channels: int, kernel: int, side: tuple[int, int]) -> int:
+    """A bias-free-or-not convolution onto a ``side`` output map (the bias is element-wise work)."""
+    return 2 * in_channels * out_channels * kernel * kernel * side[0] * side[1]
+
+
+def _half(side: tuple[int, int]) -> tuple[int, int]:
+    return tuple((n - 1) // 2 + 1 for n in side)
+
+
+def _visual_core(channels: int, side: tuple[int, int], feature_dim: int = 64, num_kp: int = 32) -> int:
+    """One image through the hybrid encoder's ResNet-18 trunk (GroupNorm), spatial softmax and linear."""
+    side = _half(side)
+    flops = _conv(channels, 64, 7, side)
+    side, width = _half(side), 64  # the max pool
+    for i, out in enumerate((64, 128, 256, 512)):
+        if i:
+            side = _half(side)
+        flops += _conv(width, out, 3, side) + 3 * _conv(out, out, 3, side)  # two basic blocks
+        flops += _conv(width, out, 1, side) if width != out else 0  # the first block's downsample
+        width = out
+    return flops + _conv(512, num_kp, 1, side) + 2 * 2 * num_kp * feature_dim
+
+
+def encoder_flops(cfg, batch: int = 1) -> int:
+    """The hybrid image policy's observation encoder, once per query: every image of every observation step
+    (0 for a low-dim policy). It is never cached."""
+    if cfg.obs_shapes is None:
+        return 0
+    images = [shape for shape in cfg.obs_shapes.values() if len(shape) == 3]
+    return batch * cfg.n_obs_steps * sum(_visual_core(c, tuple(cfg.crop_shape or (h, w))) for c, h, w in images)
+
+
 def reference_flops(cfg, batch: int = 1) -> int:
-    """Uncached Diffusion Policy loop: the whole transformer at every step."""
+    """Uncached Diffusion Policy loop: the whole transformer at every step (and a hybrid's encoder once)."""
     m = cfg.model
     u = unit_flops(cfg, batch)
     kv = 2 * batch * m.n_cond_tokens * m.n_emb * 2 * m.n_emb
     obs_emb = 2 * batch * m.n_obs_steps * m.cond_dim * m.n_emb
     encoder = 2 * 2 * batch * m.n_cond_tokens * m.n_emb * 4 * m.n_emb
     per_step = m.n_layer * (u.sa + u.ca + kv + u.ffn) + obs_emb + encoder + _io_per_step(cfg, batch)
-    return cfg.num_inference_steps * per_step
+    return cfg.num_inference_steps * per_step + encoder_flops(cfg, batch)
 
 
 def _layers_with_cross_attention(schedule: Schedule) -> int:
@@ -72,14 +105,16 @@ def _layers_with_cross_attention(schedule: Schedule) -> int:
 
 
 def schedule_flops(cfg, schedule: Schedule, batch: int = 1) -> int:
-    """Cached loop: executed branches, plus per-query observation memory and its keys/values."""
+    """Cached loop: executed branches, plus per-query observation memory and its keys/values (and a hybrid's
+    encoder)."""
     m = cfg.model
     u = unit_flops(cfg, batch)
     counts = schedule.mask().sum(axis=1)
     branches = sum(int(n) * u.of(b) for b, n in enumerate(counts))
     ca_layers = _layers_with_cross_attention(schedule)
     obs_kv = ca_layers * 2 * batch * m.n_obs_steps * m.n_emb * 2 * m.n_emb
-    return branches + _obs_memory(cfg, batch) + obs_kv + schedule.n_steps * _io_per_step(cfg, batch)
+    return (branches + _obs_memory(cfg, batch) + obs_kv + schedule.n_steps * _io_per_step(cfg, batch)
+            + encoder_flops(cfg, batch))
 
 
 def schedule_setup_flops(cfg, schedule: Schedule) -> int:

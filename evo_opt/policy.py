@@ -1,7 +1,10 @@
-"""Low-dim DP-T policy: Diffusion Policy's normalizer, DDPM sampling and action interface.
+"""DP-T policy: Diffusion Policy's normalizer, DDPM sampling and action interface.
 
 ``predict_action({"obs": (B, To, Do)}) -> {"action": (B, Ta, Da), "action_pred": (B, T, Da)}``
-with actions in environment units. Sampling is DDPM as Diffusion Policy configures it
+with actions in environment units (Diffusion Policy's low-dim DP-T). With ``PolicyConfig.obs_shapes`` it is
+Diffusion Policy's hybrid image DP-T instead: ``predict_action({key: (B, To, *shape)})``, images as float CHW in
+[0, 1], each observation step through :class:`evo_opt.vision.ObsEncoder` (once per query, never cached) into
+the transformer's condition. Sampling is DDPM as Diffusion Policy configures it
 (100 steps, ``squaredcos_cap_v2``, epsilon prediction, ``clip_sample``; the model may instead
 predict the clean actions, Diffusion Policy's other option, or diffusers' velocity), with diffusers'
 ``DDPMScheduler`` as the source of truth. A cache schedule is attached with
@@ -24,6 +27,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from evo_opt.model import DPTConfig, TransformerForDiffusion
+from evo_opt.vision import ObsEncoder, encoder_output_dim
 
 DP_SCHEDULER = dict(
     num_train_timesteps=100, beta_start=0.0001, beta_end=0.02, beta_schedule="squaredcos_cap_v2",
@@ -54,8 +58,21 @@ class PolicyConfig:
     p_drop_attn: float = 0.3
     scheduler: dict = field(default_factory=lambda: dict(DP_SCHEDULER))
     scheduler_class: str = "DDPMScheduler"  # a key of SCHEDULERS; ``scheduler`` holds its arguments
+    # the hybrid image policy's observation keys in the checkpoint's order: (C, H, W) an image, (D,) a low-dim key;
+    # obs_dim is then the encoder's feature size (None: one flat low-dim observation of obs_dim numbers)
+    obs_shapes: dict | None = None
+    crop_shape: tuple | None = None  # the images' eval-time centre crop (None: uncropped)
 
     def __post_init__(self):
+        if self.obs_shapes is not None:
+            shapes = {str(k): tuple(int(n) for n in v) for k, v in self.obs_shapes.items()}
+            object.__setattr__(self, "obs_shapes", shapes)  # JSON gives lists: one canonical form
+            object.__setattr__(self, "crop_shape", None if self.crop_shape is None else tuple(self.crop_shape))
+            features = encoder_output_dim(shapes)
+            if self.obs_dim != features:
+                raise ValueError(f"obs_dim={self.obs_dim}: the encoder of obs_shapes {shapes} gives {features} features")
+        elif self.crop_shape is not None:
+            raise ValueError("crop_shape needs obs_shapes (images to crop)")
         if self.scheduler_class not in SCHEDULERS:
             raise ValueError(f"scheduler_class={self.scheduler_class!r}: the cache reproduces {' and '.join(SCHEDULERS)} only")
         if not 1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1:
@@ -121,13 +138,18 @@ class MinMaxNormalizer(nn.Module):
 
 
 class DiffusionPolicy(nn.Module):
-    """Frozen-weight inference plus the training loss of Diffusion Policy's low-dim DP-T."""
+    """Frozen-weight inference plus the training loss of Diffusion Policy's DP-T (low-dim, or hybrid image)."""
 
     def __init__(self, config: PolicyConfig, model: TransformerForDiffusion):
         super().__init__()
         self.config = config
         self.model = model
-        self.obs_normalizer = MinMaxNormalizer(config.obs_dim)
+        if config.obs_shapes is None:
+            self.obs_normalizer = MinMaxNormalizer(config.obs_dim)
+        else:  # per key, as Diffusion Policy's normalizer: an image's one scale and offset maps [0, 1] to [-1, 1]
+            self.obs_normalizers = nn.ModuleDict({k: MinMaxNormalizer(1 if len(shape) == 3 else shape[0])
+                                                  for k, shape in config.obs_shapes.items()})
+            self.obs_encoder = ObsEncoder(config.obs_shapes, config.crop_shape)
         self.action_normalizer = MinMaxNormalizer(config.action_dim)
         self.noise_scheduler = SCHEDULERS[config.scheduler_class](**config.scheduler)
         self.cache = None  # set by evo_opt.cache.apply_schedule
@@ -139,7 +161,8 @@ class DiffusionPolicy(nn.Module):
     def with_ddim(self, num_inference_steps: int) -> "DiffusionPolicy":
         """The same weights sampled with diffusers' DDIM (eta 0) in fewer steps: the "fewer steps" peer."""
         peer = DiffusionPolicy(replace(self.config, num_inference_steps=num_inference_steps), self.model)
-        peer.obs_normalizer, peer.action_normalizer = self.obs_normalizer, self.action_normalizer
+        for name, module in self.named_children():  # the same modules, not copies
+            setattr(peer, name, module)
         peer.noise_scheduler = DDIMScheduler.from_config(self.noise_scheduler.config)
         return peer.train(self.training)
 
@@ -147,16 +170,43 @@ class DiffusionPolicy(nn.Module):
     @torch.no_grad()
     def predict_action(self, obs_dict: dict, generator: torch.Generator | None = None) -> dict:
         c = self.config
-        device = self.obs_normalizer.scale.device  # the policy's device; ``generator`` must live there too
-        obs = torch.as_tensor(obs_dict["obs"], dtype=torch.float32, device=device)
-        if obs.ndim != 3 or obs.shape[1] < c.n_obs_steps or obs.shape[2] != c.obs_dim:
-            raise ValueError(f"obs must be (B, >={c.n_obs_steps}, {c.obs_dim}), got {tuple(obs.shape)}")
-        cond = self.obs_normalizer.normalize(obs[:, : c.n_obs_steps])
-        noise = torch.randn((obs.shape[0], c.horizon, c.action_dim), generator=generator, device=device)
+        device = self.action_normalizer.scale.device  # the policy's device; ``generator`` must live there too
+        cond = self.condition(obs_dict["obs"] if c.obs_shapes is None else obs_dict)
+        noise = torch.randn((cond.shape[0], c.horizon, c.action_dim), generator=generator, device=device)
         sample = (self.cache or self).denoise(noise, cond, generator)
         action_pred = self.action_normalizer.unnormalize(sample)
         start = c.n_obs_steps - 1
         return {"action": action_pred[:, start : start + c.n_action_steps], "action_pred": action_pred}
+
+    def condition(self, obs) -> torch.Tensor:
+        """The transformer's condition ``(B, To, obs_dim)``: the first ``n_obs_steps`` of ``obs`` (a ``(B, >=To, Do)``
+        tensor, or for the hybrid policy a dict of ``(B, >=To, *shape)``) normalized, each step of the hybrid's
+        through its encoder (one batch of ``B * To``, as Diffusion Policy does)."""
+        c, to = self.config, self.config.n_obs_steps
+        device = self.action_normalizer.scale.device
+        if c.obs_shapes is None:
+            obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
+            if obs.ndim != 3 or obs.shape[1] < to or obs.shape[2] != c.obs_dim:
+                raise ValueError(f"obs must be (B, >={to}, {c.obs_dim}), got {tuple(obs.shape)}")
+            return self.obs_normalizer.normalize(obs[:, :to])
+        missing = [k for k in c.obs_shapes if k not in obs]
+        if missing:
+            raise ValueError(f"the observation has no {', '.join(missing)} (the policy observes {', '.join(c.obs_shapes)})")
+        steps = {}
+        for key, shape in c.obs_shapes.items():
+            x = torch.as_tensor(obs[key], dtype=torch.float32, device=device)
+            if x.ndim != 2 + len(shape) or x.shape[1] < to or tuple(x.shape[2:]) != shape:
+                raise ValueError(f"{key} must be (B, >={to}, {', '.join(map(str, shape))}), got {tuple(x.shape)}")
+            steps[key] = self.obs_normalizers[key].normalize(x[:, :to]).flatten(0, 1)
+        batch = next(iter(steps.values())).shape[0] // to
+        return self.obs_encoder(steps).reshape(batch, to, -1)
+
+    def example_observation(self, batch: int = 1, generator: torch.Generator | None = None) -> dict:
+        """A random observation ``predict_action`` takes (e.g. to time or count one query)."""
+        c = self.config
+        if c.obs_shapes is None:
+            return {"obs": torch.randn(batch, c.n_obs_steps, c.obs_dim, generator=generator)}
+        return {k: torch.rand(batch, c.n_obs_steps, *shape, generator=generator) for k, shape in c.obs_shapes.items()}
 
     def denoise(self, sample: torch.Tensor, cond: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         """The uncached reference loop, as Diffusion Policy's ``conditional_sample``."""
@@ -169,11 +219,12 @@ class DiffusionPolicy(nn.Module):
 
     # ---- training ----------------------------------------------------------------------
     def compute_loss(self, obs: torch.Tensor, action: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Denoising MSE on a batch of windows ``obs (B, T, Do)``, ``action (B, T, Da)``.
+        """Denoising MSE on a batch of windows ``obs (B, T, Do)`` (the hybrid's: a dict, see :meth:`condition`),
+        ``action (B, T, Da)``.
 
         The target is the noise (``prediction_type`` epsilon, Diffusion Policy's default), the
         clean action chunk (``sample``) or the velocity (``v_prediction``)."""
-        cond = self.obs_normalizer.normalize(obs[:, : self.config.n_obs_steps])
+        cond = self.condition(obs)
         target = self.action_normalizer.normalize(action)
         noise = torch.randn(target.shape, generator=generator, device=target.device)
         steps = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (target.shape[0],), generator=generator,

@@ -115,6 +115,11 @@ def centre_crop(x: torch.Tensor, height: int, width: int) -> torch.Tensor:
     return x[..., top:top + height, left:left + width]
 
 
+def encoder_output_dim(shape_meta: dict[str, tuple[int, ...]], feature_dim: int = 64) -> int:
+    """The feature size of :class:`ObsEncoder` on ``shape_meta`` (``feature_dim`` per image, a low-dim key's own)."""
+    return sum(feature_dim if len(shape) == 3 else shape[0] for shape in shape_meta.values())
+
+
 class ObsEncoder(nn.Module):
     """``shape_meta``: the observation keys in the checkpoint's order, ``(C, H, W)`` for an image, ``(D,)`` for a
     low-dim key. Maps a dict of normalized ``(N, *shape)`` tensors to ``(N, output_dim)`` features."""
@@ -127,7 +132,7 @@ class ObsEncoder(nn.Module):
         images = [key for key, shape in self.shape_meta.items() if len(shape) == 3]
         self.obs_nets = nn.ModuleDict({key: VisualCore(self.shape_meta[key][0], self.crop_shape or self.shape_meta[key][1:],
                                                        feature_dim, num_kp) for key in images})
-        self.output_dim = sum(feature_dim if key in self.obs_nets else shape[0] for key, shape in self.shape_meta.items())
+        self.output_dim = encoder_output_dim(self.shape_meta, feature_dim)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         features = []

@@ -202,8 +202,6 @@ def test_an_unresolved_cfg_resolves_as_diffusion_policys_training_script_does(tm
 @pytest.mark.parametrize("cfg, message", [
     ({"_target_": "diffusion_policy.policy.diffusion_unet_lowdim_policy.DiffusionUnetLowdimPolicy", "model": {}},
      "policy class DiffusionUnetLowdimPolicy cannot be cached here: a UNet"),
-    ({"_target_": "diffusion_policy.policy.diffusion_transformer_hybrid_image_policy.DiffusionTransformerHybridImagePolicy"},
-     "policy class DiffusionTransformerHybridImagePolicy cannot be cached here: image observations"),
     ({"_target_": "my.own.Policy"}, "policy class Policy cannot be cached here: only Diffusion Policy's DiffusionTransformerLowdimPolicy"),
     (DP_POLICY_CFG | {"noise_scheduler": {"_target_": "diffusers.DPMSolverMultistepScheduler"}},
      "noise scheduler DPMSolverMultistepScheduler: the cache reproduces DDPMScheduler and DDIMScheduler only"),
@@ -214,4 +212,137 @@ def test_an_unresolved_cfg_resolves_as_diffusion_policys_training_script_does(tm
 def test_every_other_checkpoint_kind_is_refused_in_one_line(tmp_path, cfg, message):
     with pytest.raises(CheckpointError, match=message) as refused:
         load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "x.ckpt", {"policy": cfg}), trust_pickle=True)
+    assert "\n" not in str(refused.value)
+
+
+HYBRID = "diffusion_policy.policy.diffusion_transformer_hybrid_image_policy.DiffusionTransformerHybridImagePolicy"
+PUSHT_IMAGE_META = {"obs": {"image": {"shape": [3, 96, 96], "type": "rgb"}, "agent_pos": {"shape": [2], "type": "low_dim"}},
+                    "action": {"shape": [2]}}
+# a hybrid image DP-T cfg as Diffusion Policy's image Push-T config writes it (small sizes)
+HYBRID_CFG = {"_target_": HYBRID, "shape_meta": "${shape_meta}", "horizon": 10, "n_action_steps": 8, "n_obs_steps": 2,
+              "num_inference_steps": 100, "crop_shape": [84, 84], "obs_encoder_group_norm": True, "eval_fixed_crop": True,
+              "n_layer": 2, "n_cond_layers": 0, "n_head": 4, "n_emb": 32, "p_drop_emb": 0.0, "p_drop_attn": 0.3,
+              "causal_attn": True, "time_as_cond": True, "obs_as_cond": True, "pred_action_steps_only": False,
+              "noise_scheduler": {"_target_": "diffusers.schedulers.scheduling_ddpm.DDPMScheduler"} | DP_POLICY_CFG["noise_scheduler"]}
+
+
+def hybrid_state(seed=0) -> dict:
+    """A hybrid image DP-T state dict in Diffusion Policy's layout: the transformer's keys written by hand
+    (conditioned on the encoder's 66 features), the encoder's from ObsEncoder (its layout is checked in
+    tests/test_vision.py) with random weights, and the normalizer's keys, input statistics included."""
+    from evo_opt.vision import ObsEncoder
+
+    g = torch.Generator().manual_seed(seed)
+    encoder = ObsEncoder({"image": (3, 96, 96), "agent_pos": (2,)}, crop_shape=(84, 84))
+    state = {f"model.{k}": v for k, v in diffusion_policy_state(E=32, Do=66, T=10, seed=seed).items()}
+    state |= {f"obs_encoder.{k}": v + 0.05 * torch.randn(v.shape, generator=g) if v.is_floating_point() and "pos_" not in k
+              and "temperature" not in k else v for k, v in encoder.state_dict().items()}
+    for name, scale, offset in (("image", [2.0], [-1.0]), ("agent_pos", [0.004, 0.005], [-1.0, -1.2]), ("action", [0.004, 0.004], [-1.0, -1.0])):
+        state[f"normalizer.params_dict.{name}.scale"] = torch.tensor(scale)
+        state[f"normalizer.params_dict.{name}.offset"] = torch.tensor(offset)
+        for stat in ("min", "max", "mean", "std"):
+            state[f"normalizer.params_dict.{name}.input_stats.{stat}"] = torch.zeros(len(scale))
+    state["mask_generator._dummy_variable"] = torch.empty(0)
+    return state
+
+
+def hybrid_ckpt(path, policy_cfg=None, state=None):
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.create({"shape_meta": PUSHT_IMAGE_META, "policy": policy_cfg or HYBRID_CFG})
+    return workspace_ckpt(path, cfg, ema_model=state or hybrid_state())
+
+
+def image_obs(batch=3, seed=1):
+    g = torch.Generator().manual_seed(seed)
+    return {"image": torch.rand(batch, 2, 3, 96, 96, generator=g), "agent_pos": 400 * torch.rand(batch, 2, 2, generator=g)}
+
+
+def test_a_hybrid_image_checkpoint_conditions_on_each_observation_step_s_features(tmp_path):
+    """Each step's image mapped [0, 1] -> [-1, 1] and its agent position normalized by the checkpoint's own
+    normalizer, through the encoder (its centre crop, ResNet-18, spatial softmax; the low-dim key after the image)."""
+    from evo_opt.vision import ObsEncoder
+
+    state = hybrid_state()
+    policy = load_diffusion_policy_ckpt(hybrid_ckpt(tmp_path / "image.ckpt", state=state), trust_pickle=True)
+    c = policy.config
+    assert c.obs_shapes == {"image": (3, 96, 96), "agent_pos": (2,)} and c.crop_shape == (84, 84) and c.obs_dim == 66
+    assert torch.equal(policy.model.head.weight, state["model.head.weight"])
+    encoder = ObsEncoder({"image": (3, 96, 96), "agent_pos": (2,)}, crop_shape=(84, 84)).eval()
+    encoder.load_state_dict({k[len("obs_encoder."):]: v for k, v in state.items() if k.startswith("obs_encoder.")})
+    obs = image_obs()
+    with torch.no_grad():
+        cond = policy.condition(obs)
+        for b in range(3):
+            for t in range(2):
+                one = {"image": 2 * obs["image"][b:b + 1, t] - 1,
+                       "agent_pos": obs["agent_pos"][b:b + 1, t] * torch.tensor([0.004, 0.005]) - torch.tensor([1.0, 1.2])}
+                assert torch.allclose(cond[b, t], encoder(one)[0], atol=1e-5)
+    assert policy.predict_action(obs)["action"].shape == (3, 8, 2)
+    with pytest.raises(ValueError, match=r"image must be \(B, >=2, 3, 96, 96\), got \(3, 2, 96, 96, 3\)"):
+        policy.predict_action(obs | {"image": obs["image"].permute(0, 1, 3, 4, 2)})
+    with pytest.raises(ValueError, match="the observation has no agent_pos"):
+        policy.predict_action({"image": obs["image"]})
+
+
+def test_the_cache_on_a_hybrid_image_policy_is_exact_and_its_flops_count_the_encoder_once(tmp_path):
+    import numpy as np
+    from torch.nn.attention import SDPBackend, sdpa_kernel
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from evo_opt.cache import apply_schedule
+    from evo_opt.flops import encoder_flops, reference_flops, schedule_flops
+    from evo_opt.schedule import Schedule
+
+    policy = load_diffusion_policy_ckpt(hybrid_ckpt(tmp_path / "image.ckpt"), trust_pickle=True).with_ddim(6)
+    obs = image_obs(batch=2)
+
+    def act():
+        return policy.predict_action(obs, generator=torch.Generator().manual_seed(0))["action_pred"]
+
+    def counted() -> int:
+        with sdpa_kernel(SDPBackend.MATH), FlopCounterMode(display=False) as counter:
+            act()
+        return counter.get_total_flops()
+
+    reference = act()
+    assert counted() == reference_flops(policy.config, 2)
+    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=6)):
+        assert (act() - reference).abs().max().item() <= 1e-6
+    sparse = Schedule.random(14, np.random.default_rng(0), n_layers=2, n_steps=6)
+    with apply_schedule(policy, sparse):
+        assert (act() - reference).abs().max().item() > 1e-6
+        assert counted() == schedule_flops(policy.config, sparse, 2)
+    # the encoder's share: two 84 x 84 crops per query through ResNet-18, whatever the schedule
+    assert encoder_flops(policy.config, 2) == 2 * encoder_flops(policy.config) > 0.5 * schedule_flops(policy.config, sparse, 2)
+
+
+def test_a_hybrid_policy_saved_as_safetensors_writes_its_shared_trunk_once_and_loads_back_equal(tmp_path):
+    from safetensors.torch import load_file
+
+    policy = load_diffusion_policy_ckpt(hybrid_ckpt(tmp_path / "image.ckpt"), trust_pickle=True)
+    save_policy(policy, tmp_path / "saved")
+    written = load_file(tmp_path / "saved" / "model.safetensors")
+    assert len(written) < len(policy.state_dict())  # each tensor of the trunk and pool once
+    again = load_policy(tmp_path / "saved")
+    assert again.config == policy.config
+    assert all(torch.equal(v, again.state_dict()[k]) for k, v in policy.state_dict().items())
+    net = again.obs_encoder.obs_nets["image"]
+    assert net.nets[0].nets[0].weight is net.backbone.nets[0].weight  # still one tensor under two names
+    obs = image_obs()
+    same = [p.predict_action(obs, generator=torch.Generator().manual_seed(0))["action"] for p in (policy, again)]
+    assert torch.equal(*same)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"obs_encoder_group_norm": False}, "with obs_encoder_group_norm=False cannot be loaded here: its ResNet-18 keeps BatchNorm"),
+    ({"eval_fixed_crop": None}, "with eval_fixed_crop=False cannot be loaded here: it crops at random at evaluation"),
+    ({"pred_action_steps_only": True}, "with pred_action_steps_only=True cannot be loaded here"),
+    ({"shape_meta": {"obs": {"depth": {"shape": [1, 96, 96], "type": "depth"}}, "action": {"shape": [2]}}},
+     "observation depth of type depth and shape \\[1, 96, 96\\]: only rgb"),
+])
+def test_a_hybrid_checkpoint_this_project_cannot_reproduce_is_refused_in_one_line(tmp_path, change, message):
+    cfg = {k: v for k, v in (HYBRID_CFG | change).items() if v is not None}  # None: the option left to its default
+    with pytest.raises(CheckpointError, match=message) as refused:
+        load_diffusion_policy_ckpt(hybrid_ckpt(tmp_path / "x.ckpt", cfg), trust_pickle=True)
     assert "\n" not in str(refused.value)
