@@ -22,7 +22,6 @@ episode's noise depends on which other episodes are live in its batch.)
 from __future__ import annotations
 
 import math
-import os
 import statistics
 import sys
 import time
@@ -86,7 +85,7 @@ class LockstepEvaluator:
     def run(self, policy, seeds, noise_seed: int = 0, progress: bool | None = None, desc: str = "episodes") -> list[Episode]:
         """Play one episode per reset seed; the episodes come back in the order of ``seeds``.
         ``progress``: a bar of finished episodes (None: only on a terminal)."""
-        check_policy_fits(self.task, policy.config.obs_dim, policy.config.action_dim)
+        check_policy_fits(self.task, policy.config)
         seeds = [int(s) for s in seeds]
         generator = torch.Generator().manual_seed(noise_seed)
         queue = deque(enumerate(seeds))  # (position in seeds, seed)
@@ -281,8 +280,6 @@ def main(argv=None) -> int:
     parser.add_argument("--gif-episodes", type=positive_int, default=3)
     args = parser.parse_args(argv)
     use_threads(args.threads)
-    if args.gif:  # robosuite renders offscreen through an OpenGL backend chosen when it is imported (EGL: no display)
-        os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
         schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, policy.config.num_inference_steps) if args.schedule else None
@@ -291,7 +288,7 @@ def main(argv=None) -> int:
         task = args.task or checkpoint_task(args.checkpoint)
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")
-        check_policy_fits(get_task(task), policy.config.obs_dim, policy.config.action_dim)
+        check_policy_fits(get_task(task), policy.config)
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
                           args.batch_size, args.noise_seed, workers=args.workers)
     except (CheckpointError, ScheduleError, ValueError) as exc:

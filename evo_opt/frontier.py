@@ -72,7 +72,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
     check_study_settings(cfg.study)
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
-    check_policy_fits(get_task(cfg.study.task), policy.config.obs_dim, policy.config.action_dim)
+    check_policy_fits(get_task(cfg.study.task), policy.config)
     earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
     use_threads(threads_setting(cfg.threads))
     folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"

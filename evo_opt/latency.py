@@ -73,7 +73,7 @@ def worker(args) -> dict:
         torch.set_num_threads(args.threads)
     policy, schedule = _load(args)
     policy.to(args.device)
-    obs = {"obs": torch.randn(1, policy.config.n_obs_steps, policy.config.obs_dim, generator=torch.Generator().manual_seed(1))}
+    obs = policy.example_observation(1, torch.Generator().manual_seed(1))  # a hybrid's images too: its encoder is timed
     runs = {}
     order = ["uncached", "cached"] if args.process_index % 2 == 0 else ["cached", "uncached"]
     for name in order:

@@ -19,6 +19,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import torch
@@ -171,7 +172,7 @@ class DiffusionPolicy(nn.Module):
     def predict_action(self, obs_dict: dict, generator: torch.Generator | None = None) -> dict:
         c = self.config
         device = self.action_normalizer.scale.device  # the policy's device; ``generator`` must live there too
-        cond = self.condition(obs_dict["obs"] if c.obs_shapes is None else obs_dict)
+        cond = self.condition(obs_dict["obs"] if "obs" in obs_dict else obs_dict)
         noise = torch.randn((cond.shape[0], c.horizon, c.action_dim), generator=generator, device=device)
         sample = (self.cache or self).denoise(noise, cond, generator)
         action_pred = self.action_normalizer.unnormalize(sample)
@@ -180,10 +181,13 @@ class DiffusionPolicy(nn.Module):
 
     def condition(self, obs) -> torch.Tensor:
         """The transformer's condition ``(B, To, obs_dim)``: the first ``n_obs_steps`` of ``obs`` (a ``(B, >=To, Do)``
-        tensor, or for the hybrid policy a dict of ``(B, >=To, *shape)``) normalized, each step of the hybrid's
-        through its encoder (one batch of ``B * To``, as Diffusion Policy does)."""
+        tensor, or for the hybrid policy a dict of ``(B, >=To, *shape)``, or those packed key after key into one
+        ``(B, >=To, sum of sizes)`` tensor as image tasks observe, see ``evo_opt.tasks.wrappers.pack``) normalized,
+        each step of the hybrid's through its encoder (one batch of ``B * To``, as Diffusion Policy does)."""
         c, to = self.config, self.config.n_obs_steps
         device = self.action_normalizer.scale.device
+        if c.obs_shapes is not None and not isinstance(obs, dict):
+            obs = self._unpacked(torch.as_tensor(obs, dtype=torch.float32, device=device))
         if c.obs_shapes is None:
             obs = torch.as_tensor(obs, dtype=torch.float32, device=device)
             if obs.ndim != 3 or obs.shape[1] < to or obs.shape[2] != c.obs_dim:
@@ -200,6 +204,14 @@ class DiffusionPolicy(nn.Module):
             steps[key] = self.obs_normalizers[key].normalize(x[:, :to]).flatten(0, 1)
         batch = next(iter(steps.values())).shape[0] // to
         return self.obs_encoder(steps).reshape(batch, to, -1)
+
+    def _unpacked(self, packed: torch.Tensor) -> dict:
+        sizes = [math.prod(shape) for shape in self.config.obs_shapes.values()]
+        if packed.ndim != 3 or packed.shape[2] != sum(sizes):
+            raise ValueError(f"a packed observation must be (B, >={self.config.n_obs_steps}, {sum(sizes)}), "
+                             f"got {tuple(packed.shape)}")
+        parts = torch.split(packed, sizes, dim=2)
+        return {k: x.reshape(*packed.shape[:2], *shape) for (k, shape), x in zip(self.config.obs_shapes.items(), parts)}
 
     def example_observation(self, batch: int = 1, generator: torch.Generator | None = None) -> dict:
         """A random observation ``predict_action`` takes (e.g. to time or count one query)."""

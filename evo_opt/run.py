@@ -158,7 +158,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     threads = threads_setting(cfg.threads)
     use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
-    check_policy_fits(get_task(cfg.study.task), policy.config.obs_dim, policy.config.action_dim)
+    check_policy_fits(get_task(cfg.study.task), policy.config)
     ddim_steps = cfg.study.get("ddim_steps")
     if ddim_steps is not None:
         if not isinstance(ddim_steps, int) or not 1 <= ddim_steps <= policy.config.num_inference_steps:

@@ -7,6 +7,9 @@ import torch
 
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 
+# robosuite's cameras render through EGL (no display), as the CLIs do: set before anything imports robosuite
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 def pytest_addoption(parser):
     parser.addoption("--bad-input-table", metavar="FILE",
                      help="write the table of tests/test_bad_input.py's cases and their messages here (docs/bad_input.md)")

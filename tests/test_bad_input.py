@@ -99,7 +99,7 @@ CASES = [
     ("untrusted pickle checkpoint", lambda ws: evaluate_cli(ws, None, "dp.ckpt"), "pass trust_pickle=True (CLI: --trust-pickle)"),
     ("pickle that is not a DP workspace", lambda ws: evaluate_cli(ws, None, "dp.ckpt", "--trust-pickle"), "not a Diffusion Policy workspace checkpoint"),
     ("policy of another observation than the task's", lambda ws: evaluate_cli(ws, None, "ckpt", "--task", "pusht_keypoints"),
-     "the policy observes 18 numbers and acts with 2; task 'pusht_keypoints' observes 20 and acts with 2 (task pusht fits it)"),
+     "the policy observes 18 numbers and acts with 2; task 'pusht_keypoints' observes 20 numbers and acts with 2 (task pusht fits it)"),
     ("search of a task the policy does not fit", lambda ws: run_cli(ws, "study.task=pusht_keypoints"),
      "the policy observes 18 numbers and acts with 2; task 'pusht_keypoints' observes 20"),
     ("unknown study preset", lambda ws: run_cli(ws, "study=pusht_m99"), "unknown study 'pusht_m99'; choose one of"),

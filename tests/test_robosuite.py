@@ -181,6 +181,16 @@ out["space"] = sorted(env.observation_space.spaces)
 pixels, _ = gym.make(ENV_ID, obs_type="pixels_agent_pos", disable_env_checker=True).reset(seed=0)
 out["pusht"] = [list(pixels["pixels"].shape), str(pixels["pixels"].dtype), list(pixels["agent_pos"].shape)]
 out["keys"] = list(OBS_KEYS)
+from evo_opt.tasks import get_task
+task = get_task("lift_image")
+env = task.make_env()
+packed, _ = env.reset(seed=0)
+raw = env.unwrapped.raw_obs
+views = np.split(packed[:2 * 3 * 84 * 84], 2)
+out["packed"] = [len(packed), task.obs_dim, list(task.obs_shapes),
+                 all(np.allclose(v.reshape(3, 84, 84), np.moveaxis(raw[k][::-1], -1, 0) / 255) for v, k in
+                     zip(views, ("agentview_image", "robot0_eye_in_hand_image"))),
+                 np.allclose(packed[-9:], np.concatenate([raw["robot0_eef_pos"], raw["robot0_eef_quat"], raw["robot0_gripper_qpos"]]))]
 print(json.dumps(out))
 """
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
@@ -193,3 +203,6 @@ print(json.dumps(out))
         assert f"{camera}_image" in out["space"]
     assert set(out["keys"]) <= set(out["space"])
     assert out["pusht"] == [[96, 96, 3], "uint8", [2]]
+    # lift_image: both views flipped to rows top to bottom as robomimic stores them, (C, H, W) in [0, 1], then the robot's state
+    assert out["packed"] == [2 * 3 * 84 * 84 + 9, 2 * 3 * 84 * 84 + 9, ["agentview_image", "robot0_eye_in_hand_image",
+                             "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"], True, True]

@@ -15,6 +15,7 @@ class CountingTask:
     the episode terminates after ``3 + seed`` steps, and its score is the number of steps it ran."""
 
     name, obs_dim, action_dim, max_steps, test_seed_start, default_batch_size = "counting", 1, 1, 50, 0, None
+    obs_shapes = None
     success_progress = 1.0
 
     class Env(gym.Env):
@@ -69,7 +70,7 @@ def test_a_new_task_is_one_registry_entry(monkeypatch):
 
     class ZeroPolicy:  # stand-in for a policy: chunks of zero actions
         class config:
-            n_obs_steps, n_action_steps, obs_dim, action_dim = 2, 4, 1, 1
+            n_obs_steps, n_action_steps, obs_dim, action_dim, obs_shapes = 2, 4, 1, 1, None
 
         def predict_action(self, obs_dict, generator=None):
             return {"action": torch.zeros(obs_dict["obs"].shape[0], 4, 1)}
@@ -139,3 +140,42 @@ def test_pusht_keypoints_are_diffusion_policys_and_follow_the_block():
         assert np.allclose(obs[18:], env.unwrapped.agent.position)
     finally:
         env.close()
+
+
+def tiny_image_policy(obs_shapes):
+    """An untrained hybrid image DP-T (small transformer) with Diffusion Policy's image normalizer (x -> 2x - 1)."""
+    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    from evo_opt.vision import encoder_output_dim
+
+    torch.manual_seed(0)
+    config = PolicyConfig(obs_dim=encoder_output_dim(obs_shapes), action_dim=2, horizon=10, n_layer=2, n_emb=32,
+                          num_inference_steps=4, obs_shapes=obs_shapes, crop_shape=(84, 84))
+    policy = DiffusionPolicy.build(config).eval()
+    for key, shape in obs_shapes.items():
+        norm = policy.obs_normalizers[key]
+        norm.scale.fill_(2.0 if len(shape) == 3 else 2 / 512), norm.offset.fill_(-1.0)
+    policy.action_normalizer.scale.fill_(2 / 512), policy.action_normalizer.offset.fill_(-1.0)
+    return policy
+
+
+def test_pusht_image_observes_gym_pushts_render_and_the_agent_packed_for_a_hybrid_policy():
+    from evo_opt.evaluate import evaluate
+    from evo_opt.tasks import check_policy_fits
+    from evo_opt.tasks.pusht import ENV_ID
+
+    task = get_task("pusht_image")
+    obs, _ = task.make_env().reset(seed=3)
+    raw, _ = gym.make(ENV_ID, obs_type="pixels_agent_pos", disable_env_checker=True).reset(seed=3)
+    image = np.moveaxis(raw["pixels"], -1, 0) / 255.0  # (C, H, W) in [0, 1], as Diffusion Policy's image env gives it
+    assert obs.shape == (3 * 96 * 96 + 2,) and np.allclose(obs[:-2].reshape(3, 96, 96), image) and np.array_equal(obs[-2:], raw["agent_pos"])
+    policy = tiny_image_policy(task.obs_shapes)
+    check_policy_fits(task, policy.config)
+    history = torch.from_numpy(np.stack([obs, obs])[None])  # (B, To, packed)
+    as_dict = {"image": torch.from_numpy(image).float()[None, None].repeat(1, 2, 1, 1, 1),
+               "agent_pos": torch.from_numpy(raw["agent_pos"]).float()[None, None].repeat(1, 2, 1)}
+    assert torch.allclose(policy.condition(history), policy.condition(as_dict), atol=1e-6)  # packed = Diffusion Policy's dict
+    with pytest.raises(ValueError, match=r"^the policy observes image \(3, 96, 96\), agent_pos \(2,\) and acts with 2; "
+                                         r"task 'pusht' observes 18 numbers and acts with 2 \(task pusht_image fits it\)$"):
+        check_policy_fits(get_task("pusht"), policy.config)
+    here, spawned = (evaluate(policy, "pusht_image", 2, seed_start=0, workers=w) for w in (0, 1))
+    assert here["n_episodes"] == 2 and here["mean_score"] == spawned["mean_score"]

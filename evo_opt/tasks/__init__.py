@@ -17,7 +17,8 @@ import numpy as np
 
 class Task(Protocol):
     name: str
-    obs_dim: int
+    obs_dim: int  # the flat observation's size (an image task's: its keys packed, see wrappers.pack)
+    obs_shapes: dict | None  # an image task's keys in order, (C, H, W) or (D,) (None: a low-dim vector)
     action_dim: int
     max_steps: int  # the TimeLimit of make_env's env
     test_seed_start: int  # the benchmark's test seeds start here (final evaluations)
@@ -45,9 +46,13 @@ class Task(Protocol):
 # a task that needs a module is offered by the extra of the same name (pip install 'evo_opt[robosuite]')
 TASKS = {"pusht": ("evo_opt.tasks.pusht:PushTTask", None),
          "pusht_keypoints": ("evo_opt.tasks.pusht_keypoints:PushTKeypointsTask", None),
+         "pusht_image": ("evo_opt.tasks.pusht:PushTImageTask", None),
          "lift": ("evo_opt.tasks.robosuite_tasks:LiftTask", "robosuite"),
          "can": ("evo_opt.tasks.robosuite_tasks:CanTask", "robosuite"),
-         "square": ("evo_opt.tasks.robosuite_tasks:SquareTask", "robosuite")}
+         "square": ("evo_opt.tasks.robosuite_tasks:SquareTask", "robosuite"),
+         "lift_image": ("evo_opt.tasks.robosuite_tasks:LiftImageTask", "robosuite"),
+         "can_image": ("evo_opt.tasks.robosuite_tasks:CanImageTask", "robosuite"),
+         "square_image": ("evo_opt.tasks.robosuite_tasks:SquareImageTask", "robosuite")}
 
 
 def get_task(name: str) -> Task:
@@ -60,12 +65,22 @@ def get_task(name: str) -> Task:
     return getattr(importlib.import_module(module), attribute)()
 
 
-def check_policy_fits(task: Task, obs_dim: int, action_dim: int) -> None:
-    """ValueError (one line) when a policy's observation or action size is not ``task``'s, naming the tasks
-    (of those that need no extra simulator) it would fit."""
-    if (obs_dim, action_dim) == (task.obs_dim, task.action_dim):
+def check_policy_fits(task: Task, config) -> None:
+    """ValueError (one line) when a policy (its ``PolicyConfig``) does not observe or act as ``task`` does, naming
+    the tasks (of those that need no extra simulator) it would fit."""
+    def observes(t) -> str:
+        shapes = t.obs_shapes if hasattr(t, "obs_shapes") else None
+        if shapes is None:
+            return f"{t.obs_dim} numbers"
+        return ", ".join(f"{k} {tuple(shape)}" for k, shape in shapes.items())
+
+    def same(t) -> bool:
+        return (getattr(t, "obs_shapes", None) is None) == (config.obs_shapes is None) and (
+            list(t.obs_shapes.items()) == list(config.obs_shapes.items()) if config.obs_shapes is not None
+            else t.obs_dim == config.obs_dim) and t.action_dim == config.action_dim
+
+    if same(task):
         return
-    fits = [n for n, (_, needs) in TASKS.items() if needs is None and n != task.name
-            and (get_task(n).obs_dim, get_task(n).action_dim) == (obs_dim, action_dim)]
-    raise ValueError(f"the policy observes {obs_dim} numbers and acts with {action_dim}; task {task.name!r} observes "
-                     f"{task.obs_dim} and acts with {task.action_dim}" + (f" (task {', '.join(fits)} fits it)" if fits else ""))
+    fits = [n for n, (_, needs) in TASKS.items() if needs is None and n != task.name and same(get_task(n))]
+    raise ValueError(f"the policy observes {observes(config)} and acts with {config.action_dim}; task {task.name!r} observes "
+                     f"{observes(task)} and acts with {task.action_dim}" + (f" (task {', '.join(fits)} fits it)" if fits else ""))

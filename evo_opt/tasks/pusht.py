@@ -38,7 +38,7 @@ import gymnasium as gym
 import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
 import numpy as np
 
-from evo_opt.tasks.wrappers import flat_observations
+from evo_opt.tasks.wrappers import flat_observations, pack, packed_size
 
 ENV_ID = "gym_pusht/PushT-v0"
 OBS_DIM = 18
@@ -98,6 +98,7 @@ class PushTTask:
 
     name = "pusht"
     obs_dim = OBS_DIM
+    obs_shapes = None
     action_dim = ACTION_DIM
     max_steps = MAX_EPISODE_STEPS
     test_seed_start = TEST_SEED_START
@@ -123,3 +124,22 @@ class PushTTask:
     def episode_metrics(self, rewards, infos) -> tuple[float, bool]:
         max_coverage = max((info.get("coverage", 0.0) for info in infos), default=0.0)
         return episode_score(rewards), is_success(max_coverage)
+
+
+IMAGE_SHAPES = {"image": (3, 96, 96), "agent_pos": (2,)}  # Diffusion Policy's image Push-T shape_meta, in its order
+
+
+class PushTImageTask(PushTTask):
+    """Push-T observed as Diffusion Policy's image Push-T: gym-pusht's 96 x 96 RGB render and the agent position
+    (``pixels_agent_pos``), packed (:func:`evo_opt.tasks.wrappers.pack`) for its hybrid image checkpoints."""
+
+    name = "pusht_image"
+    obs_shapes = IMAGE_SHAPES
+    obs_dim = packed_size(IMAGE_SHAPES)
+
+    def make_env(self, **kwargs) -> gym.Env:
+        return make_env(self.observe, self.obs_dim, **{"obs_type": "pixels_agent_pos", "observation_width": 96,
+                                                       "observation_height": 96, **kwargs})
+
+    def observe(self, obs: dict) -> np.ndarray:
+        return pack({"image": obs["pixels"], "agent_pos": obs["agent_pos"]}, self.obs_shapes)

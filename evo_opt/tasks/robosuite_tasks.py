@@ -19,13 +19,18 @@ from __future__ import annotations
 
 import copy
 import logging
+import os
 from contextlib import contextmanager
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import TimeLimit
 
-from evo_opt.tasks.wrappers import flat_observations
+from evo_opt.tasks.wrappers import flat_observations, pack, packed_size
+
+# offscreen rendering (cameras, GIFs) through EGL, which needs no display; MuJoCo picks its OpenGL backend when
+# robosuite is first imported, which this module does (lazily, in RobosuiteEnv)
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 MAX_EPISODE_STEPS = 400
 TEST_SEED_START = 100000
@@ -149,6 +154,8 @@ class RobosuiteTask:
     # envs take seconds to build and stepping dominates: a few envs, refilled as episodes end
     default_batch_size = 10
 
+    obs_shapes = None
+
     def __init__(self, name: str):
         self.name = name
         self.env_name, object_dim = ENVS[name]
@@ -175,6 +182,41 @@ class RobosuiteTask:
     def episode_metrics(self, rewards, infos) -> tuple[float, bool]:
         success = any(info.get("success", False) for info in infos)
         return float(success), success
+
+
+# robomimic's image datasets (and Diffusion Policy's robomimic image tasks): both cameras, then the robot's state
+IMAGE_SHAPES = {"agentview_image": (3, 84, 84), "robot0_eye_in_hand_image": (3, 84, 84), "robot0_eef_pos": (3,),
+                "robot0_eef_quat": (4,), "robot0_gripper_qpos": (2,)}
+
+
+class RobosuiteImageTask(RobosuiteTask):
+    """The task observed as robomimic's image datasets: agent-view and eye-in-hand 84 x 84 RGB (rows top to
+    bottom, as robomimic flips robosuite's renders) and the robot's state, packed for hybrid image checkpoints."""
+
+    obs_shapes = IMAGE_SHAPES
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self.name, self.obs_dim = f"{name}_image", packed_size(IMAGE_SHAPES)
+
+    def make_env(self, **kwargs) -> gym.Env:
+        env = RobosuiteEnv(self.env_name, max_episode_steps=self.max_steps, cameras=ROBOMIMIC_CAMERAS, camera_size=84, **kwargs)
+        return flat_observations(TimeLimit(env, self.max_steps), self.observe, self.obs_dim)
+
+    def observe(self, obs: dict) -> np.ndarray:
+        return pack({k: obs[k][::-1] if k.endswith("_image") else obs[k] for k in self.obs_shapes}, self.obs_shapes)
+
+
+def LiftImageTask() -> RobosuiteImageTask:
+    return RobosuiteImageTask("lift")
+
+
+def CanImageTask() -> RobosuiteImageTask:
+    return RobosuiteImageTask("can")
+
+
+def SquareImageTask() -> RobosuiteImageTask:
+    return RobosuiteImageTask("square")
 
 
 def LiftTask() -> RobosuiteTask:

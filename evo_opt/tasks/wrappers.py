@@ -24,6 +24,24 @@ def flat_observations(env: gym.Env, observe: Callable, obs_dim: int) -> gym.Env:
     return TransformObservation(env, observe, space)
 
 
+def pack(values: dict, obs_shapes: dict) -> np.ndarray:
+    """An image task's observation as one flat float32 vector, key after key in ``obs_shapes``' order: an image
+    (H, W, C) uint8 as the hybrid policy takes it, (C, H, W) in [0, 1]; a low-dim key as it is. The policy
+    unpacks it by the same shapes (``DiffusionPolicy.condition``), so every loop that keeps flat histories
+    serves image tasks unchanged."""
+    parts = []
+    for key, shape in obs_shapes.items():
+        x = np.asarray(values[key])
+        if len(shape) == 3:
+            x = np.moveaxis(x, -1, 0).astype(np.float32) / 255.0
+        parts.append(np.asarray(x, dtype=np.float32).reshape(-1))
+    return np.concatenate(parts)
+
+
+def packed_size(obs_shapes: dict) -> int:
+    return int(sum(np.prod(shape) for shape in obs_shapes.values()))
+
+
 class ActionChunking(gym.Wrapper):
     """``step(actions)`` executes the rows of ``actions`` (an action chunk) one by one until the episode
     terminates or is truncated. It returns the last observation, the max reward of the executed steps,
