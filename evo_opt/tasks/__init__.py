@@ -68,16 +68,15 @@ def get_task(name: str) -> Task:
 def check_policy_fits(task: Task, config) -> None:
     """ValueError (one line) when a policy (its ``PolicyConfig``) does not observe or act as ``task`` does, naming
     the tasks (of those that need no extra simulator) it would fit."""
+    def shapes(t) -> list | None:  # a task's or policy's image keys in order (None: a low-dim vector)
+        return None if getattr(t, "obs_shapes", None) is None else [(k, tuple(v)) for k, v in t.obs_shapes.items()]
+
     def observes(t) -> str:
-        shapes = t.obs_shapes if hasattr(t, "obs_shapes") else None
-        if shapes is None:
-            return f"{t.obs_dim} numbers"
-        return ", ".join(f"{k} {tuple(shape)}" for k, shape in shapes.items())
+        return f"{t.obs_dim} numbers" if shapes(t) is None else ", ".join(f"{k} {shape}" for k, shape in shapes(t))
 
     def same(t) -> bool:
-        return (getattr(t, "obs_shapes", None) is None) == (config.obs_shapes is None) and (
-            list(t.obs_shapes.items()) == list(config.obs_shapes.items()) if config.obs_shapes is not None
-            else t.obs_dim == config.obs_dim) and t.action_dim == config.action_dim
+        return shapes(t) == shapes(config) and (shapes(t) is not None or t.obs_dim == config.obs_dim) \
+            and t.action_dim == config.action_dim
 
     if same(task):
         return
