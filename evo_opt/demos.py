@@ -130,7 +130,9 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
 
 
 def expert_for(name: str):
-    """The scripted expert class of task ``name``."""
+    """The scripted expert class of task ``name`` (an image task's is its low-dim task's: experts act on the
+    simulator's state)."""
+    name = name.removesuffix("_image")
     if name == "pusht":
         from evo_opt.tasks.pusht_expert import PushTExpert
 
@@ -170,7 +172,8 @@ def _episode_job(job):
 
 def main(argv=None) -> int:
     ap = Parser(description=__doc__.split("\n")[0])
-    ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square"])
+    ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square", "pusht_image", "lift_image",
+                                                        "can_image", "square_image"])
     ap.add_argument("--episodes", type=positive_int, default=150, help="episodes to attempt")
     ap.add_argument("--seed", type=count, default=0, help="master seed")
     ap.add_argument("--out", default="data/pusht_demos.npz")

@@ -213,6 +213,26 @@ class DiffusionPolicy(nn.Module):
         parts = torch.split(packed, sizes, dim=2)
         return {k: x.reshape(*packed.shape[:2], *shape) for (k, shape), x in zip(self.config.obs_shapes.items(), parts)}
 
+    @torch.no_grad()
+    def fit_normalizers(self, obs: torch.Tensor, action: torch.Tensor) -> "DiffusionPolicy":
+        """Diffusion Policy's normalizer from demonstrations ``obs (N, Do)`` (an image task's packed) and
+        ``action (N, Da)``: min-max per low-dim dimension, an image's [0, 1] to [-1, 1]."""
+        self.action_normalizer.fit(action)
+        if self.config.obs_shapes is None:
+            self.obs_normalizer.fit(obs)
+            return self
+        for key, x in self._unpacked(torch.as_tensor(obs, dtype=torch.float32)[:, None]).items():
+            norm = self.obs_normalizers[key]
+            if x.ndim == 5:  # an image
+                norm.scale.fill_(2.0), norm.offset.fill_(-1.0)
+            else:
+                norm.fit(x.flatten(0, 1))
+        return self
+
+    def trained_parameters(self) -> list[nn.Parameter]:
+        """What training updates and EMA averages: the transformer's weights, and a hybrid's encoder's."""
+        return [*self.model.parameters(), *(self.obs_encoder.parameters() if self.config.obs_shapes else ())]
+
     def example_observation(self, batch: int = 1, generator: torch.Generator | None = None) -> dict:
         """A random observation ``predict_action`` takes (e.g. to time or count one query)."""
         c = self.config

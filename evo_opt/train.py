@@ -1,4 +1,5 @@
-"""Train a DP-T policy on demonstrations with Diffusion Policy's recipe.
+"""Train a DP-T policy on demonstrations with Diffusion Policy's recipe (on an image task's demos: its hybrid
+image DP-T, encoder trained with it).
 
 AdamW (betas 0.9/0.95; weight decay on linear weights only), cosine learning rate with linear
 warm-up, EMA weights (power 0.75, max decay 0.9999) used for evaluation and export. Resumable:
@@ -46,6 +47,24 @@ PRESETS = {
 }
 
 
+ENCODER_WEIGHT_DECAY = 1e-6  # Diffusion Policy's obs_encoder_weight_decay
+# the eval-time crop of Diffusion Policy's image configs, by image side (Push-T 96 -> 84, robomimic 84 -> 76)
+DEFAULT_CROPS = {96: 84, 84: 76}
+
+
+def _observation(task: str | None, obs_dim: int, crop: int | None) -> dict:
+    """The PolicyConfig fields of the demos' observation: a flat vector, or an image task's keys (a hybrid policy)."""
+    from evo_opt.tasks import get_task
+    from evo_opt.vision import encoder_output_dim
+
+    shapes = getattr(get_task(task), "obs_shapes", None) if task else None
+    if shapes is None:
+        return {"obs_dim": obs_dim}
+    side = next(shape[1] for shape in shapes.values() if len(shape) == 3)
+    crop = crop or DEFAULT_CROPS.get(side)
+    return {"obs_dim": encoder_output_dim(shapes), "obs_shapes": shapes, "crop_shape": None if crop is None else (crop, crop)}
+
+
 def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     """Diffusion Policy's split: decay linear/attention weights; not biases, norms, embeddings."""
     decay, no_decay = [], []
@@ -70,7 +89,7 @@ def train(args) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     demos = load_many(args.demos)
     task = args.task or demos["meta"].get("task")
-    config = PolicyConfig(obs_dim=demos["obs"].shape[1], action_dim=demos["action"].shape[1],
+    config = PolicyConfig(**_observation(task, demos["obs"].shape[1], args.crop), action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
     config = config.with_prediction_type(args.prediction_type)
 
@@ -85,16 +104,16 @@ def train(args) -> Path:
         policy = DiffusionPolicy.build(config)
         policy.load_state_dict(trained.state_dict())
     else:
-        policy = DiffusionPolicy.build(config)
-        policy.obs_normalizer.fit(torch.from_numpy(demos["obs"]))
-        policy.action_normalizer.fit(torch.from_numpy(demos["action"]))
+        policy = DiffusionPolicy.build(config).fit_normalizers(torch.from_numpy(demos["obs"]), torch.from_numpy(demos["action"]))
     windows = EpisodeWindows(demos, config.horizon, config.n_obs_steps - 1, config.n_action_steps - 1)
     policy.to(device)
     # fused AdamW and foreach EMA updates cut kernel launches on a GPU; the CPU keeps the plain loops
-    optimizer = torch.optim.AdamW(optim_groups(policy.model, args.weight_decay), lr=args.lr, betas=(0.9, 0.95),
-                                  fused=cuda or None)
+    groups = optim_groups(policy.model, args.weight_decay)
+    if config.obs_shapes:  # Diffusion Policy's hybrid policy: its encoder's own, small weight decay
+        groups.append({"params": list(policy.obs_encoder.parameters()), "weight_decay": ENCODER_WEIGHT_DECAY})
+    optimizer = torch.optim.AdamW(groups, lr=args.lr, betas=(0.9, 0.95), fused=cuda or None)
     lr_schedule = get_cosine_schedule_with_warmup(optimizer, args.warmup, args.steps)
-    ema = EMAModel(policy.model.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0, power=0.75, foreach=cuda)
+    ema = EMAModel(policy.trained_parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0, power=0.75, foreach=cuda)
     rng = np.random.default_rng(args.seed)
     step = 0
     state_path = out / "state.pt"
@@ -121,7 +140,7 @@ def train(args) -> Path:
         torch.save(state, out / "state.pt.tmp")
         (out / "state.pt.tmp").replace(state_path)  # atomic: a kill never leaves a half-written state
         ema_policy = copy.deepcopy(policy)
-        ema.copy_to(ema_policy.model.parameters())
+        ema.copy_to(ema_policy.trained_parameters())
         ema_policy = ema_policy.cpu().eval()  # exported and evaluated on the CPU
         if cuda:  # diffusers' add_noise moved the scheduler's tables to the GPU
             ema_policy.noise_scheduler = type(policy.noise_scheduler).from_config(policy.noise_scheduler.config)
@@ -139,7 +158,7 @@ def train(args) -> Path:
         loss.backward()
         optimizer.step()
         lr_schedule.step()
-        ema.step(policy.model.parameters())
+        ema.step(policy.trained_parameters())
         step += 1
         losses.append(loss.item())
         bar.update(1)
@@ -195,6 +214,8 @@ def parse_args(argv=None):
     parser.add_argument("--out", required=True, help="run folder (resumes if it holds state.pt)")
     parser.add_argument("--task", default=None, help="task name if the demos do not record it")
     parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    parser.add_argument("--crop", type=positive_int, default=None,
+                        help="an image task's square centre crop (default: Diffusion Policy's, 84 of 96 and 76 of 84)")
     parser.add_argument("--steps", type=positive_int, default=20000)
     parser.add_argument("--batch-size", type=positive_int, default=256)
     parser.add_argument("--lr", type=float, default=1e-4)

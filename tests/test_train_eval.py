@@ -238,3 +238,32 @@ def test_score_table_scores_as_evaluate_does(tiny_checkpoint, tmp_path, capsys):
     assert table.splitlines()[2] == f"| full | {expected[0]:.3f} |"
     assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "uniform:8:x"]) == 2
     assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "steps:0,10"]) == 2  # beyond the 10-step lattice
+
+
+def test_an_image_task_s_demos_train_a_hybrid_policy_whose_encoder_learns_and_is_averaged(tmp_path):
+    """Expert demos on pusht_image (gym-pusht's render + agent, packed), then a few training steps: the exported
+    policy is a hybrid image DP-T with Diffusion Policy's crop and normalizer, and EMA covers its encoder."""
+    from evo_opt.checkpoint import load_policy
+    from evo_opt.demos import load_many, main as demos_main
+    from evo_opt.policy import DiffusionPolicy
+
+    demos = tmp_path / "demos.npz"
+    assert demos_main(["--task", "pusht_image", "--episodes", "1", "--out", str(demos)]) == 0
+    agent = load_many([str(demos)])["obs"][:, -2:]
+    assert len(agent) > 16  # the expert's episode of seed 0 succeeds (and is kept)
+    out = tmp_path / "run"
+    assert train_main(["--demos", str(demos), "--out", str(out), "--preset", "tiny", "--steps", "3", "--batch-size", "4",
+                       "--warmup", "1", "--log-every", "1", "--eval-every", "3", "--eval-episodes", "0", "--threads", "1"]) == 0
+    policy = load_policy(out / "ema")
+    c = policy.config
+    assert c.obs_shapes == {"image": (3, 96, 96), "agent_pos": (2,)} and c.crop_shape == (84, 84) and c.obs_dim == 66
+    image, agent_norm = policy.obs_normalizers["image"], policy.obs_normalizers["agent_pos"]
+    assert image.scale.tolist() == [2.0] and image.offset.tolist() == [-1.0]
+    assert torch.allclose(agent_norm.normalize(torch.from_numpy(agent)).min(0).values, torch.tensor([-1.0, -1.0]), atol=1e-5)
+    state = torch.load(out / "state.pt", weights_only=True)
+    trained, initial = state["policy"], DiffusionPolicy.build(c).state_dict()
+    key = "obs_encoder.obs_nets.image.nets.3.weight"
+    assert not torch.equal(trained[key], initial[key])  # the encoder trains with the transformer
+    ema_shadow = state["ema"]["shadow_params"]
+    assert len(ema_shadow) == len(policy.trained_parameters()) > len(list(policy.model.parameters()))
+    assert evaluate(policy, "pusht_image", 1, seed_start=0, progress=False)["n_episodes"] == 1
