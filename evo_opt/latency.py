@@ -6,6 +6,7 @@ processes; CUDA is synchronised around each call when the policy runs on a GPU. 
 and median ms, Hz, and the speedup of the cached policy vs the uncached one.
 
     python -m evo_opt.latency --random-k 192            # paper-size DP-T, random K=192 schedule
+    python -m evo_opt.latency --task pusht_image --schedule uniform:8   # the paper-size hybrid image DP-T
     python -m evo_opt.latency --checkpoint checkpoints/pusht --schedule best.json --json out.json
     python -m evo_opt.latency --checkpoint checkpoints/pusht --ddim-steps 8   # the "fewer steps" peer instead
     python -m evo_opt.latency --checkpoint checkpoints/lift --ddim-steps 16 \
@@ -28,9 +29,11 @@ import torch
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.checkpoint import CheckpointError, load_policy
 from evo_opt.cli import Parser, count, output_file, positive_int, write_json
-from evo_opt.flops import reference_flops, schedule_flops
+from evo_opt.flops import encoder_flops, reference_flops, schedule_flops
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule, ScheduleError
+from evo_opt.tasks import get_task
+from evo_opt.vision import hybrid_fields
 
 
 def time_calls(policy, obs: dict, warmup: int, iters: int, device: str) -> list[float]:
@@ -53,7 +56,9 @@ def _load(args):
         policy = load_policy(args.checkpoint)
     else:
         torch.manual_seed(0)  # weights do not change the cost; fixed for repeatability
-        policy = DiffusionPolicy.build(PolicyConfig(obs_dim=args.obs_dim, action_dim=args.action_dim)).eval()
+        shapes = get_task(args.task).obs_shapes if args.task else None  # an image task: the paper-size hybrid DP-T
+        config = PolicyConfig(**hybrid_fields(shapes, args.obs_dim), action_dim=args.action_dim)
+        policy = DiffusionPolicy.build(config).eval()
     c = policy.config
     n_steps = args.ddim_steps or c.num_inference_steps
     if args.schedule:
@@ -91,7 +96,8 @@ def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None 
     fast_cfg = replace(policy_cfg, num_inference_steps=ddim_steps) if ddim_steps else policy_cfg
     full = reference_flops(policy_cfg)
     fast = reference_flops(fast_cfg) if schedule is None else schedule_flops(fast_cfg, schedule)
-    costs = {"gflops_uncached": full / 1e9, "gflops_cached": fast / 1e9, "flops_ratio": full / fast}
+    costs = {"gflops_uncached": full / 1e9, "gflops_cached": fast / 1e9, "flops_ratio": full / fast,
+             "gflops_encoder": encoder_flops(policy_cfg) / 1e9}  # in both: a hybrid's encoder, once per query
     if ddim_steps:
         costs["ddim_steps"] = ddim_steps
     if schedule is not None:
@@ -120,6 +126,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=count, default=0, help="seed of the random schedule")
     parser.add_argument("--ddim-steps", type=count, default=0,
                         help="time DDIM with this many steps instead (with --schedule: that schedule on its lattice)")
+    parser.add_argument("--task", help="without --checkpoint: the paper-size DP-T observing this task (an image task's: "
+                                       "the hybrid image DP-T, its encoder timed and counted)")
     parser.add_argument("--obs-dim", type=positive_int, default=18)
     parser.add_argument("--action-dim", type=positive_int, default=2)
     parser.add_argument("--processes", type=positive_int, default=3)
@@ -136,7 +144,7 @@ def main(argv=None) -> int:
         return 0
     try:  # validate inputs once, before spawning workers
         policy, schedule = _load(args)
-    except (ScheduleError, CheckpointError) as exc:
+    except (ScheduleError, CheckpointError, ValueError) as exc:  # ValueError: an unknown --task
         print(f"error: {exc}", file=sys.stderr)
         return 2
     results = []

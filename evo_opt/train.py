@@ -35,6 +35,8 @@ from evo_opt.cli import Parser, count, positive_int, threads
 from evo_opt.data import EpisodeWindows
 from evo_opt.demos import load_many
 from evo_opt.policy import PREDICTION_TYPES, DiffusionPolicy, PolicyConfig
+from evo_opt.tasks import get_task
+from evo_opt.vision import hybrid_fields
 from evo_opt.workers import use_threads
 
 # Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
@@ -48,23 +50,6 @@ PRESETS = {
 
 
 ENCODER_WEIGHT_DECAY = 1e-6  # Diffusion Policy's obs_encoder_weight_decay
-# the eval-time crop of Diffusion Policy's image configs, by image side (Push-T 96 -> 84, robomimic 84 -> 76)
-DEFAULT_CROPS = {96: 84, 84: 76}
-
-
-def _observation(task: str | None, obs_dim: int, crop: int | None) -> dict:
-    """The PolicyConfig fields of the demos' observation: a flat vector, or an image task's keys (a hybrid policy)."""
-    from evo_opt.tasks import get_task
-    from evo_opt.vision import encoder_output_dim
-
-    shapes = getattr(get_task(task), "obs_shapes", None) if task else None
-    if shapes is None:
-        return {"obs_dim": obs_dim}
-    side = next(shape[1] for shape in shapes.values() if len(shape) == 3)
-    crop = crop or DEFAULT_CROPS.get(side)
-    return {"obs_dim": encoder_output_dim(shapes), "obs_shapes": shapes, "crop_shape": None if crop is None else (crop, crop)}
-
-
 def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
     """Diffusion Policy's split: decay linear/attention weights; not biases, norms, embeddings."""
     decay, no_decay = [], []
@@ -89,7 +74,8 @@ def train(args) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     demos = load_many(args.demos)
     task = args.task or demos["meta"].get("task")
-    config = PolicyConfig(**_observation(task, demos["obs"].shape[1], args.crop), action_dim=demos["action"].shape[1],
+    shapes = getattr(get_task(task), "obs_shapes", None) if task else None  # an image task: the hybrid policy
+    config = PolicyConfig(**hybrid_fields(shapes, demos["obs"].shape[1], args.crop), action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
     config = config.with_prediction_type(args.prediction_type)
 

@@ -120,6 +120,21 @@ def encoder_output_dim(shape_meta: dict[str, tuple[int, ...]], feature_dim: int 
     return sum(feature_dim if len(shape) == 3 else shape[0] for shape in shape_meta.values())
 
 
+# the eval-time crop of Diffusion Policy's image configs, by image side (Push-T 96 -> 84, robomimic 84 -> 76)
+DEFAULT_CROPS = {96: 84, 84: 76}
+
+
+def hybrid_fields(obs_shapes: dict | None, obs_dim: int, crop: int | None = None) -> dict:
+    """The ``PolicyConfig`` fields of an observation: a flat vector of ``obs_dim`` (``obs_shapes`` None), or a
+    task's image and low-dim keys for the hybrid policy, square centre crop ``crop`` (default Diffusion Policy's)."""
+    if obs_shapes is None:
+        return {"obs_dim": obs_dim}
+    side = next(shape[1] for shape in obs_shapes.values() if len(shape) == 3)
+    crop = crop or DEFAULT_CROPS.get(side)
+    return {"obs_dim": encoder_output_dim(obs_shapes), "obs_shapes": obs_shapes,
+            "crop_shape": None if crop is None else (crop, crop)}
+
+
 class ObsEncoder(nn.Module):
     """``shape_meta``: the observation keys in the checkpoint's order, ``(C, H, W)`` for an image, ``(D,)`` for a
     low-dim key. Maps a dict of normalized ``(N, *shape)`` tensors to ``(N, output_dim)`` features."""

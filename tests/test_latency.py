@@ -32,3 +32,24 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     table = (tmp_path / "r" / "latency.md").read_text()
     assert f"| uniform M=2 | {a['gflops_cached']:.3f} |" in table and f"{b['speedup_mean']:.2f}× |" in table
     assert "1 fresh processes" in table
+
+
+def test_latency_of_a_hybrid_image_policy_times_and_counts_its_encoder_in_both(tmp_path):
+    import torch
+
+    from evo_opt.flops import encoder_flops, schedule_flops
+    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    from evo_opt.vision import hybrid_fields
+
+    torch.manual_seed(0)
+    shapes = {"image": (3, 96, 96), "agent_pos": (2,)}
+    config = PolicyConfig(**hybrid_fields(shapes, 0), action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10)
+    assert config.crop_shape == (84, 84)  # Diffusion Policy's crop of a 96 x 96 image
+    save_policy(DiffusionPolicy.build(config).eval(), tmp_path / "image")
+    assert latency_main(["--checkpoint", str(tmp_path / "image"), "--schedule", "uniform:2", "--processes", "1", "--warmup", "0",
+                         "--iters", "1", "--threads", "1", "--json", str(tmp_path / "i.json")]) == 0
+    result = json.loads((tmp_path / "i.json").read_text())
+    encoder = encoder_flops(config) / 1e9
+    assert result["gflops_encoder"] == encoder > 1.0  # two 84 x 84 crops through ResNet-18
+    assert result["gflops_cached"] == schedule_flops(config, Schedule.uniform(2, 10, 2)) / 1e9 > encoder
+    assert latency_main(["--task", "no_such_task"]) == 2
