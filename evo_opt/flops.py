@@ -140,7 +140,7 @@ def flops_report(cfg, schedule: Schedule, batch: int = 1) -> dict:
 
 
 def main(argv=None) -> int:
-    """``python -m evo_opt.flops [--checkpoint DIR] [--schedule SPEC]`` (SPEC as ``evaluate --schedule``)"""
+    """``python -m evo_opt.flops [--checkpoint DIR | --task NAME] [--schedule SPEC]`` (SPEC as ``evaluate --schedule``)"""
     import json
     import sys
 
@@ -148,19 +148,28 @@ def main(argv=None) -> int:
     from evo_opt.schedule import SPEC_HELP
     from evo_opt.policy import PolicyConfig
     from evo_opt.schedule import ScheduleError
+    from evo_opt.tasks import get_task
+    from evo_opt.vision import hybrid_fields
 
     parser = Parser(description="GFLOPs per action query, uncached vs a cache schedule.")
     parser.add_argument("--checkpoint", help="policy folder (default: paper-size DP-T)")
+    parser.add_argument("--task", help="without --checkpoint: the paper-size DP-T observing this task (an image task's: "
+                                       "the hybrid image DP-T at Diffusion Policy's crop)")
+    parser.add_argument("--action-dim", type=positive_int, default=2, help="without --checkpoint")
     parser.add_argument("--schedule", default="uniform:8", help=SPEC_HELP + " (default uniform:8)")
     parser.add_argument("--batch", type=positive_int, default=1)
     args = parser.parse_args(argv)
     try:
-        cfg = load_policy(args.checkpoint).config if args.checkpoint else PolicyConfig(obs_dim=18, action_dim=2)
+        if args.checkpoint:
+            cfg = load_policy(args.checkpoint).config
+        else:
+            shapes = get_task(args.task).obs_shapes if args.task else None
+            cfg = PolicyConfig(**hybrid_fields(shapes, get_task(args.task).obs_dim if args.task else 18), action_dim=args.action_dim)
         schedule = Schedule.from_spec(args.schedule, cfg.n_layer, cfg.num_inference_steps).require_lattice(cfg.n_layer, cfg.num_inference_steps)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    report = flops_report(cfg, schedule, args.batch)
+    report = flops_report(cfg, schedule, args.batch) | {"gflops_encoder": encoder_flops(cfg, args.batch) / 1e9}
     print(json.dumps(report | {"unit_counts": schedule.unit_counts()}, indent=1))
     return 0
 

@@ -52,3 +52,21 @@ def test_paper_size_k192_is_at_least_11x_cheaper():
         assert report["k"] == 192
         assert report["flops_ratio"] >= 11.0, report
     assert 24 < reference_flops(cfg) / 1e9 < 25.5
+
+
+def test_the_flops_cli_counts_an_image_tasks_paper_size_hybrid_policy_with_its_encoder(capsys):
+    import json
+
+    from evo_opt.flops import encoder_flops, main
+    from evo_opt.tasks.pusht import IMAGE_SHAPES
+    from evo_opt.vision import hybrid_fields
+
+    assert main(["--task", "pusht_image", "--schedule", "uniform:8"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    cfg = PolicyConfig(**hybrid_fields(IMAGE_SHAPES, 0), action_dim=2)
+    assert report["gflops_encoder"] == encoder_flops(cfg) / 1e9 > 1.0
+    lowdim = flops_report(PolicyConfig(obs_dim=18, action_dim=2), Schedule.uniform(8))
+    # the transformer's cost is the low-dim DP-T's but for its condition width; the encoder is paid in both
+    assert report["gflops_cached"] - report["gflops_encoder"] == pytest.approx(lowdim["gflops_cached"], rel=0.01)
+    assert report["flops_ratio"] < lowdim["flops_ratio"]
+    assert main(["--task", "no_such_task"]) == 2
