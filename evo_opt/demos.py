@@ -151,20 +151,19 @@ def _make_task(name: str):
     return get_task(name), expert_for(name)
 
 
-_worker_env = None
+_worker_envs = {}  # one env per task in this process (a pool worker's, or main's), built at its first episode
 
 
 def _episode_job(job):
     """One expert episode ``i`` of a ``main`` run; its randomness depends only on (seed, i)."""
-    global _worker_env
     args, i = job
     task, Expert = _make_task(args.task)
-    if _worker_env is None:
-        _worker_env = task.make_env()
+    if args.task not in _worker_envs:
+        _worker_envs[args.task] = task.make_env()
     noise_rng = np.random.default_rng([args.seed, i, 1])
     noisy = args.action_noise > 0 and noise_rng.random() < args.noisy_fraction
     expert = Expert(np.random.default_rng([args.seed, i]), noise=args.noise)
-    ep = run_expert_episode(_worker_env, expert, episode_seed(args.seed, i), args.max_steps or task.max_steps,
+    ep = run_expert_episode(_worker_envs[args.task], expert, episode_seed(args.seed, i), args.max_steps or task.max_steps,
                             args.extra_steps, action_noise=args.action_noise if noisy else 0.0, noise_rng=noise_rng,
                             task=task)
     return ep | {"noisy": bool(noisy)}
