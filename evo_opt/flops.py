@@ -163,8 +163,8 @@ def main(argv=None) -> int:
         if args.checkpoint:
             cfg = load_policy(args.checkpoint).config
         else:
-            shapes = get_task(args.task).obs_shapes if args.task else None
-            cfg = PolicyConfig(**hybrid_fields(shapes, get_task(args.task).obs_dim if args.task else 18), action_dim=args.action_dim)
+            task = get_task(args.task) if args.task else None
+            cfg = PolicyConfig(**hybrid_fields(task and task.obs_shapes, task.obs_dim if task else 18), action_dim=args.action_dim)
         schedule = Schedule.from_spec(args.schedule, cfg.n_layer, cfg.num_inference_steps).require_lattice(cfg.n_layer, cfg.num_inference_steps)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

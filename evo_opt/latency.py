@@ -56,8 +56,9 @@ def _load(args):
         policy = load_policy(args.checkpoint)
     else:
         torch.manual_seed(0)  # weights do not change the cost; fixed for repeatability
-        shapes = get_task(args.task).obs_shapes if args.task else None  # an image task: the paper-size hybrid DP-T
-        config = PolicyConfig(**hybrid_fields(shapes, args.obs_dim), action_dim=args.action_dim)
+        task = get_task(args.task) if args.task else None  # an image task: the paper-size hybrid DP-T
+        config = PolicyConfig(**hybrid_fields(task and task.obs_shapes, task.obs_dim if task else args.obs_dim),
+                              action_dim=args.action_dim)
         policy = DiffusionPolicy.build(config).eval()
     c = policy.config
     n_steps = args.ddim_steps or c.num_inference_steps
@@ -128,7 +129,7 @@ def main(argv=None) -> int:
                         help="time DDIM with this many steps instead (with --schedule: that schedule on its lattice)")
     parser.add_argument("--task", help="without --checkpoint: the paper-size DP-T observing this task (an image task's: "
                                        "the hybrid image DP-T, its encoder timed and counted)")
-    parser.add_argument("--obs-dim", type=positive_int, default=18)
+    parser.add_argument("--obs-dim", type=positive_int, default=18, help="without --checkpoint or --task")
     parser.add_argument("--action-dim", type=positive_int, default=2)
     parser.add_argument("--processes", type=positive_int, default=3)
     parser.add_argument("--warmup", type=count, default=10)

@@ -74,7 +74,7 @@ def train(args) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     demos = load_many(args.demos)
     task = args.task or demos["meta"].get("task")
-    shapes = getattr(get_task(task), "obs_shapes", None) if task else None  # an image task: the hybrid policy
+    shapes = get_task(task).obs_shapes if task else None  # an image task: the hybrid policy
     config = PolicyConfig(**hybrid_fields(shapes, demos["obs"].shape[1], args.crop), action_dim=demos["action"].shape[1],
                           p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
     config = config.with_prediction_type(args.prediction_type)
