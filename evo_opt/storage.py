@@ -24,9 +24,10 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
             return optuna.storages.JournalStorage(JournalFileBackend(url[len("journal:"):]))
         except OSError as exc:
             raise ValueError(f"cannot open storage {url!r}: {exc.strerror}") from None
+    storage_class = SQLiteStorage if url.startswith("sqlite") else optuna.storages.RDBStorage
     for attempt in range(_SCHEMA_RACE_ATTEMPTS):
         try:
-            return optuna.storages.RDBStorage(
+            return storage_class(
                 url, heartbeat_interval=60, grace_period=180,
                 heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
         except (sqlalchemy.exc.SQLAlchemyError, ImportError, ValueError) as exc:
@@ -38,6 +39,24 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
             if isinstance(exc, ImportError) and extra:
                 detail += f" (the {extra} extra installs its driver: pip install 'evo_opt[{extra}]')"
             raise ValueError(f"cannot open storage {url!r}: {detail}") from None
+
+
+class SQLiteStorage(optuna.storages.RDBStorage):
+    """Optuna's RDB storage on SQLite, where a waiting (enqueued) trial is claimed by one process only.
+
+    SQLite reads outside a transaction, so two processes can both see a trial WAITING and both run it, and
+    the second to finish fails with "Cannot tell a COMPLETE trial" (optuna/optuna#4002). Claims go through a
+    lock file beside the database (SQLite's processes share one machine)."""
+
+    def set_trial_state_values(self, trial_id, state, values=None) -> bool:
+        from filelock import FileLock
+        from sqlalchemy.engine import make_url
+
+        database = make_url(self.url).database if state == TrialState.RUNNING else None
+        if database in (None, "", ":memory:"):
+            return super().set_trial_state_values(trial_id, state, values)
+        with FileLock(f"{database}.claim.lock"):
+            return super().set_trial_state_values(trial_id, state, values)
 
 
 # what a database says when two processes create Optuna's tables at the same moment (SQLite, PostgreSQL, MySQL)

@@ -111,3 +111,30 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
         assert not study.get_trials(states=(TrialState.RUNNING,))
     finally:
         drop()
+
+
+def test_a_waiting_trial_on_sqlite_is_claimed_by_one_worker_only(tmp_path, monkeypatch):
+    """Two workers (each its own connection) pop the same enqueued trial at once: without the claim lock both
+    read it WAITING and both run it (optuna/optuna#4002); the read is slowed so that their reads overlap."""
+    import threading
+
+    from optuna.storages._rdb import models
+
+    from evo_opt.storage import open_storage
+
+    url = f"sqlite:///{tmp_path}/study.db"
+    study = optuna.create_study(storage=open_storage(url))
+    study.enqueue_trial({"x": 1.0})
+    [waiting] = study.get_trials(deepcopy=False, states=(TrialState.WAITING,))
+    read = models.TrialModel.find_or_raise_by_id
+    monkeypatch.setattr(models.TrialModel, "find_or_raise_by_id",
+                        staticmethod(lambda *a, **k: (read(*a, **k), time.sleep(0.5))[0]))
+    workers = [open_storage(url) for _ in range(2)]
+    claimed = []
+    threads = [threading.Thread(target=lambda s=s: claimed.append(s.set_trial_state_values(waiting._trial_id, TrialState.RUNNING)))
+               for s in workers]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(claimed) == [False, True]
