@@ -4,7 +4,10 @@ worker process (:class:`WorkerEnvGroup`, requests and replies over a pipe), each
 
 from __future__ import annotations
 
+import signal
+import threading
 from collections.abc import Callable
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -32,13 +35,15 @@ class EnvGroup:
         """Start an episode with reset seed ``seeds[i]`` on env ``i``; its observation history per env."""
         if shape != self.shape:  # the policy's n_obs_steps and n_action_steps
             self.envs, self.shape = [policy_env(env, *shape, inner=self.inner) for env in self.base], shape
-        return {i: self.envs[i].reset(seed=int(seed))[0] for i, seed in seeds.items()}
+        with ctrl_c_after_stepping():
+            return {i: self.envs[i].reset(seed=int(seed))[0] for i, seed in seeds.items()}
 
     def run_chunk(self, chunks: dict[int, np.ndarray]) -> dict[int, tuple]:
         out = {}
-        for i, actions in chunks.items():
-            history, _, terminated, truncated, info = self.envs[i].step(actions)
-            out[i] = (history, info["rewards"], info["infos"], terminated or truncated)
+        with ctrl_c_after_stepping():
+            for i, actions in chunks.items():
+                history, _, terminated, truncated, info = self.envs[i].step(actions)
+                out[i] = (history, info["rewards"], info["infos"], terminated or truncated)
         return out
 
     # the same calls split in two, so that a worker process can step while the policy runs
@@ -54,9 +59,25 @@ class EnvGroup:
             env.close()
 
 
-def _env_worker(conn, task_name: str, n_envs: int) -> None:
-    import signal
+@contextmanager
+def ctrl_c_after_stepping():
+    """Holds back SIGINT (Ctrl-C) while simulators step and delivers it when they are done: raised inside a physics
+    engine's C callback (pymunk's collision handlers, through cffi) a KeyboardInterrupt is printed and swallowed, and
+    the run would go on."""
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            signal.raise_signal(signal.SIGINT)  # to the handler that was there: Python's raises KeyboardInterrupt here
 
+
+def _env_worker(conn, task_name: str, n_envs: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
     group = EnvGroup(task_name, n_envs)
     while True:

@@ -98,3 +98,41 @@ def fresh_database(kind: str) -> tuple[str, callable]:
             c.execute(sqlalchemy.text(f"DROP DATABASE {name}" + (" WITH (FORCE)" if kind == "postgresql" else "")))
 
     return url.set(database=name).render_as_string(hide_password=False), drop
+
+
+def interrupt_when(args, ready, delay=0.0, timeout=300):
+    """Starts the CLI ``args``, sends SIGINT (Ctrl-C) ``delay`` s after ``ready(stdout so far)`` holds; returns
+    (rc, stdout, stderr)."""
+    import signal
+    import subprocess
+    import threading
+    import time
+
+    # SIGINT back to its default in the child: a shell's background job (`cmd &`) ignores it, and so would the run
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    out, err = [], []
+    readers = [threading.Thread(target=lambda s=s, b=b: b.extend(iter(s.readline, "")), daemon=True)
+               for s, b in ((proc.stdout, out), (proc.stderr, err))]
+    for r in readers:
+        r.start()
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None and not ready("".join(out)):
+        time.sleep(0.05)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=120)
+    for r in readers:
+        r.join(timeout=10)
+    return proc.returncode, "".join(out), "".join(err)
+
+
+def trial_running(storage: str, study_name: str, after: int = 0) -> bool:
+    """A trial numbered ``after`` or later of the study is running (its objective has started)."""
+    import optuna
+
+    try:
+        study = optuna.load_study(study_name=study_name, storage=storage)
+    except KeyError:  # not created yet
+        return False
+    return any(t.number >= after for t in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)))

@@ -12,6 +12,7 @@ import numpy as np
 import optuna
 import pytest
 
+from conftest import interrupt_when, trial_running
 from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
@@ -290,6 +291,11 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     (out / "trajectories.png").unlink()
     assert report_main(["--redraw", "--out", str(out)]) == 0 and (out / "trajectories.png").exists()
     assert report_main(["--study", f"X={tmp_path / 'missing'}", "--skip-methods", "--out", str(tmp_path / "r")]) == 2
+    assert not (out / "to_target.md").exists()  # one search per name: no summary over searches
+    # searches of one name (as search seeds): evaluations to target over them, a search at its cap counting as the cap
+    both = ["--study", f"S={run_dir}", "--study", f"S={tmp_path / 'pusht_m8-tpe'}", "--skip-methods"]
+    assert report_main([*both, "--out", str(tmp_path / "seeds")]) == 0
+    assert "| S | 2 | 0 | 6.5 [6, 7] | 0: 7 (cap), 0: 6 (cap) |" in (tmp_path / "seeds" / "to_target.md").read_text()
 
 
 def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp_path, tiny_checkpoint):
@@ -504,48 +510,18 @@ def test_study_presets_are_complete(path):
     assert path.stem.endswith(f"_m{preset['refreshes_per_unit']}")
 
 
-def _interrupt_when(args, ready, delay=0.0, timeout=300):
-    """Starts the CLI, sends SIGINT (Ctrl-C) ``delay`` s after ``ready(stdout so far)`` holds; returns (rc, stdout, stderr)."""
-    import signal
-    import threading
-
-    # SIGINT back to its default in the child: a shell's background job (`cmd &`) ignores it, and so would the run
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    out, err = [], []
-    readers = [threading.Thread(target=lambda s=s, b=b: b.extend(iter(s.readline, "")), daemon=True)
-               for s, b in ((proc.stdout, out), (proc.stderr, err))]
-    for r in readers:
-        r.start()
-    deadline = time.time() + timeout
-    while time.time() < deadline and proc.poll() is None and not ready("".join(out)):
-        time.sleep(0.05)
-    time.sleep(delay)
-    proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=120)
-    for r in readers:
-        r.join(timeout=10)
-    return proc.returncode, "".join(out), "".join(err)
-
-
-def _running(storage) -> bool:
-    """A trial of the study is running (its objective has started)."""
-    study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
-    return bool(study.get_trials(states=(optuna.trial.TrialState.RUNNING,)))
-
-
 def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=100", "study.verify_seeds=1",
             "study.protocol.formal_episodes=20", "threads=1", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
     # during q_base (its formal evaluation of the uncached policy)
-    rc, out, err = _interrupt_when(args, lambda out: "computing q_base" in out)
+    rc, out, err = interrupt_when(args, lambda out: "computing q_base" in out)
     assert rc == 130 and err.strip() == "interrupted: rerun the same command to resume", err
     assert "Traceback" not in out + err
     # during the first trial's rollouts
     storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"
-    rc, out, err = _interrupt_when(args, lambda out: "q_base = " in out and _running(storage), delay=0.5)
+    rc, out, err = interrupt_when(args, lambda out: "q_base = " in out and trial_running(storage, "pusht_m8-evo"), delay=0.5)
     assert "computing q_base" in out  # the interrupted q_base was not kept: by default one noise stream (docs/search.md)
     assert rc == 130 and "Traceback" not in out + err, err
     assert err.strip() == ("interrupted: stopped after 0 evaluated schedules of study pusht_m8-evo; "
@@ -634,7 +610,7 @@ def test_ctrl_c_during_a_chunked_q_base_resumes_from_its_kept_chunks(tmp_path, t
             return False
         return any(k.startswith("formal_chunks:") for k in attrs)
 
-    rc, out, err = _interrupt_when(args, a_chunk_kept)
+    rc, out, err = interrupt_when(args, a_chunk_kept)
     assert rc == 130 and err.strip() == "interrupted: rerun the same command to resume", err
     kept = len(next(v for k, v in optuna.load_study(study_name="pusht_m8-evo", storage=storage).user_attrs.items()
                     if k.startswith("formal_chunks:")))

@@ -222,6 +222,40 @@ def test_freed_env_starts_the_next_seed():
     assert [e.seed for e in evaluator.run(policy, [1, 1, 0], progress=False)] == [1, 1, 0]  # a seed may repeat
 
 
+def test_ctrl_c_while_the_simulator_steps_is_raised_when_its_chunk_is_done():
+    """SIGINT in the middle of a chunk: the chunk's steps all run, then KeyboardInterrupt. The wrapper stands for
+    pymunk's collision handler, a C callback that prints and swallows what Python raises inside it (cffi): there
+    the Ctrl-C of a search was lost and the run went on (a clean-clone CI run, 2026-12-20)."""
+    import signal
+
+    from evo_opt.env_groups import EnvGroup
+
+    steps, swallowed = [], []
+
+    class SwallowingCallback(gym.Wrapper):
+        def step(self, action):
+            if not steps:
+                try:
+                    signal.raise_signal(signal.SIGINT)
+                    sum(range(1000))  # Python runs the handler between these bytecodes, "inside the callback"
+                except KeyboardInterrupt as exc:
+                    swallowed.append(exc)
+            steps.append(action)
+            return super().step(action)
+
+    group = EnvGroup("pusht", 1, inner=SwallowingCallback)
+    ignored = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's, also where pytest runs as a background job
+    try:
+        group.reset({0: 0}, (2, 8))
+        with pytest.raises(KeyboardInterrupt):
+            group.run_chunk({0: np.full((8, 2), 256.0)})
+        assert len(steps) == 8 and not swallowed
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # put back
+    finally:
+        signal.signal(signal.SIGINT, ignored)
+        group.close()
+
+
 def test_score_table_scores_as_evaluate_does(tiny_checkpoint, tmp_path, capsys):
     """Each cell is evaluate's mean score of one seed group under the same protocol; bad input refused up front."""
     from evo_opt.checkpoint import load_policy
