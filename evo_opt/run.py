@@ -303,12 +303,13 @@ def _check_groups(argv: list[str]) -> None:
 
 
 def run_job(job, cfg: DictConfig) -> None:
-    """What the Hydra CLIs (run, frontier) do around their job: Optuna's per-trial logging off where
-    ours reports progress, bad input as one line on stderr and exit status 2."""
+    """What the Hydra CLIs (run, frontier) do around their job: stdout line-buffered, Optuna's per-trial logging
+    off where ours reports progress, bad input as one line on stderr and exit status 2."""
     from evo_opt.checkpoint import CheckpointError
     from evo_opt.schedule import ScheduleError
 
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    sys.stdout.reconfigure(line_buffering=True)  # progress lines reach a pipe or a nohup log as they are printed
     if cfg.progress:
         optuna.logging.set_verbosity(optuna.logging.WARNING)  # ProgressPrinter reports each trial
     quiet = _QuietInterrupts()

@@ -49,8 +49,10 @@ def run_record(run_dir: str | Path) -> dict:
 
 
 def load_run_study(run_dir: str | Path, **kwargs) -> optuna.Study:
+    from evo_opt.storage import open_storage  # also the storages Optuna's URLs do not name (journal:<file>)
+
     record = run_record(run_dir)
-    return optuna.load_study(study_name=record["study"], storage=record["storage"], **kwargs)
+    return optuna.load_study(study_name=record["study"], storage=open_storage(record["storage"]), **kwargs)
 
 
 def upload_once(study: optuna.Study, folder: str | Path, paths) -> None:

@@ -60,6 +60,8 @@ def main(argv=None) -> int:
         rows = run["rows"]
         if not rows or "items" not in rows[0]:
             raise ValueError(f"--openloop {args.openloop}: its rows hold no schedules (rerun evo_opt.openloop)")
+        if "quick" not in run:
+            raise ValueError(f"--openloop {args.openloop}: its rows are searches' schedules (--from-study); use a probe's file")
         if args.top < args.confirm_top or args.pool > len(rows):
             raise ValueError(f"need --confirm-top <= --top and --pool <= {len(rows)} schedules")
         policy = load_policy(run["checkpoint"])

@@ -43,6 +43,17 @@ def test_the_probe_writes_its_table(tiny_checkpoint, tmp_path, capsys):
     assert result["n"] == {"all": 3, "random": 1, "guided": 1, "aligned": 1} and len(result["rows"]) == 3
     assert all(r["openloop_error"] > 0 and 0 <= r["quick"] <= 1 for r in result["rows"])
     assert "| all | 3 |" in capsys.readouterr().out
+    # a rerun with more schedules goes on: the three kept as they are, the fourth drawn from the same stream
+    assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "4", "--bank-episodes", "1",
+                 "--threads", "1", "--json", str(out)]) == 0
+    longer = json.loads(out.read_text())
+    assert "3 of 4 schedules kept" in capsys.readouterr().out
+    assert longer["rows"][:3] == result["rows"] and longer["rows"][3]["kind"] == "random" and longer["n"]["all"] == 4
+    assert longer["rows"][3]["signature"] not in {r["signature"] for r in result["rows"]}
+    # another probe's file is neither taken over nor overwritten
+    assert main(["--checkpoint", str(tiny_checkpoint), "--m", "3", "--bank-episodes", "1", "--json", str(out)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: --json {out} holds a probe with other m;")
+    assert json.loads(out.read_text()) == longer
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "11", "--json", str(tmp_path / "x.json")]) == 2
     assert capsys.readouterr().err.startswith("error: --m 11 is outside [1, 10]") and not (tmp_path / "x.json").exists()
 
@@ -68,3 +79,44 @@ def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint,
     bare.write_text(json.dumps({"rows": [{"quick": 0.5}]}))
     assert selection.main(["--openloop", str(bare), "--json", str(tmp_path / "x.json")]) == 2
     assert "hold no schedules" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
+
+
+def test_the_probe_scores_the_schedules_a_search_evaluated_without_rollouts(tiny_checkpoint, tmp_path, capsys):
+    """--from-study: the rows are a search's evaluated schedules (each once) with their quick scores; only the
+    open-loop errors are computed. The run folder here is a real Optuna study built by hand, as evo_opt.run writes it,
+    in a journal file (the storage of scripts/to_target.sh's searches)."""
+    import optuna
+
+    from evo_opt.checkpoint import weights_digest
+    from evo_opt.run_folder import write_run_record
+    from evo_opt.storage import open_storage
+    from evo_opt.trial_schedule import seed_attrs
+
+    run = tmp_path / "search"
+    run.mkdir()
+    storage = f"journal:{tmp_path}/studies.journal"
+    write_run_record(run, study="s", storage=storage, preset="p", sampler="evo", checkpoint=str(tiny_checkpoint),
+                     weights_sha256=weights_digest(tiny_checkpoint), command="python -m evo_opt.run")
+    study = optuna.create_study(study_name="s", storage=open_storage(storage), direction="maximize")
+    study.set_user_attr("settings", {"study": {"protocol": {"quick_episodes": 3}, "ddim_steps": None}})
+    scored = [(Schedule.uniform(2, 10, 2), 0.5), (Schedule.uniform(2, 10, 3), 0.7), (Schedule.uniform(2, 10, 2), 0.1),
+              (Schedule.full(2, 10), 0.9)]
+    for schedule, quick in scored:
+        study.add_trial(optuna.trial.create_trial(value=quick, user_attrs=seed_attrs(schedule, "seed")))
+    out = tmp_path / "searched.json"
+    assert main(["--checkpoint", str(tiny_checkpoint), "--from-study", str(run), "--bank-episodes", "1",
+                 "--threads", "1", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    rows = result["rows"]
+    assert [(r["trial"], r["quick"], r["kind"]) for r in rows] == [(0, 0.5, "evo"), (1, 0.7, "evo"), (3, 0.9, "evo")]
+    assert result["n"] == {"all": 3, "evo": 3} and result["from_studies"] == [str(run)]
+    assert rows[2]["openloop_error"] < 1e-12 < rows[0]["openloop_error"]  # the full schedule is the uncached policy
+    assert result["spearman"]["all"] == pytest.approx(-1.0)  # less error, higher score, on these three
+    assert "| all | 3 | -1.000 |" in capsys.readouterr().out
+    # a search of other weights, or none at all, is refused in one line before any rollout
+    record = json.loads((run / "run.json").read_text())
+    (run / "run.json").write_text(json.dumps({**record, "weights_sha256": "0" * 64}))
+    assert main(["--checkpoint", str(tiny_checkpoint), "--from-study", str(run), "--json", str(tmp_path / "x.json")]) == 2
+    assert "of other weights" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
+    assert main(["--checkpoint", str(tiny_checkpoint), "--from-study", str(tmp_path), "--json", str(tmp_path / "x.json")]) == 2
+    assert "not a run folder" in capsys.readouterr().err
