@@ -40,7 +40,7 @@ import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, write_frontier
-from evo_opt.frontier_points import Points, adopt_frontier, earlier_frontier
+from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief
 from evo_opt.run import _check_groups, check_study_settings, run_job, search
 from evo_opt.run_folder import default_storage
@@ -93,6 +93,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
                          "protocol or delta_acc; use another study_name or the original options")
     if earlier:
         adopt_frontier(points_study, earlier, f.resume_from, log)
+        adopt_searches(storage, f.resume_from, log)
     adopt_shared_evaluations(points_study, storage, settings, log)
     objective = RolloutObjective(policy, task, 3 * pc.n_layer * pc.num_inference_steps, protocol)
     if f.report_only and "q_base" not in points_study.user_attrs:
@@ -136,6 +137,9 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         "date": datetime.date.today().isoformat(),
     }
     here = set(optuna.get_all_study_names(storage))  # a point adopted from another machine has no study here
+    unfinished = [name for method, lattice_steps, rungs in (("evo", None, f.rungs), ("evo_ddim", f.lattice_steps, f.lattice_rungs))
+                  for m in rungs if (name := rung_study(cfg, lattice_steps, m)) in here and f"{method}:M{m}" not in point]
+    export_searches(storage, unfinished, folder / SEARCHES_FILE)  # every ladder's, whichever methods this process runs
     write_frontier(result, folder, [points_study] + [optuna.load_study(study_name=p["study"], storage=storage)
                                                      for p in points if p.get("study") in here])
     log(f"frontier: {folder / 'frontier.json'}")
@@ -175,11 +179,10 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     peer = policy if lattice_steps is None else policy.with_ddim(lattice_steps)
     pc, storage = policy.config, open_storage(storage_url)
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
-    base = cfg.study_name if lattice_steps is None else f"{cfg.study_name}-ddim{lattice_steps}"
     points = []
     above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps), None)  # the ladder starts at full precision
     for m in sorted(set(rungs), reverse=True):
-        name = f"{base}-M{m}"
+        name = rung_study(cfg, lattice_steps, m)
         if f"{method}:M{m}" in point or point.report_only:  # a finished rung: nothing to run
             done = point(f"{method}:M{m}", None)
             if done is None:
@@ -218,6 +221,11 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         points[-1] = _with_final(points[-1], policy, cfg.study.task, protocol, point, log)
         above = _accepted(points[-1], storage)
     return points
+
+
+def rung_study(cfg, lattice_steps: int | None, m: int) -> str:
+    """The study name of a ladder's rung M (EVO on the DDIM lattice of ``lattice_steps``, else on the policy's own)."""
+    return f"{cfg.study_name}-M{m}" if lattice_steps is None else f"{cfg.study_name}-ddim{lattice_steps}-M{m}"
 
 
 def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:

@@ -78,3 +78,46 @@ def adopt_frontier(study: optuna.Study, earlier: dict, path: str, log=print) -> 
             study.set_user_attr(_attr(p["key"]), p | {"adopted_from": str(path)})
             adopted.append(p["key"])
     log(f"adopted from {path}: {', '.join(adopted) or 'nothing (all already here)'}")
+
+
+SEARCHES_FILE = "searches.journal"  # beside frontier.json: the ladder's unfinished rung searches
+
+
+def export_searches(storage, names: list[str], path: Path) -> list[str]:
+    """Copy the unfinished rung searches ``names`` (their trials and attributes) into the journal file ``path``
+    (written afresh; removed when there are none), so ``resume_from`` on another machine goes on with them instead of
+    starting again. A trial still running here is copied as interrupted, so the resumed search evaluates it again."""
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+    from optuna.trial import TrialState
+
+    from evo_opt.objectives.rollout import INTERRUPTED_KEY
+
+    path.unlink(missing_ok=True)
+    if not names:
+        return []
+    journal = JournalStorage(JournalFileBackend(str(path)))
+    for name in names:
+        optuna.copy_study(from_study_name=name, from_storage=storage, to_storage=journal)
+        for t in optuna.load_study(study_name=name, storage=journal).get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            journal.set_trial_user_attr(t._trial_id, INTERRUPTED_KEY, True)
+            journal.set_trial_state_values(t._trial_id, TrialState.FAIL)
+    return names
+
+
+def adopt_searches(storage, resume_from: str, log=print) -> None:
+    """The unfinished rung searches exported beside an earlier ``frontier.json``, each copied into ``storage``
+    unless a study of its name is already there."""
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    path = Path(resume_from).with_name(SEARCHES_FILE)
+    if not path.is_file():
+        return
+    journal = JournalStorage(JournalFileBackend(str(path)))
+    here = set(optuna.get_all_study_names(storage))
+    for name in optuna.get_all_study_names(journal):
+        if name not in here:
+            optuna.copy_study(from_study_name=name, from_storage=journal, to_storage=storage)
+            n = len(optuna.load_study(study_name=name, storage=storage).trials)
+            log(f"adopted from {path}: the unfinished search {name} ({n} trials), to go on with")

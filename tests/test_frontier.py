@@ -44,16 +44,19 @@ def test_thin_descent_keeps_a_units_steps_evenly_spread():
     assert s.cut_to(3 * 5).steps_of(0) == [0, 15, 40, 60, 85]
 
 
-def frontier_cli(runs, ckpt, *overrides):
-    args = [sys.executable, "-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
+def frontier_args(runs, ckpt, *overrides):
+    return [sys.executable, "-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
             "frontier.rungs=[4,2]", "frontier.cap=3", "frontier.ddim_steps=[2]", "frontier.lattice_steps=5",
             "frontier.lattice_rungs=[3,2]", "study.protocol.quick_episodes=1", "study.protocol.formal_episodes=1",
             "study.protocol.final_groups=2", "study.protocol.final_episodes=1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "frontier.descent_seeds=2", *overrides]
-    return subprocess.run(args, capture_output=True, text=True, timeout=600)
 
 
-def given_q_base(folder, ckpt, q_base):
+def frontier_cli(runs, ckpt, *overrides):
+    return subprocess.run(frontier_args(runs, ckpt, *overrides), capture_output=True, text=True, timeout=600)
+
+
+def given_q_base(folder, ckpt, q_base, quick_episodes=1):
     """Stands in for the uncached formal evaluation: a study in the frontier's storage that holds
     ``q_base`` for these weights and this protocol, which every study of the ladder then adopts, so
     the test decides whether schedules trigger (quick >= q_base) instead of the untrained policy."""
@@ -62,7 +65,7 @@ def given_q_base(folder, ckpt, q_base):
     from evo_opt.checkpoint import weights_digest
 
     protocol = OmegaConf.to_container(OmegaConf.load("studies/pusht_m8.yaml").protocol)
-    protocol.update(quick_episodes=1, formal_episodes=1, final_groups=2, final_episodes=1)
+    protocol.update(quick_episodes=quick_episodes, formal_episodes=1, final_groups=2, final_episodes=1)
     folder.mkdir(parents=True)
     study = optuna.create_study(study_name="given-q_base", storage=f"sqlite:///{folder / 'study.db'}")
     study.set_user_attr("settings", {"weights_sha256": weights_digest(ckpt), "study": {"task": "pusht", "protocol": protocol}})
@@ -185,6 +188,44 @@ def test_a_frontier_goes_on_from_an_earlier_frontier_json_without_evaluating_it_
     assert other.returncode == 2 and other.stderr.strip() == (
         f"error: frontier.resume_from={earlier} was made with other delta_acc; it cannot be continued here")
     assert not (tmp_path / "c").exists()
+
+
+def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating_its_trials_again(tmp_path, tiny_checkpoint):
+    import shutil
+
+    from conftest import interrupt_when, trial_running
+
+    folder = tmp_path / "pusht_m8-evo-frontier"
+    given_q_base(folder, tiny_checkpoint, 2.0, quick_episodes=20)  # nothing triggers: the rung searches to its cap
+    options = ("frontier.methods=[evo]", "frontier.rungs=[4]", "frontier.cap=4", "study.protocol.quick_episodes=20")
+    storage_a = f"sqlite:///{folder / 'study.db'}"
+    # machine A: cut off (Ctrl-C) while its rung's third schedule is being evaluated; its outputs written afterwards
+    rc, out, err = interrupt_when(frontier_args(tmp_path, tiny_checkpoint, *options),
+                                  lambda out: trial_running(storage_a, "pusht_m8-evo-M4", after=2), delay=0.2)
+    assert rc == 130 and "Traceback" not in out + err, err
+    a = optuna.load_study(study_name="pusht_m8-evo-M4", storage=storage_a)
+    done = {t.number: (t.user_attrs[ITEMS_KEY], t.value) for t in a.trials if t.state == optuna.trial.TrialState.COMPLETE}
+    assert sorted(done) == [0, 1]
+    report = frontier_cli(tmp_path, tiny_checkpoint, *options, "frontier.report_only=true")
+    assert report.returncode == 0, report.stderr[-3000:]
+    # what a session commits: frontier.json and, beside it, the unfinished search
+    committed = tmp_path / "docs"
+    committed.mkdir()
+    for name in ("frontier.json", "searches.journal"):
+        shutil.copy(folder / name, committed / name)
+    # machine B, a new storage: the search goes on where A stopped, the interrupted schedule evaluated again
+    b = frontier_cli(tmp_path, tiny_checkpoint, *options, f"storage=sqlite:///{tmp_path / 'b.db'}",
+                     f"frontier.resume_from={committed / 'frontier.json'}")
+    assert b.returncode == 0, b.stderr[-3000:]
+    assert f"adopted from {committed / 'searches.journal'}: the unfinished search pusht_m8-evo-M4 (3 trials)" in b.stdout
+    assert "trial 2 was interrupted: its schedule is evaluated again" in b.stdout
+    resumed = optuna.load_study(study_name="pusht_m8-evo-M4", storage=f"sqlite:///{tmp_path / 'b.db'}")
+    complete = [t for t in resumed.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert {t.number: (t.user_attrs[ITEMS_KEY], t.value) for t in complete if t.number < 2} == done  # taken over as they were
+    assert len(complete) == 4 and complete[2].user_attrs["retry_of"] == 2  # the cap: 2 more evaluated here
+    assert resumed.user_attrs["stop"] == {"reason": "cap", "evaluations": 4}
+    # the rung finished, so no unfinished search is left to export
+    assert not (folder / "searches.journal").exists()
 
 
 def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
