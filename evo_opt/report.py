@@ -59,12 +59,13 @@ def redraw(folder: Path) -> list[str]:
 # ---- ablations: finished searches side by side -------------------------------------------------
 
 
-def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
-    """One row per finished search (its run folder's ``summary.json``): evaluations to target (or
-    best quick score at the cap), hours of its rollout evaluations (summed trial wall time x torch
-    threads: CPU-hours when the search had its cores to itself) and its final 3 x 50 score."""
+def ablation_rows(run_dirs: list[tuple[str, str]]) -> list[dict]:
+    """One row per finished search, given as (name, run folder): from its ``summary.json``, evaluations to
+    target (or best quick score at the cap), hours of its rollout evaluations (summed trial wall time x torch
+    threads: CPU-hours when the search had its cores to itself) and its final 3 x 50 score. Searches may share
+    a name (e.g. one method's search seeds): :func:`to_target_markdown` summarises them."""
     rows = []
-    for name, run_dir in run_dirs.items():
+    for name, run_dir in run_dirs:
         path = Path(run_dir) / "summary.json"
         if not path.is_file():
             raise ValueError(f"no finished search in {run_dir} (missing {path})")
@@ -77,7 +78,8 @@ def ablation_rows(run_dirs: dict[str, str]) -> list[dict]:
         study = load_run_study(run_dir)
         done = sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number)
         rows.append({"name": name, "study": s["study"], "run_dir": str(run_dir), "accepted": accepted,
-                     "evaluations": s["evaluated_schedules"],
+                     "seed": (study.user_attrs.get("settings") or {}).get("seed"),
+                     "evaluations": s["evaluated_schedules"], "wall_s": s["search_wall_time_s"],
                      "steps_to_target": acceptance and acceptance["evaluations_before"],
                      "accepted_quick": acceptance and acceptance["quick"],
                      "formal_checks": len(s["verifications"]), "best_quick": s["best_quick"], "q_base": s["q_base"],
@@ -105,6 +107,29 @@ def ablation_markdown(rows: list[dict]) -> str:
         early = [f"{r['best_so_far'][budget - 1]:.3f}"] if budget else []
         cells = [r["name"], target, r["evaluations"], r["formal_checks"], f"{r['best_quick']:.3f}", *early,
                  f"{r['eval_hours']:.2f}", final, kept]
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def to_target_markdown(rows: list[dict]) -> str | None:
+    """Evaluations to an accepted schedule per search name, over its searches (a search that stopped at its cap
+    counts as the cap): median and range, each search's count and its quick evaluations' wall time. None when
+    no name has more than one search."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(r["name"], []).append(r)
+    if all(len(g) == 1 for g in groups.values()):
+        return None
+    header = ["search", "searches", "accepted", "evaluations to target: median [min, max]", "each search (seed: evaluations)",
+              "quick evaluations' wall time, min: median [min, max]"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, group in groups.items():
+        counts = [r["steps_to_target"] if r["accepted"] else r["evaluations"] for r in group]
+        minutes = [r["wall_s"] / 60 for r in group]
+        each = ", ".join(f"{r['seed']}: {n}" + ("" if r["accepted"] else " (cap)") for r, n in zip(group, counts))
+        cells = [name, len(group), sum(r["accepted"] for r in group),
+                 f"{np.median(counts):g} [{min(counts)}, {max(counts)}]", each,
+                 f"{np.median(minutes):.1f} [{min(minutes):.1f}, {max(minutes):.1f}]"]
         lines.append("| " + " | ".join(map(str, cells)) + " |")
     return "\n".join(lines) + "\n"
 
@@ -172,7 +197,8 @@ def main(argv=None) -> int:
                         help="use this full-precision evaluation (python -m evo_opt.evaluate --out) of the same checkpoint "
                              "and protocol instead of evaluating full precision again")
     parser.add_argument("--study", action="append", default=[], metavar="NAME=RUN_DIR",
-                        help="a finished search's run folder for the ablation table and trajectories; repeatable")
+                        help="a finished search's run folder for the ablation table and trajectories; repeatable, and "
+                             "searches of one NAME (e.g. search seeds) get a table of evaluations to target (to_target.md)")
     parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
                         help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
     parser.add_argument("--summary", action="append", default=[], metavar="TASK=JSON",
@@ -212,8 +238,8 @@ def main(argv=None) -> int:
             return 2
         return 0
     try:
-        named, studies, latency = _pairs(args.schedule), _pairs(args.study), _pairs(args.latency)
-        ablation = ablation_rows(studies) if studies else None
+        named, latency = _pairs(args.schedule), _pairs(args.latency)
+        ablation = ablation_rows(_pair_list(args.study))
         latency_table = latency_markdown(latency) if latency else None
         summary_table = summary_markdown(_pairs(args.summary)) if args.summary else None
     except (ValueError, KeyError, json.JSONDecodeError) as exc:
@@ -224,7 +250,7 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         write_json(out / "ablation.json", ablation)
         write_figure(trajectories_figure(ablation), out / "trajectories")
-        tables = {"ablation.md": ablation_markdown(ablation)} | tables
+        tables = {"ablation.md": ablation_markdown(ablation), "to_target.md": to_target_markdown(ablation)} | tables
     for name, table in tables.items():
         if table:
             out.mkdir(parents=True, exist_ok=True)
@@ -272,17 +298,22 @@ def _take_run(args) -> None:
     args.schedule = [f"EVO={best}", *args.schedule]
 
 
-def _pairs(items: list[str]) -> dict[str, str]:
+def _pair_list(items: list[str]) -> list[tuple[str, str]]:
     """NAME=PATH arguments (the name may contain '='; the path is after the last one), paths checked."""
-    pairs = {}
+    pairs = []
     for item in items:
         name, sep, path = item.rpartition("=")
         if not sep or not name:
             raise ValueError(f"expected NAME=PATH, got {item!r}")
         if not Path(path).exists():
             raise ValueError(f"{name}: no such file or folder {path!r}")
-        pairs[name] = path
+        pairs.append((name, path))
     return pairs
+
+
+def _pairs(items: list[str]) -> dict[str, str]:
+    """As :func:`_pair_list`, one path per name (the last given)."""
+    return dict(_pair_list(items))
 
 
 if __name__ == "__main__":
