@@ -424,10 +424,10 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, sto
     try:
         proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.time() + 300
-        completed, killed = [], None
+        completed, killed, study = [], None, None
         while time.time() < deadline and proc.poll() is None:
-            try:
-                study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+            try:  # the storage opened once: a poll must stay much shorter than a trial (2 episodes), also on PostgreSQL
+                study = study or optuna.load_study(study_name="pusht_m8-evo", storage=storage)
                 completed = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
                 running = [t for t in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)) if ITEMS_KEY in t.user_attrs]
             except Exception:  # study not created yet
@@ -454,6 +454,30 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, sto
         assert len(retries) == 1 and retries[0].user_attrs[ITEMS_KEY] == killed.user_attrs[ITEMS_KEY]  # exactly once more
     finally:
         drop()
+
+
+def test_a_trial_stopped_as_its_sampler_records_the_positions_is_evaluated_again_on_resume(tiny_policy):
+    """Stopped right after the sampler recorded its positions (a SIGKILL there made the kill test above flaky):
+    the objective records the lattice first, so the resumed search still has a schedule to evaluate again."""
+    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
+    from evo_opt.storage import recover_trials
+    from evo_opt.trial_schedule import SAMPLER_KEYS
+
+    class StoppedAfterProposing(FixedCardinalityGASampler):
+        def propose(self, trial):
+            super().propose(trial)
+            raise KeyboardInterrupt
+
+    sampler = StoppedAfterProposing(n_items=6 * 10, k=12, required=Schedule.required_items(2, 10), population_size=3,
+                                    n_elites=1, seed=0, **SAMPLER_KEYS)
+    study = optuna.create_study(direction="maximize", sampler=sampler)
+    with pytest.raises(KeyboardInterrupt):
+        study.optimize(RolloutObjective(tiny_policy, "pusht", k=12, protocol=TINY_PROTOCOL), n_trials=1)
+    stopped = study.trials[0]
+    assert stopped.state == optuna.trial.TrialState.FAIL and ITEMS_KEY in stopped.user_attrs
+    recover_trials(study, log=lambda line: None)
+    retry, = study.get_trials(states=(optuna.trial.TrialState.WAITING,))
+    assert schedule_of(retry) == Schedule.from_items(stopped.user_attrs[ITEMS_KEY], 2, 10)
 
 
 def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
