@@ -213,14 +213,23 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         study = optuna.load_study(study_name=name, storage=storage)
         accepted = summary["stop"]["reason"] == "accepted"
         best = Schedule.load(folder / name / "best_schedule.json")
-        formal = (lambda: next(v["formal"] for v in summary["verifications"] if v["accepted"])) if accepted else (
-            lambda: RolloutObjective(peer, cfg.study.task, best.k, protocol).formal(best)["mean_score"])  # the best's, for the figure
-        points.append(point(f"{method}:M{m}", lambda: _search_record(summary, study, method, m, lattice_steps, best, formal())))
+        points.append(point(f"{method}:M{m}", lambda: _search_record(
+            summary, study, method, m, lattice_steps, best, rung_formal(summary, best, lambda: RolloutObjective(
+                peer, cfg.study.task, best.k, protocol).formal(best)["mean_score"]))))
         if not accepted:
             break
         points[-1] = _with_final(points[-1], policy, cfg.study.task, protocol, point, log)
         above = _accepted(points[-1], storage)
     return points
+
+
+def rung_formal(summary: dict, best, evaluate) -> float:
+    """A rung's formal score: its accepted schedule's, else (cap reached) its best schedule's as its search's
+    verification measured it, evaluated (``evaluate()``, for the figure) only if the search never verified it: a
+    second draw of a rejected schedule's formal score could pass where the first did not."""
+    accepted = [v["formal"] for v in summary["verifications"] if v["accepted"]]
+    verified = [v["formal"] for v in summary["verifications"] if v["signature"] == best.signature()]
+    return (accepted or verified)[0] if accepted or verified else evaluate()
 
 
 def rung_study(cfg, lattice_steps: int | None, m: int) -> str:
@@ -272,12 +281,13 @@ def _schedule_of(point: dict, study: optuna.Study | None):
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
-    """A rung of a ladder: the accepted schedule's formal score, or (cap reached) its best schedule's."""
+    """A rung of a ladder: accepted when its search accepted, with :func:`rung_formal`'s score."""
     return {"key": f"{method}:M{m}", "method": method, "m": m, "n": lattice_steps, "k": summary["k"],
             "lattice": f"{3 * best.n_layers} x {best.n_steps}", "gflops": summary["gflops_cached"], "formal": formal,
             "evaluations": summary["evaluated_schedules"], "stop": summary["stop"], "study": study.study_name,
             "schedule_signature": best.signature(), "schedule": best.to_dict(), "final": summary.get("final"),
-            "search_wall_time_s": summary["search_wall_time_s"]}
+            "search_wall_time_s": summary["search_wall_time_s"],
+            "accepted": summary["stop"]["reason"] == "accepted"}  # the search's decision, also for an unverified best
 
 
 def _schedule_record(objective, schedule, method: str, m: int) -> dict:

@@ -33,7 +33,7 @@ class Points:
             return None
         if key not in self:
             record = make()
-            record["accepted"] = record["formal"] is not None and record["formal"] >= self.target
+            record.setdefault("accepted", record["formal"] is not None and record["formal"] >= self.target)
             record |= {"command": self.command, "date": datetime.date.today().isoformat()}  # who evaluated it, when
             self.amend(record)
             self.log(f"{key}: formal {fmt(record['formal'])} at {record['gflops']:.4f} GFLOP -> "

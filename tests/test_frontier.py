@@ -150,6 +150,30 @@ def test_ladder_stops_at_the_first_rung_without_an_accepted_schedule(tmp_path, t
     assert "EVO: no accepted point" in proc.stdout
 
 
+def test_a_capped_rung_keeps_its_searchs_verdict_and_formal_score():
+    """A schedule its search verified and rejected is not evaluated formally again (on Square a second draw of the
+    same 50 episodes gave 0.580 where the search's gave 0.520, past the target 0.560); a best the search never
+    verified is evaluated once, and the rung is not accepted whatever that scores: its search did not accept it."""
+    from evo_opt.frontier import _search_record, rung_formal
+    from evo_opt.frontier_points import Points
+
+    best = Schedule.uniform(2, 10, 2)
+    summary = {"k": best.k, "gflops_cached": 0.1, "evaluated_schedules": 30, "stop": {"reason": "cap", "evaluations": 30},
+               "search_wall_time_s": 1.0, "verifications": [{"signature": best.signature(), "formal": 0.52, "accepted": False}]}
+    evaluated = []
+
+    def evaluate():
+        evaluated.append(best.signature())
+        return 0.58
+
+    assert rung_formal(summary, best, evaluate) == 0.52 and evaluated == []
+    unverified = summary | {"verifications": [{"signature": "another", "formal": 0.5, "accepted": False}]}
+    assert rung_formal(unverified, best, evaluate) == 0.58 and evaluated == [best.signature()]
+    points = Points(optuna.create_study(), target=0.56, command="test", log=lambda line: None)
+    record = points("evo:M10", lambda: _search_record(unverified, points.study, "evo", 10, None, best, 0.58))
+    assert record["formal"] == 0.58 and record["accepted"] is False
+
+
 def test_a_frontier_goes_on_from_an_earlier_frontier_json_without_evaluating_it_again(tmp_path, tiny_checkpoint):
     # machine A: q_base 0, delta_acc 1 (every schedule accepted), the top rung only
     given_q_base(tmp_path / "a" / "pusht_m8-evo-frontier", tiny_checkpoint, 0.0)
