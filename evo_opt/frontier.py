@@ -227,9 +227,10 @@ def rung_formal(summary: dict, best, evaluate) -> float:
     """A rung's formal score: its accepted schedule's, else (cap reached) its best schedule's as its search's
     verification measured it, evaluated (``evaluate()``, for the figure) only if the search never verified it: a
     second draw of a rejected schedule's formal score could pass where the first did not."""
-    accepted = [v["formal"] for v in summary["verifications"] if v["accepted"]]
-    verified = [v["formal"] for v in summary["verifications"] if v["signature"] == best.signature()]
-    return (accepted or verified)[0] if accepted or verified else evaluate()
+    verifications = summary["verifications"]
+    measured = ([v["formal"] for v in verifications if v["accepted"]]
+                or [v["formal"] for v in verifications if v["signature"] == best.signature()])
+    return measured[0] if measured else evaluate()
 
 
 def rung_study(cfg, lattice_steps: int | None, m: int) -> str:
