@@ -2,9 +2,10 @@
 # Evaluations to target on one rung of a frontier (docs/RESULTS.md): EVO, Random and TPE with 3 search
 # seeds each, under the same cap, in one storage (q_base and the prior paid once), one search at a time with
 # one torch thread, each stopping at its first accepted schedule; then the table (median and range over the
-# seeds) under RESULTS (default runs/results). The searches' storage is a journal file there
-# (RESULTS/<rung>_to_target/studies.journal): commit it, and the same command on another machine goes on where
-# the searches stopped (a finished search is not run again, a schedule cut off mid-evaluation is evaluated again).
+# seeds) under RESULTS (default runs/results). The searches' storage is a journal file beside their run folders
+# (runs/<rung>-to-target/studies.journal; tens of MB, so not for the tree): copied to another machine, the same
+# command goes on where the searches stopped (a finished search is not run again, a schedule cut off
+# mid-evaluation is evaluated again).
 #   RESULTS=docs/results bash scripts/to_target.sh PRESET M CAP [extra hydra overrides]   e.g. ... lift_m10 12 60
 # SAMPLERS (default "evo random tpe") and SEEDS (default "0 1 2") choose the searches. VARIANT names searches run
 # with the extra overrides (study <rung>-<sampler>-<VARIANT>-s<seed>, same storage, table in a VARIANT subfolder), e.g.
@@ -22,7 +23,7 @@ for seed in ${SEEDS:-0 1 2}; do
         /usr/bin/time -f "%e" -o "$dir/$study.wall_s" \
             python -m evo_opt.run study="$preset" study.name="$rung" study.refreshes_per_unit="$m" \
                 study.max_evaluations="$cap" sampler="$sampler" seed="$seed" study_name="$study" runs_dir="$dir" \
-                storage="journal:$PWD/$out/studies.journal" final_eval=false threads=1 progress=false "$@" \
+                storage="journal:$PWD/$dir/studies.journal" final_eval=false threads=1 progress=false "$@" \
             >> "$dir/$study.log" 2>&1
         studies+=(--study "$sampler$tag=$dir/$study")
     done
