@@ -91,6 +91,16 @@ def ablation_rows(run_dirs: list[tuple[str, str]]) -> list[dict]:
     return rows
 
 
+def recorded_rows(files: list[str], rows: list[dict]) -> list[dict]:
+    """Rows of searches reported before (``ablation.json`` of an earlier report, e.g. searches whose run folders
+    went with another machine), then ``rows``; a search given twice is refused."""
+    recorded = [row for file in files for row in json.loads(Path(file).read_text())]
+    studies = [r["study"] for r in recorded + rows]
+    if twice := sorted({s for s in studies if studies.count(s) > 1}):
+        raise ValueError(f"search {', '.join(twice)} given more than once (--rows and --study)")
+    return recorded + rows
+
+
 def ablation_markdown(rows: list[dict]) -> str:
     """The ablation table; when the searches evaluated different numbers of schedules, a column
     compares their best quick scores at the smallest of those budgets."""
@@ -199,6 +209,9 @@ def main(argv=None) -> int:
     parser.add_argument("--study", action="append", default=[], metavar="NAME=RUN_DIR",
                         help="a finished search's run folder for the ablation table and trajectories; repeatable, and "
                              "searches of one NAME (e.g. search seeds) get a table of evaluations to target (to_target.md)")
+    parser.add_argument("--rows", action="append", default=[], metavar="JSON",
+                        help="an earlier report's ablation.json: its searches' rows join --study's (their run folders "
+                             "may be gone); repeatable")
     parser.add_argument("--latency", action="append", default=[], metavar="NAME=JSON",
                         help="a python -m evo_opt.latency --json file for the wall-clock table; repeatable")
     parser.add_argument("--summary", action="append", default=[], metavar="TASK=JSON",
@@ -239,7 +252,7 @@ def main(argv=None) -> int:
         return 0
     try:
         named, latency = _pairs(args.schedule), _pairs(args.latency)
-        ablation = ablation_rows(_pair_list(args.study))
+        ablation = recorded_rows(args.rows, ablation_rows(_pair_list(args.study)))
         latency_table = latency_markdown(latency) if latency else None
         summary_table = summary_markdown(_pairs(args.summary)) if args.summary else None
     except (ValueError, KeyError, json.JSONDecodeError) as exc:

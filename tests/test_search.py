@@ -296,6 +296,13 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     both = ["--study", f"S={run_dir}", "--study", f"S={tmp_path / 'pusht_m8-tpe'}", "--skip-methods"]
     assert report_main([*both, "--out", str(tmp_path / "seeds")]) == 0
     assert "| S | 2 | 0 | 6.5 [6, 7] | 0: 7 (cap), 0: 6 (cap) |" in (tmp_path / "seeds" / "to_target.md").read_text()
+    # a search reported before (its row, its run folder gone) joins a new one; the same search twice is refused
+    (tmp_path / "recorded.json").write_text(json.dumps([dict(rows[1], name="S")]))
+    assert report_main(["--rows", str(tmp_path / "recorded.json"), "--study", f"S={run_dir}", "--skip-methods",
+                        "--out", str(tmp_path / "joined")]) == 0
+    assert "| S | 2 | 0 | 6.5 [6, 7] | 0: 6 (cap), 0: 7 (cap) |" in (tmp_path / "joined" / "to_target.md").read_text()
+    assert report_main(["--rows", str(out / "ablation.json"), "--study", f"EVO={run_dir}", "--skip-methods",
+                        "--out", str(tmp_path / "twice")]) == 2
 
 
 def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp_path, tiny_checkpoint):
