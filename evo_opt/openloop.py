@@ -3,7 +3,7 @@
 ``python -m evo_opt.openloop`` measures it: for schedules drawn as a search draws them at one budget (uniformly
 random, guided by the redundancy prior as the GA's generation 0, and step-aligned: every unit refreshing at the same
 random steps), the open-loop error on a bank of uncached rollouts' observations and the quick-protocol score (20
-episodes from seed 300000, noise seed 0), and their Spearman correlation, overall and per kind:
+episodes from seed 300000, noise seed 0; ``--quick-episodes``), and their Spearman correlation, overall and per kind:
 
     python -m evo_opt.openloop --checkpoint checkpoints/pusht_v --m 8 --schedules 210 --json docs/results/pusht_v_openloop.json
 
@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     parser.add_argument("--m", type=positive_int, default=8, help="refreshes per unit of every schedule (K = 3 x n_layer x M)")
     parser.add_argument("--schedules", type=positive_int, default=210, help="schedules in all, a third of each kind")
     parser.add_argument("--bank-episodes", type=positive_int, default=4)
+    parser.add_argument("--quick-episodes", type=positive_int, default=QUICK["n_episodes"],
+                        help="episodes of each drawn schedule's quick score (default: the study presets' quick protocol)")
     parser.add_argument("--seed", type=count, default=0)
     parser.add_argument("--threads", type=threads, default="auto")
     parser.add_argument("--workers", type=count, default=0, help="env worker processes of the quick evaluations (robosuite: 2)")
@@ -75,7 +77,8 @@ def main(argv=None) -> int:
         if not 1 <= args.m <= policy.config.num_inference_steps:
             raise ValueError(f"--m {args.m} is outside [1, {policy.config.num_inference_steps}]")
         searched = searched_rows(args.from_study, args.checkpoint) if args.from_study else None
-        protocol = QUICK | {"batch_size": args.batch_size or default_batch_size(get_task(task), QUICK["n_episodes"]), "workers": args.workers}
+        protocol = QUICK | {"n_episodes": args.quick_episodes, "workers": args.workers,
+                            "batch_size": args.batch_size or default_batch_size(get_task(task), args.quick_episodes)}
         kept = [] if args.from_study else _kept_rows(args, task, protocol)
     except (CheckpointError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -110,8 +113,8 @@ def main(argv=None) -> int:
                     return 2
                 rows.append(kept[i])
                 continue
-            quick = evaluate(policy, task, QUICK["n_episodes"], 1, seed_start=QUICK["seed_start"], schedule=schedule,
-                             noise_seed=QUICK["noise_seed"], progress=False, evaluator=evaluator)["mean_score"]
+            quick = evaluate(policy, task, protocol["n_episodes"], 1, seed_start=protocol["seed_start"], schedule=schedule,
+                             noise_seed=protocol["noise_seed"], progress=False, evaluator=evaluator)["mean_score"]
             rows.append({"kind": kind, "signature": schedule.signature(), "items": schedule.items(), "openloop_error": bank.error(policy, schedule), "quick": quick})
             write_json(args.json, _result(args, task, len(bank.obs), rows, protocol))  # kept as it goes: a rerun goes on
     finally:

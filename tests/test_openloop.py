@@ -38,20 +38,22 @@ def test_the_probe_draws_each_kind_at_the_budget(tiny_policy):
 def test_the_probe_writes_its_table(tiny_checkpoint, tmp_path, capsys):
     out = tmp_path / "probe.json"
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "3", "--bank-episodes", "1",
-                 "--threads", "1", "--json", str(out)]) == 0
+                 "--quick-episodes", "2", "--threads", "1", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
     assert result["n"] == {"all": 3, "random": 1, "guided": 1, "aligned": 1} and len(result["rows"]) == 3
+    assert result["quick"]["n_episodes"] == 2 and result["quick"]["seed_start"] == 300000
     assert all(r["openloop_error"] > 0 and 0 <= r["quick"] <= 1 for r in result["rows"])
     assert "| all | 3 |" in capsys.readouterr().out
     # a rerun with more schedules goes on: the three kept as they are, the fourth drawn from the same stream
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "4", "--bank-episodes", "1",
-                 "--threads", "1", "--json", str(out)]) == 0
+                 "--quick-episodes", "2", "--threads", "1", "--json", str(out)]) == 0
     longer = json.loads(out.read_text())
     assert "3 of 4 schedules kept" in capsys.readouterr().out
     assert longer["rows"][:3] == result["rows"] and longer["rows"][3]["kind"] == "random" and longer["n"]["all"] == 4
     assert longer["rows"][3]["signature"] not in {r["signature"] for r in result["rows"]}
     # another probe's file is neither taken over nor overwritten
-    assert main(["--checkpoint", str(tiny_checkpoint), "--m", "3", "--bank-episodes", "1", "--json", str(out)]) == 2
+    assert main(["--checkpoint", str(tiny_checkpoint), "--m", "3", "--bank-episodes", "1", "--quick-episodes", "2",
+                 "--json", str(out)]) == 2
     assert capsys.readouterr().err.startswith(f"error: --json {out} holds a probe with other m;")
     assert json.loads(out.read_text()) == longer
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "11", "--json", str(tmp_path / "x.json")]) == 2
@@ -63,7 +65,7 @@ def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint,
     each against its formal score."""
     probe, out = tmp_path / "probe.json", tmp_path / "selection.json"
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "3", "--bank-episodes", "1",
-                 "--threads", "1", "--json", str(probe)]) == 0
+                 "--quick-episodes", "2", "--threads", "1", "--json", str(probe)]) == 0
     assert selection.main(["--openloop", str(probe), "--top", "2", "--confirm-top", "2", "--formal-episodes", "2",
                            "--confirm-episodes", "2", "--pool", "2", "--draws", "4", "--threads", "1", "--json", str(out)]) == 0
     result, rows = json.loads(out.read_text()), json.loads(probe.read_text())["rows"]
@@ -72,7 +74,7 @@ def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint,
     evaluated = {e["row"]: e for e in result["evaluated"]}
     assert len(evaluated) == 2 and confirmed["row"] in evaluated
     e = evaluated[confirmed["row"]]
-    assert confirmed["score"] == pytest.approx((20 * e["quick"] + 2 * e["confirm"]) / 22)  # the probe's 20 quick episodes
+    assert confirmed["score"] == pytest.approx((2 * e["quick"] + 2 * e["confirm"]) / 4)  # the probe's 2 quick episodes
     assert confirmed["overstatement"] == pytest.approx(confirmed["score"] - e["formal"])
     assert "| quick score alone |" in capsys.readouterr().out
     bare = tmp_path / "bare.json"
