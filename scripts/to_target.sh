@@ -10,6 +10,9 @@
 # SAMPLERS (default "evo random tpe") and SEEDS (default "0 1 2") choose the searches. VARIANT names searches run
 # with the extra overrides (study <rung>-<sampler>-<VARIANT>-s<seed>, same storage, table in a VARIANT subfolder), e.g.
 #   SAMPLERS=evo VARIANT=prune RESULTS=docs/results bash scripts/to_target.sh lift_m10 12 60 openloop.prune=true
+# ROWS (an earlier table's ablation.json) adds the searches recorded there to the table, e.g. when their storage
+# stayed on another machine and only the missing searches are run here:
+#   SAMPLERS="random tpe" SEEDS=2 ROWS=docs/results/lift_m12_to_target/ablation.json RESULTS=docs/results bash scripts/to_target.sh lift_m10 12 60
 set -euo pipefail
 preset=$1 m=$2 cap=$3; shift 3
 rung=${preset%_m*}_m$m
@@ -28,4 +31,4 @@ for seed in ${SEEDS:-0 1 2}; do
         studies+=(--study "$sampler$tag=$dir/$study")
     done
 done
-python -m evo_opt.report "${studies[@]}" --skip-methods --out "$table"
+python -m evo_opt.report ${ROWS:+--rows "$ROWS"} "${studies[@]}" --skip-methods --out "$table"
