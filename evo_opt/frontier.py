@@ -183,20 +183,23 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps), None)  # the ladder starts at full precision
     for m in sorted(set(rungs), reverse=True):
         name = rung_study(cfg, lattice_steps, m)
-        if f"{method}:M{m}" in point or point.report_only:  # a finished rung: nothing to run
+        if f"{method}:M{m}" in point or point.report_only:  # a finished rung: nothing to run (unless its cap is raised)
             done = point(f"{method}:M{m}", None)
             if done is None:
                 break
-            if done["stop"]["reason"] != "accepted":
+            if not point.report_only and _raised_cap(done, cfg.frontier.cap, storage, log):
+                point.reopen(done["key"])  # its search goes on below, to the new cap
+            elif done["stop"]["reason"] != "accepted":
                 points.append(done)
                 break
-            above = _accepted(done, storage)
-            if "schedule" not in done:  # stored before points held their schedule: add it, for a later resume_from
-                done = point.amend(done | {"schedule": above[0].to_dict()})
-            if done.get("final") is None and not point.report_only:  # accepted, its final cut off: go on with it
-                done = _with_final(done, policy, cfg.study.task, protocol, point, log)
-            points.append(done)
-            continue
+            else:
+                above = _accepted(done, storage)
+                if "schedule" not in done:  # stored before points held their schedule: add it, for a later resume_from
+                    done = point.amend(done | {"schedule": above[0].to_dict()})
+                if done.get("final") is None and not point.report_only:  # accepted, its final cut off: go on with it
+                    done = _with_final(done, policy, cfg.study.task, protocol, point, log)
+                points.append(done)
+                continue
         rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         with open_dict(rung):
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
@@ -221,6 +224,19 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         points[-1] = _with_final(points[-1], policy, cfg.study.task, protocol, point, log)
         above = _accepted(points[-1], storage)
     return points
+
+
+def _raised_cap(done: dict, cap: int, storage, log) -> bool:
+    """Whether a rung that stopped at its cap goes on: ``cap`` is higher now and its search is in this storage (a
+    point adopted without its search is kept as it is, said in one line)."""
+    if done["stop"]["reason"] != "cap" or done["stop"]["evaluations"] >= cap:
+        return False
+    if done["study"] not in optuna.get_all_study_names(storage):
+        log(f"{done['key']}: stopped at its cap of {done['stop']['evaluations']} and its search is not in this storage, "
+            f"so frontier.cap={cap} does not reopen it")
+        return False
+    log(f"{done['key']}: cap raised from {done['stop']['evaluations']} to {cap}, its search goes on")
+    return True
 
 
 def rung_formal(summary: dict, best, evaluate) -> float:

@@ -20,7 +20,13 @@ class Points:
         self.study, self.target, self.command, self.log, self.report_only = study, target, command, log, report_only
 
     def __contains__(self, key: str) -> bool:
-        return _attr(key) in self.study.user_attrs
+        return self.study.user_attrs.get(_attr(key)) is not None  # None: reopened
+
+    def reopen(self, key: str) -> None:
+        """Forget the point ``key``, so that the next call makes it again (a capped rung whose search goes on under
+        a raised cap). Optuna keeps user attributes for good, so it is set to None, which also keeps an earlier
+        frontier's copy of the point from being adopted in its place."""
+        self.study.set_user_attr(_attr(key), None)
 
     def amend(self, record: dict) -> dict:
         """Store ``record`` in place of its point (the same evaluation, more said about it)."""

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import optuna
 import pytest
+from optuna.trial import TrialState
 
 from evo_opt.frontier import FORMAT, METHODS
 from evo_opt.schedule import Schedule, ScheduleError
@@ -148,6 +149,19 @@ def test_ladder_stops_at_the_first_rung_without_an_accepted_schedule(tmp_path, t
     assert rung["key"] == "evo:M4" and rung["stop"]["reason"] == "cap" and rung["evaluations"] == 3
     assert rung["accepted"] is False and rung["formal"] is not None and result["cheapest_accepted"] == {}
     assert "EVO: no accepted point" in proc.stdout
+    # run again with a higher cap: the capped rung's search goes on to it, evaluating none of its schedules again
+    study = optuna.load_study(study_name="pusht_m8-evo-M4", storage=storage)
+    before = [t.user_attrs["signature"] for t in study.get_trials(states=(TrialState.COMPLETE,))]
+    raised = [a if a != "frontier.cap=3" else "frontier.cap=4" for a in frontier_args(tmp_path, tiny_checkpoint, "frontier.methods=[evo]")]
+    proc = subprocess.run(raised, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "evo:M4: cap raised from 3 to 4, its search goes on" in proc.stdout
+    after = [t.user_attrs["signature"] for t in optuna.load_study(study_name="pusht_m8-evo-M4", storage=storage)
+             .get_trials(states=(TrialState.COMPLETE,))]
+    assert after[:3] == before and len(after) == 4 and len(set(after)) == 4
+    [rung] = json.loads((tmp_path / "pusht_m8-evo-frontier" / "frontier.json").read_text())["points"]
+    assert rung["key"] == "evo:M4" and rung["stop"] == {"reason": "cap", "evaluations": 4} and rung["evaluations"] == 4
+    assert "pusht_m8-evo-M2" not in {s.study_name for s in optuna.get_all_study_summaries(storage)}
 
 
 def test_a_capped_rung_keeps_its_searchs_verdict_and_formal_score():
