@@ -94,6 +94,9 @@ def ablation_rows(run_dirs: list[tuple[str, str]]) -> list[dict]:
 def recorded_rows(files: list[str], rows: list[dict]) -> list[dict]:
     """Rows of searches reported before (``ablation.json`` of an earlier report, e.g. searches whose run folders
     went with another machine), then ``rows``; a search given twice is refused."""
+    missing = [file for file in files if not Path(file).is_file()]
+    if missing:
+        raise ValueError(f"--rows: no such file {', '.join(missing)}")
     recorded = [row for file in files for row in json.loads(Path(file).read_text())]
     studies = [r["study"] for r in recorded + rows]
     if twice := sorted({s for s in studies if studies.count(s) > 1}):

@@ -303,6 +303,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert "| S | 2 | 0 | 6.5 [6, 7] | 0: 6 (cap), 0: 7 (cap) |" in (tmp_path / "joined" / "to_target.md").read_text()
     assert report_main(["--rows", str(out / "ablation.json"), "--study", f"EVO={run_dir}", "--skip-methods",
                         "--out", str(tmp_path / "twice")]) == 2
+    assert report_main(["--rows", str(tmp_path / "none.json"), "--skip-methods", "--out", str(tmp_path / "none")]) == 2
 
 
 def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp_path, tiny_checkpoint):
