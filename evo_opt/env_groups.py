@@ -10,6 +10,7 @@ from collections.abc import Callable
 from contextlib import contextmanager
 
 import numpy as np
+from gymnasium.wrappers import TimeLimit
 
 from evo_opt.tasks import get_task
 from evo_opt.tasks.wrappers import policy_env
@@ -22,12 +23,15 @@ class EnvGroup:
     observation histories; ``run_chunk(chunks)`` executes, for each env index in ``chunks``, its
     action chunk until the episode ends, and returns per env ``(history, rewards, infos, done)``.
     ``inner`` wraps each per-step env (a GIF's frames, DAgger's takeovers); ``env_kwargs`` go to
-    ``task.make_env``.
+    ``task.make_env``; ``max_episode_steps`` (at most the task's ``max_steps``) ends episodes earlier.
     """
 
-    def __init__(self, task, n_envs: int, inner: Callable | None = None, env_kwargs: dict | None = None):
+    def __init__(self, task, n_envs: int, inner: Callable | None = None, env_kwargs: dict | None = None,
+                 max_episode_steps: int | None = None):
         self.task = get_task(task) if isinstance(task, str) else task
         self.base = [self.task.make_env(**(env_kwargs or {})) for _ in range(n_envs)]
+        if max_episode_steps is not None:
+            self.base = [TimeLimit(env, max_episode_steps) for env in self.base]
         self.inner, self.envs, self.shape = inner, None, None
         self._result = None
 
@@ -77,9 +81,17 @@ def ctrl_c_after_stepping():
             signal.raise_signal(signal.SIGINT)  # to the handler that was there: Python's raises KeyboardInterrupt here
 
 
-def _env_worker(conn, task_name: str, n_envs: int) -> None:
+def check_episode_steps(task, max_episode_steps: int | None) -> None:
+    """ValueError (one line) unless ``max_episode_steps`` is None (the task's limit) or 1 to the task's ``max_steps``."""
+    ok = max_episode_steps is None or (isinstance(max_episode_steps, int) and not isinstance(max_episode_steps, bool)
+                                       and 1 <= max_episode_steps <= task.max_steps)
+    if not ok:
+        raise ValueError(f"max_episode_steps={max_episode_steps!r}: expected null or 1 to {task.name}'s {task.max_steps} steps")
+
+
+def _env_worker(conn, task_name: str, n_envs: int, max_episode_steps: int | None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
-    group = EnvGroup(task_name, n_envs)
+    group = EnvGroup(task_name, n_envs, max_episode_steps=max_episode_steps)
     while True:
         try:
             command, payload = conn.recv()
@@ -95,9 +107,9 @@ def _env_worker(conn, task_name: str, n_envs: int) -> None:
 class WorkerEnvGroup:
     """An :class:`EnvGroup` living in a worker process (requests and replies over a pipe)."""
 
-    def __init__(self, task_name: str, n_envs: int, context):
+    def __init__(self, task_name: str, n_envs: int, context, max_episode_steps: int | None = None):
         self.conn, child = context.Pipe()
-        self.process = context.Process(target=_env_worker, args=(child, task_name, n_envs), daemon=True)
+        self.process = context.Process(target=_env_worker, args=(child, task_name, n_envs, max_episode_steps), daemon=True)
         self.process.start()
         child.close()
 

@@ -34,7 +34,7 @@ import torch
 from tqdm.auto import tqdm
 
 from evo_opt.cache import apply_schedule, remove_schedule
-from evo_opt.env_groups import EnvGroup, WorkerEnvGroup
+from evo_opt.env_groups import EnvGroup, WorkerEnvGroup, check_episode_steps
 from evo_opt.tasks import check_policy_fits, get_task
 
 
@@ -53,13 +53,15 @@ class LockstepEvaluator:
     evaluator pipelines: while one worker steps its environments through their action chunks,
     the policy predicts the next chunks of another worker's episodes. Memory stays bounded at
     ``batch_size`` environments whatever the number of episodes. ``inner`` and ``env_kwargs``: see
-    :class:`EnvGroup` (in this process only).
+    :class:`EnvGroup` (in this process only); ``max_episode_steps`` (None: the task's ``max_steps``) ends
+    episodes earlier.
     """
 
     def __init__(self, task, batch_size: int = 50, workers: int = 0, inner: Callable | None = None,
-                 env_kwargs: dict | None = None):
+                 env_kwargs: dict | None = None, max_episode_steps: int | None = None):
         self.task = get_task(task) if isinstance(task, str) else task
-        self.batch_size = batch_size
+        check_episode_steps(self.task, max_episode_steps)
+        self.batch_size, self.max_episode_steps = batch_size, max_episode_steps
         self.workers = min(workers, batch_size)
         if self.workers and (inner or env_kwargs):
             raise ValueError("env wrappers and env options need the envs in this process (workers=0)")
@@ -68,9 +70,9 @@ class LockstepEvaluator:
 
             context = multiprocessing.get_context("spawn")  # no forked copy of torch's thread pools
             sizes = [len(part) for part in np.array_split(np.arange(batch_size), self.workers)]
-            self.groups = [WorkerEnvGroup(self.task.name, n, context) for n in sizes]
+            self.groups = [WorkerEnvGroup(self.task.name, n, context, max_episode_steps) for n in sizes]
         else:
-            self.groups = [EnvGroup(self.task, batch_size, inner, env_kwargs)]
+            self.groups = [EnvGroup(self.task, batch_size, inner, env_kwargs, max_episode_steps)]
 
     def close(self) -> None:
         for group in self.groups:
@@ -193,18 +195,20 @@ def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
 def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: int | None = None,
              schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool | None = None,
              evaluator: LockstepEvaluator | None = None, workers: int = 0, desc: str = "episodes",
-             done_groups: list[list[Episode]] = (), on_group=None) -> dict:
+             done_groups: list[list[Episode]] = (), on_group=None, max_episode_steps: int | None = None) -> dict:
     """Evaluate ``policy`` (under ``schedule`` if given) on ``n_groups`` × ``n_episodes`` seeds.
 
     Group g uses reset seeds ``seed_start + g * n_episodes + i`` (default start: the task's test
     seeds) and noise seed ``noise_seed + g``, so groups are independent: ``done_groups`` (the first
     groups' episodes, from an interrupted evaluation) are not played again, and ``on_group(episodes)``
-    is called as each further group ends.
+    is called as each further group ends. ``max_episode_steps``: see :class:`LockstepEvaluator` (``evaluator``'s own
+    where one is given).
     """
     own_evaluator = evaluator is None
     if evaluator is None:
         task = get_task(task) if isinstance(task, str) else task
-        evaluator = LockstepEvaluator(task, batch_size or default_batch_size(task, n_episodes), workers)
+        evaluator = LockstepEvaluator(task, batch_size or default_batch_size(task, n_episodes), workers,
+                                      max_episode_steps=max_episode_steps)
     seed_start = evaluator.task.test_seed_start if seed_start is None else seed_start
     if schedule is not None:
         apply_schedule(policy, schedule)
@@ -227,6 +231,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
         task=evaluator.task.name, schedule_k=None if schedule is None else schedule.k,
         schedule_signature=None if schedule is None else schedule.signature(),
         seed_start=seed_start, noise_seed=noise_seed, batch_size=evaluator.batch_size, workers=evaluator.workers,
+        max_episode_steps=evaluator.max_episode_steps,
         per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],
     )
     return result
@@ -273,6 +278,8 @@ def main(argv=None) -> int:
     parser.add_argument("--batch-size", type=positive_int, default=None, help="envs in lockstep (default: the task's, e.g. 10 for robosuite; else --episodes)")
     parser.add_argument("--workers", type=count, default=0,
                         help="env worker processes (0: step the envs in this process); changes the noise batches")
+    parser.add_argument("--max-episode-steps", type=positive_int, default=None,
+                        help="end each episode after this many steps (default: the task's limit, e.g. 300 on Push-T)")
     parser.add_argument("--threads", type=threads, default="auto",
                         help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--out", type=output_file, help="write the JSON result here")
@@ -290,7 +297,7 @@ def main(argv=None) -> int:
             raise ValueError("the checkpoint names no task; pass --task")
         check_policy_fits(get_task(task), policy.config)
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
-                          args.batch_size, args.noise_seed, workers=args.workers)
+                          args.batch_size, args.noise_seed, workers=args.workers, max_episode_steps=args.max_episode_steps)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

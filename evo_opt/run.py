@@ -175,7 +175,8 @@ def search(cfg: DictConfig, log=print) -> dict:
     full_result = None
     if cfg.full_result:
         full_result = matching_evaluation(cfg.full_result, cfg.study.checkpoint, cfg.study.task, protocol.final_episodes,
-                                          protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed)
+                                          protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed,
+                                          protocol.max_episode_steps)
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
     storage_url = cfg.storage or default_storage(run_dir)
@@ -276,6 +277,13 @@ def check_study_settings(study: DictConfig) -> None:
     for name, value, expected, ok in checks:
         if not ok:
             raise ValueError(f"study.{name}={value!r}: expected {expected}")
+    from evo_opt.env_groups import check_episode_steps
+    from evo_opt.tasks import get_task
+
+    try:
+        check_episode_steps(get_task(study.task), p.get("max_episode_steps"))
+    except ValueError as exc:
+        raise ValueError(f"study.protocol.{exc}") from None
 
 
 def outcome(s: dict, run_dir: Path) -> str:

@@ -63,6 +63,9 @@ class Protocol:
     confirm_episodes: int = 0
     confirm_seed_start: int = 600000
     confirm_top: int = 3
+    # end every episode after this many steps (None: the task's benchmark limit, e.g. Push-T's 300); shorter
+    # episodes score lower, so part of the protocol
+    max_episode_steps: int | None = None
 
 
 class RolloutObjective:
@@ -82,7 +85,7 @@ class RolloutObjective:
             self._local.policy = copy.deepcopy(self.policy)
             task, p = get_task(self.task), self.protocol
             self._local.evaluator = LockstepEvaluator(task, p.batch_size or default_batch_size(task, p.quick_episodes),
-                                                      p.env_workers)
+                                                      p.env_workers, max_episode_steps=p.max_episode_steps)
         return self._local
 
     def schedule_of(self, trial: optuna.Trial) -> Schedule:
@@ -145,7 +148,8 @@ class RolloutObjective:
         desc = f"{desc} ({'uncached' if schedule is None else f'K={schedule.k}'})"  # the bar: a terminal only
         return evaluate(self._worker.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
                         schedule=schedule, noise_seed=self.protocol.noise_seed, evaluator=evaluator, desc=desc,
-                        batch_size=self.protocol.batch_size, workers=self.protocol.env_workers, **kw)
+                        batch_size=self.protocol.batch_size, workers=self.protocol.env_workers,
+                        max_episode_steps=self.protocol.max_episode_steps, **kw)
 
     def quick(self, schedule) -> dict:
         p = self.protocol

@@ -44,6 +44,12 @@ def toy_demos(tmp_path):
     return path
 
 
+# the CLI tests' Push-T episodes end after this many steps: their tiny policies are untrained, so every episode would
+# run to the benchmark's 300 steps, five sixths of the suite's rollout time for nothing the tests look at
+SHORT_STEPS = 48
+SHORT_EPISODES = f"+study.protocol.max_episode_steps={SHORT_STEPS}"
+
+
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     """A saved tiny Push-T policy (2 layers, 10 steps, untrained) for the CLI tests."""

@@ -18,7 +18,7 @@ import pytest
 from optuna.trial import TrialState
 
 from evo_opt.trial_schedule import ITEMS_KEY
-from conftest import SERVERS, server_url
+from conftest import SERVERS, SHORT_EPISODES, server_url
 
 WORKER = str(Path(__file__).with_name("distributed_worker.py"))
 GEN_KEY = "FixedCardinalityGASampler:generation"
@@ -98,7 +98,7 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "sampler=random", f"runs_dir={tmp_path}",
             f"study.checkpoint={tiny_checkpoint}", f"storage={storage}", "study.refreshes_per_unit=2",
             "study.max_evaluations=40", "study.protocol.quick_episodes=2", "study.protocol.formal_episodes=1",
-            "study.delta_acc=-1", "final_eval=false", "threads=1"]
+            "study.delta_acc=-1", "final_eval=false", "threads=1", SHORT_EPISODES]
     try:
         procs = [subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(4)]
         outputs = [p.communicate(timeout=600)[0] for p in procs]

@@ -13,6 +13,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
+from conftest import SHORT_EPISODES, SHORT_STEPS
 from evo_opt.frontier import FORMAT, METHODS
 from evo_opt.schedule import Schedule, ScheduleError
 from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY
@@ -50,7 +51,7 @@ def frontier_args(runs, ckpt, *overrides):
             "frontier.rungs=[4,2]", "frontier.cap=3", "frontier.ddim_steps=[2]", "frontier.lattice_steps=5",
             "frontier.lattice_rungs=[3,2]", "study.protocol.quick_episodes=1", "study.protocol.formal_episodes=1",
             "study.protocol.final_groups=2", "study.protocol.final_episodes=1", "study.prior.episodes=1",
-            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "frontier.descent_seeds=2", *overrides]
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "frontier.descent_seeds=2", SHORT_EPISODES, *overrides]
 
 
 def frontier_cli(runs, ckpt, *overrides):
@@ -66,7 +67,7 @@ def given_q_base(folder, ckpt, q_base, quick_episodes=1):
     from evo_opt.checkpoint import weights_digest
 
     protocol = OmegaConf.to_container(OmegaConf.load("studies/pusht_m8.yaml").protocol)
-    protocol.update(quick_episodes=quick_episodes, formal_episodes=1, final_groups=2, final_episodes=1)
+    protocol.update(quick_episodes=quick_episodes, formal_episodes=1, final_groups=2, final_episodes=1, max_episode_steps=SHORT_STEPS)
     folder.mkdir(parents=True)
     study = optuna.create_study(study_name="given-q_base", storage=f"sqlite:///{folder / 'study.db'}")
     study.set_user_attr("settings", {"weights_sha256": weights_digest(ckpt), "study": {"task": "pusht", "protocol": protocol}})

@@ -12,7 +12,7 @@ import numpy as np
 import optuna
 import pytest
 
-from conftest import interrupt_when, trial_running
+from conftest import SHORT_EPISODES, SHORT_STEPS, interrupt_when, trial_running
 from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
@@ -20,7 +20,7 @@ from evo_opt.objectives.rollout import Protocol, RolloutObjective
 from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY, schedule_of, seed_attrs
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
-TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2)
+TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2, max_episode_steps=SHORT_STEPS)
 
 
 def test_objective_records_schedule_and_prunes_duplicates(tiny_policy):
@@ -185,7 +185,7 @@ def run_cli(runs, ckpt, *overrides):
             "study.refreshes_per_unit=2", "study.max_evaluations=6", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.protocol.final_groups=2", "study.protocol.final_episodes=2",
             "study.prior.episodes=1", "study.prior.max_queries=2",
-            "study.delta_acc=-1", *overrides]  # delta_acc < 0: formal checks never accept, the cap stops the run
+            "study.delta_acc=-1", SHORT_EPISODES, *overrides]  # delta_acc < 0: formal checks never accept, the cap stops the run
     return subprocess.run(args, capture_output=True, text=True, timeout=600)
 
 
@@ -428,7 +428,7 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, sto
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             f"storage={storage}", "study.refreshes_per_unit=2", "study.max_evaluations=8", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.delta_acc=-1", "study.prior.episodes=1",
-            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false", SHORT_EPISODES]
     try:
         proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.time() + 300
@@ -546,7 +546,7 @@ def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resum
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=100", "study.verify_seeds=1",
             "study.protocol.formal_episodes=20", "threads=1", "study.delta_acc=-1", "study.prior.episodes=1",
-            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false"]
+            "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false", SHORT_EPISODES]
     # during q_base (its formal evaluation of the uncached policy)
     rc, out, err = interrupt_when(args, lambda out: "computing q_base" in out)
     assert rc == 130 and err.strip() == "interrupted: rerun the same command to resume", err

@@ -125,6 +125,21 @@ def test_env_workers_match_in_process_stepping(tiny_policy, evaluator):
     assert not any(g.process.is_alive() for g in two.groups)
 
 
+def test_max_episode_steps_ends_episodes_early_in_process_and_in_workers(tiny_policy, evaluator):
+    """The protocol's shorter episodes: the first steps of each benchmark-length episode (same noise), cut there."""
+    kwargs = dict(n_episodes=3, n_groups=1, seed_start=100000, progress=False)
+    full = evaluate(tiny_policy, "pusht", evaluator=evaluator, **kwargs)
+    assert full["max_episode_steps"] is None and min(e["steps"] for e in full["per_episode"]) > 20
+    short = evaluate(tiny_policy, "pusht", max_episode_steps=20, **kwargs)
+    assert short["max_episode_steps"] == 20 and [e["steps"] for e in short["per_episode"]] == [20, 20, 20]
+    # Push-T scores an episode by its best coverage: a prefix of the same episode scores at most as much
+    assert all(s["score"] <= f["score"] for s, f in zip(short["per_episode"], full["per_episode"]))
+    assert short["per_episode"] != full["per_episode"]
+    assert evaluate(tiny_policy, "pusht", max_episode_steps=20, workers=1, **kwargs)["per_episode"] == short["per_episode"]
+    with pytest.raises(ValueError, match="max_episode_steps=301: expected null or 1 to pusht's 300 steps"):
+        LockstepEvaluator("pusht", 1, max_episode_steps=301)
+
+
 def test_evaluation_under_schedule_and_json_fields(tiny_policy, evaluator):
     schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
     res = evaluate(tiny_policy, "pusht", n_episodes=3, n_groups=2, schedule=schedule, progress=False, evaluator=evaluator)
