@@ -52,12 +52,7 @@ _SAME = (*UNCACHED_SETTINGS, ("study", "delta_acc"))
 
 
 def frontier(cfg: DictConfig, command: str, log=print) -> dict:
-    from evo_opt.checkpoint import load_any_policy, weights_digest
-    from evo_opt.tasks import check_policy_fits, get_task
-    from evo_opt.objectives.early_stopping import TargetEarlyStopping
-    from evo_opt.objectives.rollout import Protocol, RolloutObjective
-
-    f = cfg.frontier
+    f = cfg.frontier  # its options first, before the imports: bad input is told in seconds
     unknown = sorted(set(f.methods) - set(METHODS))
     if unknown:
         raise ValueError(f"frontier.methods: unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
@@ -71,6 +66,11 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
     check_study_settings(cfg.study)
+    from evo_opt.checkpoint import load_any_policy, weights_digest
+    from evo_opt.tasks import check_policy_fits, get_task
+    from evo_opt.objectives.early_stopping import TargetEarlyStopping
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     check_policy_fits(get_task(cfg.study.task), policy.config)
     earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None

@@ -137,6 +137,7 @@ class Interrupted(Exception):
 
 
 def search(cfg: DictConfig, log=print) -> dict:
+    check_study_settings(cfg.study)  # before the imports: bad input is told in seconds, not after torch loads
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.tasks import check_policy_fits, get_task
     from evo_opt.dashboard import LiveDashboard
@@ -153,7 +154,6 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.objectives.openloop_pruner import OpenLoopPruner
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
-    check_study_settings(cfg.study)
     pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
     threads = threads_setting(cfg.threads)
     use_threads(threads)
@@ -313,9 +313,6 @@ def _check_groups(argv: list[str]) -> None:
 def run_job(job, cfg: DictConfig) -> None:
     """What the Hydra CLIs (run, frontier) do around their job: stdout line-buffered, Optuna's per-trial logging
     off where ours reports progress, bad input as one line on stderr and exit status 2."""
-    from evo_opt.checkpoint import CheckpointError
-    from evo_opt.schedule import ScheduleError
-
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     sys.stdout.reconfigure(line_buffering=True)  # progress lines reach a pipe or a nohup log as they are printed
     if cfg.progress:
@@ -325,7 +322,7 @@ def run_job(job, cfg: DictConfig) -> None:
         handler.addFilter(quiet)
     try:
         job()
-    except (CheckpointError, ScheduleError, ValueError, optuna.exceptions.StorageInternalError) as exc:
+    except (ValueError, optuna.exceptions.StorageInternalError) as exc:  # CheckpointError, ScheduleError among them
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     except (KeyboardInterrupt, Interrupted) as exc:
