@@ -329,7 +329,8 @@ def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, 
     from evo_opt.evaluate import main as evaluate_main
 
     full = tmp_path / "full.json"  # the final protocol of run_cli: 2 groups x 2 episodes on the test seeds
-    assert evaluate_main(["--checkpoint", str(tiny_checkpoint), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
+    assert evaluate_main(["--checkpoint", str(tiny_checkpoint), "--episodes", "2", "--groups", "2",
+                          "--max-episode-steps", str(SHORT_STEPS), "--out", str(full)]) == 0
     # delta_acc 1: any formal score meets the target, which the run says
     proc = run_cli(tmp_path, tiny_checkpoint, "sampler=random", f"full_result={full}", "study.delta_acc=1.0")
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -341,6 +342,14 @@ def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, 
     bad = run_cli(tmp_path / "bad", tiny_checkpoint, "sampler=random", f"full_result={full}", "study.protocol.final_episodes=3")
     assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("error:")
     assert "n_episodes 4 (here 6)" in bad.stderr and not (tmp_path / "bad").exists()
+    # nor is one of another episode length (here: the benchmark's)
+    from evo_opt.results import matching_evaluation
+
+    benchmark = tmp_path / "benchmark.json"
+    benchmark.write_text(json.dumps(json.loads(full.read_text()) | {"max_episode_steps": None}))
+    with pytest.raises(ValueError, match=f"max_episode_steps None \\(here {SHORT_STEPS}\\)"):
+        matching_evaluation(benchmark, str(tiny_checkpoint), "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
+    assert matching_evaluation(full, str(tiny_checkpoint), "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
 
 
 def free_port() -> int:
