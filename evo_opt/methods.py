@@ -52,8 +52,9 @@ def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict
 
 
 def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups: int = 3, workers: int = 0,
-                    done: dict | None = None, log=print) -> list[dict]:
-    """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds) of every method.
+                    done: dict | None = None, log=print, max_episode_steps: int | None = None) -> list[dict]:
+    """Final-protocol evaluation (``groups`` x ``episodes`` on the test seeds, episodes of ``max_episode_steps``,
+    None: the task's length) of every method.
 
     ``done`` maps a method name to an evaluation already made under this protocol (see
     :func:`matching_evaluation`), which is used instead of evaluating it again. A method whose
@@ -76,7 +77,8 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
             log(f"{name}: the same schedule as {same[0]}, not evaluated again")
             result = same[1]
         else:
-            result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers)
+            result = evaluate(peer, task, episodes, groups, schedule=schedule, progress=False, workers=workers,
+                              max_episode_steps=max_episode_steps)
         if schedule is not None:
             by_schedule.setdefault(signature, (name, result))
             gflops, k = flops_report(policy.config, schedule)["gflops_cached"], schedule.k
@@ -115,7 +117,7 @@ def schedule_table(schedules: dict[str, Schedule]) -> str:
 
 
 def stress_test(policy, task: str, refreshes_per_unit: int, similarity: np.ndarray, episodes: int = 20,
-                seed_start: int = 300000, workers: int = 0, log=print) -> dict:
+                seed_start: int = 300000, workers: int = 0, log=print, max_episode_steps: int | None = None) -> dict:
     """Single-unit stress test (paper Fig. 3a): the uniform M pattern on one unit at a time, every
     other unit computed at every step; the score drop per unit, and its correlation with the
     unit's mean step similarity (Fig. 3b)."""
@@ -125,12 +127,12 @@ def stress_test(policy, task: str, refreshes_per_unit: int, similarity: np.ndarr
     cfg = policy.config
     L, T = cfg.n_layer, cfg.num_inference_steps
     sparse = Schedule.uniform(L, T, refreshes_per_unit).steps_of(0)
-    base = evaluate(policy, task, episodes, 1, seed_start=seed_start, progress=False, workers=workers)["mean_score"]
+    kw = dict(seed_start=seed_start, progress=False, workers=workers, max_episode_steps=max_episode_steps)
+    base = evaluate(policy, task, episodes, 1, **kw)["mean_score"]
     drops = []
     for b in range(3 * L):
         positions = [(u, t) for u in range(3 * L) for t in (sparse if u == b else range(T))]
-        score = evaluate(policy, task, episodes, 1, seed_start=seed_start, progress=False, workers=workers,
-                         schedule=Schedule(positions, L, T))["mean_score"]
+        score = evaluate(policy, task, episodes, 1, schedule=Schedule(positions, L, T), **kw)["mean_score"]
         drops.append(base - score)
         log(f"stress {unit_name(b)}: score {score:.3f} (drop {base - score:+.3f})")
     mean_similarity = similarity.mean(axis=(1, 2))
@@ -169,19 +171,21 @@ def draw_stress(stress: dict, folder: Path) -> list[str]:
 
 
 def run_comparison(policy, checkpoint: str, task: str, m: int, methods: dict, similarity: np.ndarray, out: Path,
-                   command: str, episodes: int, groups: int, workers: int, done: dict, stress_episodes: int = 0) -> dict:
+                   command: str, episodes: int, groups: int, workers: int, done: dict, stress_episodes: int = 0,
+                   max_episode_steps: int | None = None) -> dict:
     """Evaluate every method of :func:`method_schedules` and write the comparison into ``out``: methods.json and
     .md, each schedule as JSON (for ``python -m evo_opt.latency --schedule``) and heatmap, and the stress test."""
     out.mkdir(parents=True, exist_ok=True)
-    rows = compare_methods(policy, task, methods, episodes, groups, workers, done)
+    rows = compare_methods(policy, task, methods, episodes, groups, workers, done, max_episode_steps=max_episode_steps)
     schedules = {name: s for name, (s, _) in methods.items() if s is not None}
-    result = {"task": task, "checkpoint": checkpoint, "m": m, "command": command,
+    result = {"task": task, "checkpoint": checkpoint, "m": m, "command": command, "max_episode_steps": max_episode_steps,
               "rows": rows, "schedules": {n: s.to_dict() for n, s in schedules.items()}}
     for name, schedule in schedules.items():
         schedule.save(out / f"schedule_{_slug(name)}.json")
     draw_schedules(schedules, out)
     if stress_episodes:
-        result["stress"] = stress_test(policy, task, m, similarity, stress_episodes, workers=workers)
+        result["stress"] = stress_test(policy, task, m, similarity, stress_episodes, workers=workers,
+                                       max_episode_steps=max_episode_steps)
         draw_stress(result["stress"], out)
     write_methods(result, out)
     return result
@@ -214,7 +218,8 @@ def add_stress(out: Path, checkpoint: str, episodes: int, workers: int, command:
         raise ValueError(f"{path} compares {result['checkpoint']}, not {checkpoint}")
     policy = load_policy(checkpoint)
     similarity = step_similarity(policy, result["task"])
-    result["stress"] = stress_test(policy, result["task"], result["m"], similarity, episodes, workers=workers)
+    result["stress"] = stress_test(policy, result["task"], result["m"], similarity, episodes, workers=workers,
+                                   max_episode_steps=result.get("max_episode_steps"))  # the comparison's episodes
     result["stress_command"] = command
     draw_stress(result["stress"], out)
     write_methods(result, out)

@@ -187,6 +187,8 @@ def summary_markdown(files: dict[str, str]) -> str:
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import checkpoint_task, load_policy
+    from evo_opt.env_groups import check_episode_steps
+    from evo_opt.tasks import get_task
 
     parser = Parser(description="Compare cache-schedule methods at one budget: tables and figures.")
     parser.add_argument("--checkpoint", default=None, help="policy folder (default: --run's, else checkpoints/pusht)")
@@ -199,6 +201,8 @@ def main(argv=None) -> int:
                         help="a searched schedule to compare (e.g. 'EVO=runs/pusht_m8-evo/best_schedule.json'); repeatable")
     parser.add_argument("--episodes", type=positive_int, default=50)
     parser.add_argument("--groups", type=positive_int, default=3)
+    parser.add_argument("--max-episode-steps", type=positive_int, default=None,
+                        help="end each episode after this many steps (default: the task's limit, e.g. 300 on Push-T)")
     parser.add_argument("--bubble-units", type=positive_int, default=3)
     parser.add_argument("--stress-episodes", type=count, default=0, help="run the single-unit stress test with this many episodes")
     parser.add_argument("--workers", type=count, default=None,
@@ -277,14 +281,15 @@ def main(argv=None) -> int:
     try:
         policy = load_policy(args.checkpoint)
         args.task = args.task or checkpoint_task(args.checkpoint) or "pusht"
-        done = {FULL_PRECISION: matching_evaluation(args.full_result, args.checkpoint, args.task, args.episodes,
-                                                    args.groups, args.workers)} if args.full_result else {}
+        check_episode_steps(get_task(args.task), args.max_episode_steps)
+        done = {FULL_PRECISION: matching_evaluation(args.full_result, args.checkpoint, args.task, args.episodes, args.groups,
+                                                    args.workers, max_episode_steps=args.max_episode_steps)} if args.full_result else {}
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
     except ValueError as exc:  # includes ScheduleError, CheckpointError and bad JSON
         print(f"error: {exc}", file=sys.stderr)
         return 2
     run_comparison(policy, args.checkpoint, args.task, args.m, methods, similarity, out, command, args.episodes,
-                   args.groups, args.workers, done, args.stress_episodes)
+                   args.groups, args.workers, done, args.stress_episodes, args.max_episode_steps)
     if args.time_latency:
         from evo_opt.methods import time_methods
 

@@ -4,9 +4,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import SHORT_STEPS
 from evo_opt.baselines import bac, bac_segments, efficientvla, unit_similarity
 from evo_opt.redundancy import dissimilarity
 from evo_opt.schedule import Schedule
+
+SHORT = ["--max-episode-steps", str(SHORT_STEPS)]  # the untrained policies' episodes, cut (tests/conftest.py)
 
 
 def brute_force_segments(sim, m):
@@ -86,10 +89,11 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
     searched.save(tmp_path / "evo.json")
     out = tmp_path / "report"
     argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--schedule", f"EVO={tmp_path / 'evo.json'}",
-            "--episodes", "2", "--groups", "2", "--bubble-units", "1", "--stress-episodes", "1", "--out", str(out)]
+            "--episodes", "2", "--groups", "2", "--bubble-units", "1", "--stress-episodes", "1", *SHORT, "--out", str(out)]
     assert report_main(argv) == 0
     result = json.loads((out / "methods.json").read_text())
     names = [r["method"] for r in result["rows"]]
+    assert result["max_episode_steps"] == SHORT_STEPS
     assert names[0] == "Full precision" and "EVO" in names and any(n.startswith("DDIM") for n in names)
     by_name = {r["method"]: r for r in result["rows"]}
     assert by_name["EVO"]["k"] == 12 and by_name["EfficientVLA (M=2)"]["k"] == 12
@@ -121,7 +125,7 @@ def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_pat
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     full = tmp_path / "full.json"
-    assert evaluate_module.main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", "--out", str(full)]) == 0
+    assert evaluate_module.main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", *SHORT, "--out", str(full)]) == 0
     original, evaluated = evaluate_module.evaluate, []
 
     def counting(policy, task, *args, schedule=None, **kwargs):  # the real evaluate, noting what it ran
@@ -130,7 +134,7 @@ def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_pat
 
     monkeypatch.setattr(evaluate_module, "evaluate", counting)
     Schedule.uniform(2, 10, 2).save(tmp_path / "seed.json")  # a search that kept its EfficientVLA seed
-    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2",
+    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2", *SHORT,
             "--bubble-units", "1", "--schedule", f"EVO={tmp_path / 'seed.json'}", "--full-result", str(full),
             "--out", str(tmp_path / "r")]
     assert report.main(argv) == 0
@@ -193,7 +197,7 @@ def test_stress_only_adds_the_stress_test_to_a_finished_comparison(tiny_policy, 
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     out = tmp_path / "r"
-    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2", "--bubble-units", "1"]
+    argv = ["--checkpoint", str(tmp_path / "policy"), "--m", "2", "--episodes", "2", "--groups", "2", "--bubble-units", "1", *SHORT]
     assert report.main(argv + ["--out", str(out)]) == 0
     before = json.loads((out / "methods.json").read_text())
     assert "stress" not in before and "stress test" not in (out / "methods.md").read_text()
@@ -201,6 +205,7 @@ def test_stress_only_adds_the_stress_test_to_a_finished_comparison(tiny_policy, 
 
     def counting(policy, task, *args, schedule=None, **kwargs):  # the real evaluate, noting what it ran
         evaluated.append(schedule)
+        assert kwargs["max_episode_steps"] == SHORT_STEPS  # the comparison's episode length
         return original(policy, task, *args, schedule=schedule, **kwargs)
 
     monkeypatch.setattr(evaluate_module, "evaluate", counting)

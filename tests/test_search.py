@@ -233,7 +233,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     # the method comparison at the search's budget, on its checkpoint, its best schedule as EVO (report --run)
     from evo_opt.report import main as report_main
 
-    small = ["--episodes", "1", "--groups", "1", "--bubble-units", "1"]
+    small = ["--episodes", "1", "--groups", "1", "--bubble-units", "1", "--max-episode-steps", str(SHORT_STEPS)]
     assert report_main(["--run", str(run_dir), "--m", "3", *small, "--out", str(tmp_path / "m3")]) == 2
     assert not (tmp_path / "m3").exists()  # another budget than the run's: refused before any rollout
     assert report_main(["--run", str(run_dir), *small, "--out", str(tmp_path / "methods")]) == 0
