@@ -13,6 +13,9 @@ import tempfile
 import time
 from pathlib import Path
 
+# --max-episode-steps of the commands that play episodes (evaluate, report)
+MAX_EPISODE_STEPS_HELP = "end each episode after this many steps (default: the task's limit, e.g. 300 on Push-T)"
+
 
 def _integer_at_least(text: str, low: int, expected: str) -> int:
     try:

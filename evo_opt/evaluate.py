@@ -262,7 +262,7 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
-    from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
+    from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, output_file, positive_int, threads, write_json
     from evo_opt.schedule import SPEC_HELP, Schedule, ScheduleError
     from evo_opt.workers import use_threads
 
@@ -278,8 +278,7 @@ def main(argv=None) -> int:
     parser.add_argument("--batch-size", type=positive_int, default=None, help="envs in lockstep (default: the task's, e.g. 10 for robosuite; else --episodes)")
     parser.add_argument("--workers", type=count, default=0,
                         help="env worker processes (0: step the envs in this process); changes the noise batches")
-    parser.add_argument("--max-episode-steps", type=positive_int, default=None,
-                        help="end each episode after this many steps (default: the task's limit, e.g. 300 on Push-T)")
+    parser.add_argument("--max-episode-steps", type=positive_int, default=None, help=MAX_EPISODE_STEPS_HELP)
     parser.add_argument("--threads", type=threads, default="auto",
                         help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--out", type=output_file, help="write the JSON result here")
