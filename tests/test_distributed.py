@@ -56,8 +56,9 @@ def test_three_workers_share_one_study(db_url, study_name):
 def test_killed_worker_trial_is_retried(db_url, study_name):
     hung = subprocess.Popen([sys.executable, WORKER, db_url, study_name, "hang"])
     deadline = time.time() + 120
+    polled = optuna.storages.RDBStorage(db_url)  # one for every poll: each new one holds a connection until collected
     while time.time() < deadline:
-        running = optuna.load_study(study_name=study_name, storage=db_url).get_trials(states=(TrialState.RUNNING,))
+        running = optuna.load_study(study_name=study_name, storage=polled).get_trials(states=(TrialState.RUNNING,))
         if running and ITEMS_KEY in running[0].user_attrs:  # the sampler has written its schedule
             break
         time.sleep(0.2)

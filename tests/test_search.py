@@ -439,12 +439,15 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, sto
             "study.protocol.formal_episodes=2", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false", SHORT_EPISODES]
     try:
+        # the storage opened once, before the run: a poll must stay much shorter than a trial (2 episodes), also on
+        # PostgreSQL, and a storage per poll holds a connection until garbage collection (100 filled the server)
+        polled = optuna.storages.RDBStorage(storage)
         proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         deadline = time.time() + 300
         completed, killed, study = [], None, None
         while time.time() < deadline and proc.poll() is None:
-            try:  # the storage opened once: a poll must stay much shorter than a trial (2 episodes), also on PostgreSQL
-                study = study or optuna.load_study(study_name="pusht_m8-evo", storage=storage)
+            try:
+                study = study or optuna.load_study(study_name="pusht_m8-evo", storage=polled)
                 completed = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
                 running = [t for t in study.get_trials(states=(optuna.trial.TrialState.RUNNING,)) if ITEMS_KEY in t.user_attrs]
             except Exception:  # study not created yet
