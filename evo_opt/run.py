@@ -280,8 +280,9 @@ def check_study_settings(study: DictConfig) -> None:
     from evo_opt.env_groups import check_episode_steps
     from evo_opt.tasks import get_task
 
+    task = get_task(study.task)  # an unknown task is told as such, outside the protocol's prefix
     try:
-        check_episode_steps(get_task(study.task), p.get("max_episode_steps"))
+        check_episode_steps(task, p.get("max_episode_steps"))
     except ValueError as exc:
         raise ValueError(f"study.protocol.{exc}") from None
 

@@ -149,6 +149,7 @@ CASES = [
     ("run no quick episodes", lambda ws: run_cli(ws, "study.protocol.quick_episodes=0"), "study.protocol.quick_episodes=0: expected a positive integer"),
     ("run episodes longer than the task's", lambda ws: run_cli(ws, "+study.protocol.max_episode_steps=301"),
      "study.protocol.max_episode_steps=301: expected null or 1 to pusht's 300 steps"),
+    ("run an unknown task", lambda ws: run_cli(ws, "study.task=nosuch"), "error: unknown task 'nosuch'; known: can,"),
     ("run threads not a number", lambda ws: run_cli(ws, "threads=abc"), "threads='abc': expected a positive integer or auto"),
     ("frontier negative cap", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}", "study.max_evaluations=-1"],
      "study.max_evaluations=-1: expected a positive integer or null"),
