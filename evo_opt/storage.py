@@ -165,10 +165,40 @@ def settings_key(settings: dict, paths) -> list:
     return values
 
 
+def _as_now(stored: dict) -> dict:
+    """Stored settings as this version names them: before the step-aligned operators became ``evo``'s default
+    (2026-12-22), ``sampler=evo`` meant the paper's operators alone, today's ``evo_paper``."""
+    sampler = stored.get("sampler")
+    if isinstance(sampler, dict) and sampler.get("name") == "evo" and "aligned_rate" not in sampler:
+        stored = {**stored, "sampler": {**sampler, "name": "evo_paper", "aligned_rate": 0.0, "aligned_fraction": 0.0}}
+    return stored
+
+
+def _differences(then, now, prefix: str = "") -> list[str]:
+    """The dotted keys at which two settings differ, each with its two values."""
+    if isinstance(then, dict) and isinstance(now, dict):
+        return [d for key in dict.fromkeys([*then, *now])
+                for d in _differences(then.get(key, _ABSENT), now.get(key, _ABSENT), f"{prefix}{key}.")]
+    return [] if then == now else [f"{prefix[:-1]}: {_short(then)} then, {_short(now)} now"]
+
+
+def _short(value, width: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
+class _Absent:
+    def __repr__(self) -> str:
+        return "absent"
+
+
+_ABSENT = _Absent()
+
+
 def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -> None:
     """A resumed study must run with the settings and the policy weights it was created with; only its
-    cap may change. ValueError (one line) otherwise."""
-    stored = {"weights_sha256": settings["weights_sha256"], **stored}  # studies made before the digest was recorded
+    cap may change. ValueError (one line, naming up to three differences) otherwise."""
+    stored = {"weights_sha256": settings["weights_sha256"], **_as_now(stored)}  # studies made before the digest was recorded
 
     def without(d: dict, *keys: str) -> dict:
         return {**{k: v for k, v in d.items() if k not in keys},
@@ -179,4 +209,6 @@ def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -
     if without(stored, "weights_sha256") == without(settings, "weights_sha256"):
         raise ValueError(f"{where} was created with other weights in {checkpoint} (SHA-256 {stored['weights_sha256'][:12]}..., "
                          f"now {settings['weights_sha256'][:12]}...); use another study_name")
-    raise ValueError(f"{where} was created with other settings; use another study_name or the original options")
+    differences = _differences(without(stored, "weights_sha256"), without(settings, "weights_sha256"))
+    shown = "; ".join(differences[:3]) + ("; ..." if len(differences) > 3 else "")
+    raise ValueError(f"{where} was created with other settings ({shown}); use another study_name or the original options")

@@ -1,6 +1,5 @@
-# EVO with the step-aligned operators (issue 26): half the children by column crossover and step
-# shifts, a third of generation 0 structured (every unit at the same steps, by the prior's per-step
-# profile). Otherwise the evo preset.
+# The evo preset under the name issue 26's ablation gave it (its studies, e.g. lift_m12-evo_aligned-s0,
+# resume under this name); keep it equal to evo.yaml but for the name.
 name: evo_aligned
 population_size: 30
 n_elites: 10

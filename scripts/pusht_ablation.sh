@@ -7,13 +7,13 @@ set -euo pipefail
 . "$(dirname "$0")/search_lib.sh"
 extra=("$@")
 search pusht_m8 evo_blockwise sampler=evo_blockwise "${extra[@]}" &
-search pusht_m8 evo_noprior sampler=evo sampler.use_prior=false "${extra[@]}" &
+search pusht_m8 evo_noprior sampler=evo_paper sampler.use_prior=false "${extra[@]}" &
 wait
-search pusht_m8 evo_norandom sampler=evo sampler.random_fraction=0 "${extra[@]}" &
-search pusht_m8 evo_mse sampler=evo study.prior.metric=mse "${extra[@]}" &
+search pusht_m8 evo_norandom sampler=evo_paper sampler.random_fraction=0 "${extra[@]}" &
+search pusht_m8 evo_mse sampler=evo_paper study.prior.metric=mse "${extra[@]}" &
 wait
-search pusht_m8 evo_l1 sampler=evo study.prior.metric=l1 "${extra[@]}" &
-search pusht_m8 evo_wasserstein sampler=evo study.prior.metric=wasserstein "${extra[@]}" &
+search pusht_m8 evo_l1 sampler=evo_paper study.prior.metric=l1 "${extra[@]}" &
+search pusht_m8 evo_wasserstein sampler=evo_paper study.prior.metric=wasserstein "${extra[@]}" &
 wait
 studies=()
 for pair in "EVO=evo" "Random search=random" "TPE search=tpe" "Block-wise GA=evo_blockwise" \

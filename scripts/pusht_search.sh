@@ -7,7 +7,7 @@
 set -euo pipefail
 . "$(dirname "$0")/search_lib.sh"
 preset=${PRESET:-pusht_m8}
-search "$preset" evo sampler=evo "$@" &
+search "$preset" evo sampler=evo_paper "$@" &
 search "$preset" random sampler=random "$@" &
 search "$preset" tpe sampler=tpe "$@" &
 wait

@@ -10,7 +10,7 @@ set -euo pipefail
 . "$(dirname "$0")/search_lib.sh"
 preset=${1:-can_m8}; shift || true
 results=${RESULTS:-runs/results}
-search "$preset" evo sampler=evo ${FULL:+"full_result=$FULL"} "$@"
+search "$preset" evo sampler=evo_paper ${FULL:+"full_result=$FULL"} "$@"
 python -m evo_opt.report --study "EVO=runs/$preset-evo" --skip-methods --out "$results/${preset}_search"
 python -m evo_opt.report --run "runs/$preset-evo" ${FULL:+--full-result "$FULL"} --stress-episodes "${STRESS:-10}" \
     --time-latency --out "$results/${preset}_methods"

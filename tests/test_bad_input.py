@@ -215,19 +215,36 @@ def test_changed_settings_under_the_same_study_name_are_refused(workspace, tmp_p
     proc = subprocess.run([sys.executable, *run_cli(workspace, f"storage={storage}", "study.refreshes_per_unit=2")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines() == [
-        f"error: study 'pusht_m8-evo' in {storage} was created with other settings; use another study_name or the original options"]
+    [line] = proc.stderr.strip().splitlines()
+    assert line.startswith(f"error: study 'pusht_m8-evo' in {storage} was created with other settings (study.name: 'other' then, "
+                           "'pusht_m8' now; "), line  # the first differences, named
+    assert line.endswith("; ...); use another study_name or the original options"), line
     assert snapshot(tmp_path) == before
 
 
 def test_a_study_resumes_only_with_its_own_weights():
     from evo_opt.storage import check_resumable
 
-    made = {"study": {"name": "pusht_m8", "max_evaluations": 300}, "sampler": {"name": "evo"}, "seed": 0, "k": 192,
+    made = {"study": {"name": "pusht_m8", "max_evaluations": 300}, "sampler": {"name": "tpe"}, "seed": 0, "k": 192,
             "weights_sha256": "a" * 64}
     check_resumable(made, {**made, "study": {"name": "pusht_m8", "max_evaluations": 600}}, "study s", "ckpt")  # a new cap
     check_resumable({k: v for k, v in made.items() if k != "weights_sha256"}, made, "study s", "ckpt")  # made before digests
     with pytest.raises(ValueError, match=r"^study s was created with other weights in ckpt \(SHA-256 aaaaaaaaaaaa\.\.\., now bbbbbbbbbbbb\.\.\.\)"):
         check_resumable(made, {**made, "weights_sha256": "b" * 64}, "study s", "ckpt")
-    with pytest.raises(ValueError, match="^study s was created with other settings"):
+    with pytest.raises(ValueError, match=r"^study s was created with other settings \(k: 192 then, 240 now\); use another"):
         check_resumable(made, {**made, "k": 240, "weights_sha256": "b" * 64}, "study s", "ckpt")
+
+
+def test_a_study_of_the_former_evo_preset_resumes_as_evo_paper_and_is_told_apart_from_evo():
+    """Before 2026-12-22 sampler=evo meant the paper's operators (no aligned_* keys in its stored settings)."""
+    from evo_opt.storage import check_resumable
+
+    ga = {"population_size": 30, "random_fraction": 0.3}
+    made = {"study": {"name": "lift_m8"}, "sampler": {"name": "evo", **ga}, "seed": 0, "k": 288, "weights_sha256": "a" * 64}
+    paper = {**made, "sampler": {"name": "evo_paper", **ga, "aligned_rate": 0.0, "aligned_fraction": 0.0}}
+    check_resumable(made, paper, "study s", "ckpt")
+    now = {**made, "sampler": {"name": "evo", **ga, "aligned_rate": 0.5, "aligned_fraction": 0.3}}
+    with pytest.raises(ValueError, match=r"\(sampler.name: 'evo_paper' then, 'evo' now; sampler.aligned_rate: 0.0 then, 0.5 now; "
+                                         r"sampler.aligned_fraction: 0.0 then, 0.3 now\)"):
+        check_resumable(made, now, "study s", "ckpt")
+    check_resumable(now, now, "study s", "ckpt")  # a study of today's evo resumes as itself

@@ -554,6 +554,18 @@ def test_study_presets_are_complete(path):
     assert path.stem.endswith(f"_m{preset['refreshes_per_unit']}")
 
 
+def test_evo_presets_differ_only_where_they_say():
+    """evo is the step-aligned GA (issue 26's default), evo_paper the paper's operators alone, evo_aligned evo under
+    the ablation's name: the same GA otherwise."""
+    from omegaconf import OmegaConf
+
+    folder = pathlib.Path(__file__).parents[1] / "samplers"
+    evo, paper, aligned = (OmegaConf.to_container(OmegaConf.load(folder / f"{n}.yaml")) for n in ("evo", "evo_paper", "evo_aligned"))
+    assert evo["aligned_rate"] > 0 and evo["aligned_fraction"] > 0
+    assert paper == evo | {"name": "evo_paper", "aligned_rate": 0.0, "aligned_fraction": 0.0}
+    assert aligned == evo | {"name": "evo_aligned"}
+
+
 def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
     args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=100", "study.verify_seeds=1",
