@@ -137,9 +137,11 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         "date": datetime.date.today().isoformat(),
     }
     here = set(optuna.get_all_study_names(storage))  # a point adopted from another machine has no study here
-    unfinished = [name for method, lattice_steps, rungs in (("evo", None, f.rungs), ("evo_ddim", f.lattice_steps, f.lattice_rungs))
-                  for m in rungs if (name := rung_study(cfg, lattice_steps, m)) in here and f"{method}:M{m}" not in point]
-    export_searches(storage, unfinished, folder / SEARCHES_FILE)  # every ladder's, whichever methods this process runs
+    # the searches another machine can go on with: unfinished rungs, and rungs stopped at their cap (a raised cap reopens them)
+    going_on = [name for method, lattice_steps, rungs in (("evo", None, f.rungs), ("evo_ddim", f.lattice_steps, f.lattice_rungs))
+                for m in rungs if (name := rung_study(cfg, lattice_steps, m)) in here
+                and ((key := f"{method}:M{m}") not in point or point(key, None)["stop"]["reason"] == "cap")]
+    export_searches(storage, going_on, folder / SEARCHES_FILE)  # every ladder's, whichever methods this process runs
     write_frontier(result, folder, [points_study] + [optuna.load_study(study_name=p["study"], storage=storage)
                                                      for p in points if p.get("study") in here])
     log(f"frontier: {folder / 'frontier.json'}")

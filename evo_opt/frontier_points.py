@@ -86,13 +86,14 @@ def adopt_frontier(study: optuna.Study, earlier: dict, path: str, log=print) -> 
     log(f"adopted from {path}: {', '.join(adopted) or 'nothing (all already here)'}")
 
 
-SEARCHES_FILE = "searches.journal"  # beside frontier.json: the ladder's unfinished rung searches
+SEARCHES_FILE = "searches.journal"  # beside frontier.json: the ladder's rung searches that can go on
 
 
 def export_searches(storage, names: list[str], path: Path) -> list[str]:
-    """Copy the unfinished rung searches ``names`` (their trials and attributes) into the journal file ``path``
-    (written afresh; removed when there are none), so ``resume_from`` on another machine goes on with them instead of
-    starting again. A trial still running here is copied as interrupted, so the resumed search evaluates it again."""
+    """Copy the rung searches ``names`` (their trials and attributes; unfinished, or stopped at their cap) into the
+    journal file ``path`` (written afresh; removed when there are none), so ``resume_from`` on another machine goes on
+    with them instead of starting again (a capped one under a raised cap). A trial still running here is copied as
+    interrupted, so the resumed search evaluates it again."""
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
     from optuna.trial import TrialState
@@ -112,8 +113,8 @@ def export_searches(storage, names: list[str], path: Path) -> list[str]:
 
 
 def adopt_searches(storage, resume_from: str, log=print) -> None:
-    """The unfinished rung searches exported beside an earlier ``frontier.json``, each copied into ``storage``
-    unless a study of its name is already there."""
+    """The rung searches exported beside an earlier ``frontier.json``, each copied into ``storage`` unless a study
+    of its name is already there."""
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
@@ -126,4 +127,4 @@ def adopt_searches(storage, resume_from: str, log=print) -> None:
         if name not in here:
             optuna.copy_study(from_study_name=name, from_storage=journal, to_storage=storage)
             n = len(optuna.load_study(study_name=name, storage=storage).trials)
-            log(f"adopted from {path}: the unfinished search {name} ({n} trials), to go on with")
+            log(f"adopted from {path}: the search {name} ({n} trials), to go on with")

@@ -256,15 +256,23 @@ def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating
     b = frontier_cli(tmp_path, tiny_checkpoint, *options, f"storage=sqlite:///{tmp_path / 'b.db'}",
                      f"frontier.resume_from={committed / 'frontier.json'}")
     assert b.returncode == 0, b.stderr[-3000:]
-    assert f"adopted from {committed / 'searches.journal'}: the unfinished search pusht_m8-evo-M4 (3 trials)" in b.stdout
+    assert f"adopted from {committed / 'searches.journal'}: the search pusht_m8-evo-M4 (3 trials), to go on with" in b.stdout
     assert "trial 2 was interrupted: its schedule is evaluated again" in b.stdout
     resumed = optuna.load_study(study_name="pusht_m8-evo-M4", storage=f"sqlite:///{tmp_path / 'b.db'}")
     complete = [t for t in resumed.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert {t.number: (t.user_attrs[ITEMS_KEY], t.value) for t in complete if t.number < 2} == done  # taken over as they were
     assert len(complete) == 4 and complete[2].user_attrs["retry_of"] == 2  # the cap: 2 more evaluated here
     assert resumed.user_attrs["stop"] == {"reason": "cap", "evaluations": 4}
-    # the rung finished, so no unfinished search is left to export
-    assert not (folder / "searches.journal").exists()
+    # the rung stopped at its cap: its search travels on, so a raised frontier.cap reopens it on a third machine
+    for name in ("frontier.json", "searches.journal"):
+        shutil.copy(folder / name, committed / name)
+    c = frontier_cli(tmp_path, tiny_checkpoint, *options[:2], "frontier.cap=5", *options[3:], f"storage=sqlite:///{tmp_path / 'c.db'}",
+                     f"frontier.resume_from={committed / 'frontier.json'}")
+    assert c.returncode == 0, c.stderr[-3000:]
+    assert "evo:M4: cap raised from 4 to 5, its search goes on" in c.stdout
+    reopened = optuna.load_study(study_name="pusht_m8-evo-M4", storage=f"sqlite:///{tmp_path / 'c.db'}")
+    values = [t.value for t in reopened.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(values) == 5 and values[:4] == [t.value for t in complete]  # one more evaluated, none again
 
 
 def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
