@@ -11,7 +11,7 @@ Operators (EVO): tournament selection on fitness, set crossover (positions both 
 are kept, the rest drawn from either parent), mutation that resamples a position from the whole
 lattice with probability ``mutation_prob``, repair to exactly the required counts, elitism (the
 ``n_elites`` best trials so far stay in every parent population), and no candidate proposed twice
-in a study. The initial population mixes *guided* individuals drawn with
+in a study (where an operator's draws are all seen, a random individual). The initial population mixes *guided* individuals drawn with
 ``p ∝ (prior_eps + prior)^prior_gamma`` and uniformly random ones (``random_fraction``).
 
 ``required`` items are in every candidate (e.g. step 0 of every cache unit). ``groups`` (a group id
@@ -134,12 +134,17 @@ class FixedCardinalityGASampler(BaseGASampler):
             items, origin = self.repair(np.asarray(trial.user_attrs[self.items_attr], dtype=int), rng), None
         else:
             seen = self._seen(study, trial)
-            for attempt in range(self.max_retries):
-                items, origin = self._propose(study, generation, trial, rng)
+            # an operator's own space can be all seen (3 structured individuals on a 4-step lattice at M = 2), the
+            # search space not: then a random individual
+            for attempt in range(2 * self.max_retries):
+                if attempt < self.max_retries:
+                    items, origin = self._propose(study, generation, trial, rng)
+                else:
+                    items, origin = self.random_individual(rng), "random"
                 if tuple(items) not in seen:
                     break
             else:
-                raise RuntimeError(f"no unseen candidate after {self.max_retries} tries; the search space may be exhausted")
+                raise RuntimeError(f"no unseen candidate after {2 * self.max_retries} tries; the search space may be exhausted")
         self._proposals[(study.study_name, trial.number)] = (items.tolist(), origin)
 
     def propose(self, trial: optuna.Trial) -> list[int]:

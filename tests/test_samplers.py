@@ -261,3 +261,17 @@ def test_a_study_with_step_aligned_operators_is_valid_reproducible_and_has_each_
     assert not {t.user_attrs[ORIGIN_KEY] for t in plain.trials} & {"structured", "aligned mutation", "aligned crossover+mutation"}
     with pytest.raises(ValueError, match="step-aligned operators need n_steps"):
         lattice_sampler(n_steps=7)
+
+
+def test_an_operator_whose_draws_are_all_seen_gives_way_to_a_random_individual():
+    # 4 steps, one free step per unit: only 3 structured individuals exist, and half the 8 first slots ask for one
+    rows, steps = 6, 4
+    required = list(range(0, rows * steps, steps))
+    sampler = FixedCardinalityGASampler(n_items=rows * steps, k=2 * rows, required=required, population_size=8,
+                                        n_elites=3, seed=0, n_steps=steps, aligned_rate=1.0, aligned_fraction=0.5)
+    study = optuna.create_study(direction="maximize", sampler=sampler)
+    study.optimize(lambda t: float(sum(t.study.sampler.propose(t)) % 5), n_trials=30)
+    drawn = [tuple(t.user_attrs[ITEMS_KEY]) for t in study.trials]
+    assert len(set(drawn)) == 30 and all(len(d) == 2 * rows and set(required) <= set(d) for d in drawn)
+    first = [t.user_attrs[ORIGIN_KEY] for t in study.trials[:8]]
+    assert first.count("structured") == 3 and first[-1] == "random"  # slot 7 asked for a 4th structured one
