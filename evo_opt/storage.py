@@ -4,6 +4,7 @@ policy shared by the studies of one storage, and the settings a study may be res
 
 from __future__ import annotations
 
+import datetime
 import random
 import re
 import time
@@ -66,8 +67,14 @@ _SCHEMA_RACE_ATTEMPTS = 20
 _DRIVER_EXTRAS = {"postgresql": "postgres", "postgresql+psycopg": "postgres", "mysql+pymysql": "mysql"}
 
 
-def recover_trials(study: optuna.Study, log=print) -> None:
-    """Fail every trial left RUNNING by a dead process of this host (killed, out of memory), then enqueue once more
+# a worker claims its trial (the objective's first step) within a sampler's draw of Optuna's ask; a trial unclaimed
+# for longer was asked by a process that failed in its sampler or died first, and has no heartbeat to go stale
+UNCLAIMED_AFTER_S = 120.0
+
+
+def recover_trials(study: optuna.Study, log=print, unclaimed_after_s: float = UNCLAIMED_AFTER_S) -> None:
+    """Fail every trial left RUNNING by a dead process of this host (killed, out of memory) or unclaimed by any
+    worker for ``unclaimed_after_s``, then enqueue once more
     the schedule of every trial so failed or stopped by Ctrl-C that no later trial retries yet, so a resumed search
     loses no schedule and none stays RUNNING. (Another host's dead worker: Optuna's heartbeat fails its trial after
     the storage's grace period and enqueues it again.)"""
@@ -75,13 +82,16 @@ def recover_trials(study: optuna.Study, log=print) -> None:
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
     from evo_opt.trial_schedule import ORIGIN_KEY, schedule_of, seed_attrs
 
-    storage = study._storage
+    storage, now = study._storage, datetime.datetime.now()
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         worker = t.user_attrs.get(WORKER_KEY)
         if worker is not None and worker_alive(worker) is False:
             storage.set_trial_user_attr(t._trial_id, INTERRUPTED_KEY, True)
             storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
             log(f"trial {t.number} was left running by a process that has ended ({worker})")
+        elif worker is None and (now - t.datetime_start).total_seconds() > unclaimed_after_s:
+            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+            log(f"trial {t.number} was never evaluated (asked {t.datetime_start:%H:%M:%S}, never claimed by a worker)")
     trials = study.get_trials(deepcopy=False)
     retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
     for t in trials:
@@ -94,7 +104,7 @@ def recover_trials(study: optuna.Study, log=print) -> None:
             log(f"trial {t.number} was interrupted: its schedule is evaluated again")
 
 
-def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0) -> None:
+def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0, unclaimed_after_s: float = UNCLAIMED_AFTER_S) -> None:
     """Before the report: wait while other workers still evaluate trials of the study (this host's: while their
     process lives; another host's: until the trial ends or its heartbeat goes stale), failing dead ones."""
     from evo_opt.workers import this_process
@@ -102,7 +112,7 @@ def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0) -> Non
 
     said = False
     while True:
-        recover_trials(study, log)
+        recover_trials(study, log, unclaimed_after_s)
         if isinstance(study._storage, optuna.storages.RDBStorage):
             optuna.storages.fail_stale_trials(study)
         running = [t for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))

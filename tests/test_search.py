@@ -500,6 +500,27 @@ def test_a_trial_stopped_as_its_sampler_records_the_positions_is_evaluated_again
     assert schedule_of(retry) == Schedule.from_items(stopped.user_attrs[ITEMS_KEY], 2, 10)
 
 
+def test_a_trial_whose_sampler_failed_before_the_objective_is_failed_after_its_grace():
+    """Optuna's ask leaves the trial RUNNING when the sampler raises in before_trial (no worker ever claims it, no
+    heartbeat goes stale): recover_trials fails it once unclaimed for longer than a draw takes, so the report's
+    wait for other workers ends."""
+    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
+    from evo_opt.storage import recover_trials, wait_for_running
+
+    class FailingToDraw(FixedCardinalityGASampler):
+        def before_trial(self, study, trial):
+            raise RuntimeError("no unseen candidate")
+
+    study = optuna.create_study(direction="maximize", sampler=FailingToDraw(n_items=60, k=12, population_size=3, n_elites=1))
+    with pytest.raises(RuntimeError, match="no unseen candidate"):
+        study.optimize(lambda trial: 0.0, n_trials=1)
+    recover_trials(study, log=lambda line: None)  # within the grace: a live worker may still be drawing it
+    assert [t.state for t in study.trials] == [optuna.trial.TrialState.RUNNING]
+    said = []
+    wait_for_running(study, log=said.append, poll_s=0.01, unclaimed_after_s=0.0)
+    assert [t.state for t in study.trials] == [optuna.trial.TrialState.FAIL] and "never claimed" in said[0]
+
+
 def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
     schedules = [Schedule.random(12, np.random.default_rng(s), n_layers=2, n_steps=10) for s in range(4)]
 
