@@ -84,15 +84,23 @@ def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:
     return schedules
 
 
-def enqueue_seeds(study: optuna.Study, seeds: list) -> None:
-    """Enqueue the seed schedules once per study, as its first trials, whatever the sampler."""
-    from evo_opt.trial_schedule import seed_attrs
+def enqueue_seeds(study: optuna.Study, seeds: list, verify: int = 0, log=print) -> None:
+    """Enqueue each seed schedule that no trial of the study holds yet, whatever the sampler: all of them as a new
+    study's first trials; in a resumed one only those that changed (a frontier rung whose rung above was accepted
+    anew). The first ``verify`` seeds get a formal evaluation whatever their quick score."""
+    from evo_opt.trial_schedule import VERIFY_KEY, schedule_of, seed_attrs
 
-    if not seeds or "seed_schedules" in study.user_attrs:
-        return
-    for spec, schedule in seeds:
-        study.enqueue_trial({}, user_attrs=seed_attrs(schedule, f"seed {spec}"))
-    study.set_user_attr("seed_schedules", [spec for spec, _ in seeds])
+    held = {s.signature() for t in study.get_trials(deepcopy=False) if (s := schedule_of(t)) is not None}
+    new = []
+    for i, (spec, schedule) in enumerate(seeds):
+        if schedule.signature() not in held:
+            held.add(schedule.signature())
+            new.append(spec)
+            study.enqueue_trial({}, user_attrs=seed_attrs(schedule, f"seed {spec}", **({VERIFY_KEY: True} if i < verify else {})))
+    if new and "seed_schedules" in study.user_attrs:
+        log(f"study {study.study_name}: {len(new)} seed schedule(s) new to it enqueued ({', '.join(new)})")
+    if new:
+        study.set_user_attr("seed_schedules", [*study.user_attrs.get("seed_schedules", []), *new])
 
 
 class ProgressPrinter:
@@ -192,7 +200,7 @@ def search(cfg: DictConfig, log=print) -> dict:
 
     write_run_record(run_dir, study=cfg.study_name, storage=storage_url, preset=cfg.study.name, sampler=cfg.sampler.name,
                      checkpoint=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"], command=this_command())
-    enqueue_seeds(study, seeds)
+    enqueue_seeds(study, seeds, cfg.study.verify_seeds, log)
     adopt_shared_evaluations(study, storage, settings, log)
     prior = None
     if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:
@@ -209,8 +217,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler, pruner=pruner)
     bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner else None
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank)
-    stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log,
-                                  verify_seeds=cfg.study.verify_seeds)
+    stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
     log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
     if ddim_steps is not None:  # the target stays the score of the policy as trained, not of its DDIM sampling
         uncached = RolloutObjective(trained, cfg.study.task, k, protocol)

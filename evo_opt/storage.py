@@ -80,7 +80,7 @@ def recover_trials(study: optuna.Study, log=print, unclaimed_after_s: float = UN
     the storage's grace period and enqueues it again.)"""
     from evo_opt.workers import worker_alive
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
-    from evo_opt.trial_schedule import ORIGIN_KEY, schedule_of, seed_attrs
+    from evo_opt.trial_schedule import ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
 
     storage, now = study._storage, datetime.datetime.now()
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
@@ -99,8 +99,9 @@ def recover_trials(study: optuna.Study, log=print, unclaimed_after_s: float = UN
             schedule = schedule_of(t)
             if schedule is None:  # stopped before its schedule was drawn: nothing to evaluate again
                 continue
-            origin = t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")  # a seed stays a seed (verify_seeds)
-            study.enqueue_trial({}, user_attrs=seed_attrs(schedule, origin, **{RETRY_OF_KEY: t.number}))
+            origin = t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")  # a seed stays a seed
+            verify = {VERIFY_KEY: True} if t.user_attrs.get(VERIFY_KEY) else {}  # and one verified at once stays so
+            study.enqueue_trial({}, user_attrs=seed_attrs(schedule, origin, **{RETRY_OF_KEY: t.number}, **verify))
             log(f"trial {t.number} was interrupted: its schedule is evaluated again")
 
 

@@ -36,6 +36,7 @@ from evo_opt.schedule import Schedule
 ITEMS_KEY = "evo_opt:items"
 LATTICE_KEY = "evo_opt:lattice"
 ORIGIN_KEY = "evo_opt:origin"
+VERIFY_KEY = "evo_opt:verify_at_once"  # a seed formally evaluated whatever its quick score (study.verify_seeds)
 SAMPLER_KEYS = {"items_attr": ITEMS_KEY, "origin_attr": ORIGIN_KEY}  # how a proposing sampler is built here
 
 

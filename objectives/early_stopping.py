@@ -20,8 +20,7 @@ from __future__ import annotations
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from evo_opt.objectives.rollout import RETRY_OF_KEY
-from evo_opt.trial_schedule import ORIGIN_KEY, schedule_of
+from evo_opt.trial_schedule import VERIFY_KEY, schedule_of
 
 Q_BASE = "q_base"
 VERIFICATIONS = "verifications"
@@ -34,20 +33,16 @@ def stop_record(study: optuna.Study) -> dict | None:
 
 
 class TargetEarlyStopping:
-    """``verify_seeds``: also verify the first ``verify_seeds`` seed schedules (the study's first trials)
-    whatever their quick score (a frontier rung's first seed is the schedule accepted one rung up, cut
-    down: one formal evaluation tells whether it still holds)."""
+    """A trial marked ``VERIFY_KEY`` (a seed enqueued so, ``evo_opt.run.enqueue_seeds``) is verified whatever its
+    quick score: a frontier rung's first seed is the schedule accepted one rung up, cut down, and one formal
+    evaluation tells whether it still holds."""
 
-    def __init__(self, objective, delta_acc: float = 0.02, max_evaluations: int | None = None, log=print,
-                 verify_seeds: int = 0):
+    def __init__(self, objective, delta_acc: float = 0.02, max_evaluations: int | None = None, log=print):
         self.objective, self.delta_acc, self.max_evaluations, self.log = objective, delta_acc, max_evaluations, log
-        self.verify_seeds = verify_seeds
 
     def _triggers(self, study: optuna.Study, trial: FrozenTrial, q_base: float) -> bool:
-        """Paper Eq. 8 (quick >= q_base, confirmed if the protocol says so), or one of the first
-        ``verify_seeds`` seed schedules."""
-        number = trial.user_attrs.get(RETRY_OF_KEY, trial.number)  # a retried seed is still that seed
-        if number < self.verify_seeds and str(trial.user_attrs.get(ORIGIN_KEY, "")).startswith("seed"):
+        """Paper Eq. 8 (quick >= q_base, confirmed if the protocol says so), or a seed marked to be verified."""
+        if trial.user_attrs.get(VERIFY_KEY):
             return True
         if trial.value < q_base:
             return False

@@ -93,7 +93,8 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "computing q_base" not in proc.stdout and "computing the redundancy prior" not in proc.stdout
     assert "efficientvla:M4: formal" not in proc.stdout and "efficientvla:M2: formal" in proc.stdout
-    for name, above, k in (("pusht_m8-evo-M2", "pusht_m8-evo-M4", 12), ("pusht_m8-evo-ddim5-M2", "pusht_m8-evo-ddim5-M3", 12)):
+    # on the 10-step lattice the cut M4 -> M2 is the preset's uniform M = 2 schedule, so it is enqueued once
+    for name, above, k, uniform in (("pusht_m8-evo-M2", "pusht_m8-evo-M4", 12, False), ("pusht_m8-evo-ddim5-M2", "pusht_m8-evo-ddim5-M3", 12, True)):
         study, upper = (optuna.load_study(study_name=n, storage=storage) for n in (name, above))
         # the descended seed is the first trial, verified at once and accepted (the preset's uniform seed never ran)
         assert upper.user_attrs["stop"] == {"reason": "accepted", "trial": 0, "formal": upper.user_attrs["verifications"][0]["formal"]}
@@ -103,8 +104,9 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
         lattice = (2, 10) if "ddim" not in name else (2, 5)
         accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
         seeded = [t for t in study.trials if "descended" in t.user_attrs.get(ORIGIN_KEY, "")]
-        assert [t.number for t in seeded] == [0, 2] and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
-        assert study.trials[1].user_attrs[ORIGIN_KEY] == "seed uniform"  # the preset's seed, also verified at once
+        assert [t.number for t in seeded] == ([0, 2] if uniform else [0, 1]) and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
+        assert [t.user_attrs[ORIGIN_KEY] == "seed uniform" for t in study.trials[1:2]] == [uniform]  # the preset's seed, also verified at once
+        assert len({tuple(t.user_attrs[ITEMS_KEY]) for t in study.trials}) == len(study.trials)
         assert "descended_random1" in seeded[1].user_attrs[ORIGIN_KEY]  # a random cut of the same schedule
         assert set(seeded[1].user_attrs[ITEMS_KEY]) <= set(accepted.items()) and len(seeded[1].user_attrs[ITEMS_KEY]) == k
         assert all(len(set(t.user_attrs[ITEMS_KEY])) == k for t in study.trials)

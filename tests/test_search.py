@@ -17,7 +17,7 @@ from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
-from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY, schedule_of, seed_attrs
+from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2, max_episode_steps=SHORT_STEPS)
@@ -93,19 +93,30 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
 
 
 def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_path):
+    from evo_opt.run import enqueue_seeds
+
     study = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", direction="maximize")
-    s = Schedule.random(12, np.random.default_rng(0), n_layers=2, n_steps=10)
-    study.add_trial(optuna.trial.create_trial(value=0.1, user_attrs={**seed_attrs(s, "seed descended.json"),
-                                                                      "signature": s.signature()}))
-    sig_low, low = add_trial(study, 0.2, 1)  # a sampled schedule below q_base: never verified
-    objective = StandInObjective({None: 0.8, s.signature(): 0.79})
-    TargetEarlyStopping(objective, delta_acc=0.02)(study, study.trials[0])  # the paper's rule: 0.1 < q_base, no check
-    assert objective.formal_calls == [None] and VERIFICATIONS not in study.user_attrs
-    stopper = TargetEarlyStopping(objective, delta_acc=0.02, verify_seeds=1)
-    stopper(study, low)
-    assert objective.formal_calls == [None]
-    stopper.verify_pending(study)  # the seed is verified (formal 0.79 >= 0.78) and accepted
-    assert objective.formal_calls == [None, s.signature()] and stop_record(study)["trial"] == 0
+    marked, plain, later = (Schedule.random(12, np.random.default_rng(i), n_layers=2, n_steps=10) for i in range(3))
+    enqueue_seeds(study, [("descended.json", marked), ("uniform", plain), ("uniform", plain)], verify=1, log=print)
+    waiting = study.get_trials(states=(optuna.trial.TrialState.WAITING,))
+    assert [schedule_of(t) for t in waiting] == [marked, plain]  # a seed twice is enqueued once
+    assert [bool(t.user_attrs.get(VERIFY_KEY)) for t in waiting] == [True, False]
+    said = []
+    enqueue_seeds(study, [("descended.json", later), ("uniform", plain)], verify=1, log=said.append)  # resumed, changed
+    assert [schedule_of(t) for t in study.get_trials(states=(optuna.trial.TrialState.WAITING,))] == [marked, plain, later]
+    assert study.trials[-1].user_attrs[VERIFY_KEY] and "1 seed schedule(s) new to it" in said[0]
+    assert study.user_attrs["seed_schedules"] == ["descended.json", "uniform", "descended.json"]
+    scored = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", study_name="scored", direction="maximize")
+    for s, attrs in ((marked, {VERIFY_KEY: True}), (plain, {})):
+        scored.add_trial(optuna.trial.create_trial(value=0.1, user_attrs={**seed_attrs(s, "seed", **attrs), "signature": s.signature()}))
+    sig_low, low = add_trial(scored, 0.2, 1)  # a sampled schedule below q_base: never verified
+    objective = StandInObjective({None: 0.8, marked.signature(): 0.79, plain.signature(): 0.79})
+    stopper = TargetEarlyStopping(objective, delta_acc=0.02)
+    stopper(scored, scored.trials[1])  # the paper's rule for an unmarked seed: 0.1 < q_base, no check
+    stopper(scored, low)
+    assert objective.formal_calls == [None] and VERIFICATIONS not in scored.user_attrs
+    stopper.verify_pending(scored)  # the marked seed is verified (formal 0.79 >= 0.78) and accepted
+    assert objective.formal_calls == [None, marked.signature()] and stop_record(scored)["trial"] == 0
 
 
 def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
