@@ -225,7 +225,10 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
             break
         points[-1] = _with_final(points[-1], policy, cfg.study.task, protocol, point, log)
         above = _accepted(points[-1], storage)
-    return points
+    # rungs below the stop that were searched before (a rung added above them since): measured, so in the report
+    reported = {p["key"] for p in points}
+    return points + [point(key, None) for m in sorted(set(rungs), reverse=True)
+                     if (key := f"{method}:M{m}") not in reported and key in point]
 
 
 def _raised_cap(done: dict, cap: int, storage, log) -> bool:

@@ -167,6 +167,15 @@ def test_ladder_stops_at_the_first_rung_without_an_accepted_schedule(tmp_path, t
     assert "pusht_m8-evo-M2" not in {s.study_name for s in optuna.get_all_study_summaries(storage)}
 
 
+def test_a_rung_below_the_one_the_ladder_stops_at_stays_in_the_report(tmp_path, tiny_checkpoint):
+    given_q_base(tmp_path / "pusht_m8-evo-frontier", tiny_checkpoint, 2.0)  # no schedule triggers: every rung caps
+    assert frontier_cli(tmp_path, tiny_checkpoint, "frontier.methods=[evo]", "frontier.rungs=[2]").returncode == 0
+    proc = frontier_cli(tmp_path, tiny_checkpoint, "frontier.methods=[evo]", "frontier.rungs=[4,2]")  # M = 4 added above
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    points = json.loads((tmp_path / "pusht_m8-evo-frontier" / "frontier.json").read_text())["points"]
+    assert [(p["key"], p["stop"]["reason"], p["evaluations"]) for p in points] == [("evo:M4", "cap", 3), ("evo:M2", "cap", 3)]
+
+
 def test_a_capped_rung_keeps_its_searchs_verdict_and_formal_score():
     """A schedule its search verified and rejected is not evaluated formally again (on Square a second draw of the
     same 50 episodes gave 0.580 where the search's gave 0.520, past the target 0.560); a best the search never
