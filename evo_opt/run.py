@@ -97,9 +97,9 @@ def enqueue_seeds(study: optuna.Study, seeds: list, verify: int = 0, log=print) 
             held.add(schedule.signature())
             new.append(spec)
             study.enqueue_trial({}, user_attrs=seed_attrs(schedule, f"seed {spec}", **({VERIFY_KEY: True} if i < verify else {})))
-    if new and "seed_schedules" in study.user_attrs:
-        log(f"study {study.study_name}: {len(new)} seed schedule(s) new to it enqueued ({', '.join(new)})")
     if new:
+        if "seed_schedules" in study.user_attrs:
+            log(f"study {study.study_name}: {len(new)} seed schedule(s) new to it enqueued ({', '.join(new)})")
         study.set_user_attr("seed_schedules", [*study.user_attrs.get("seed_schedules", []), *new])
 
 

@@ -97,11 +97,12 @@ def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_p
 
     study = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", direction="maximize")
     marked, plain, later = (Schedule.random(12, np.random.default_rng(i), n_layers=2, n_steps=10) for i in range(3))
-    enqueue_seeds(study, [("descended.json", marked), ("uniform", plain), ("uniform", plain)], verify=1, log=print)
+    said = []
+    enqueue_seeds(study, [("descended.json", marked), ("uniform", plain), ("uniform", plain)], verify=1, log=said.append)
+    assert said == []  # a new study's seeds are not news
     waiting = study.get_trials(states=(optuna.trial.TrialState.WAITING,))
     assert [schedule_of(t) for t in waiting] == [marked, plain]  # a seed twice is enqueued once
     assert [bool(t.user_attrs.get(VERIFY_KEY)) for t in waiting] == [True, False]
-    said = []
     enqueue_seeds(study, [("descended.json", later), ("uniform", plain)], verify=1, log=said.append)  # resumed, changed
     assert [schedule_of(t) for t in study.get_trials(states=(optuna.trial.TrialState.WAITING,))] == [marked, plain, later]
     assert study.trials[-1].user_attrs[VERIFY_KEY] and "1 seed schedule(s) new to it" in said[0]
