@@ -57,6 +57,21 @@ def trajectories_figure(rows: list[dict]) -> go.Figure:
     return fig
 
 
+def openloop_figure(result: dict) -> go.Figure:
+    """Quick score against open-loop error, one colour per kind of schedule, from an :mod:`evo_opt.openloop` result."""
+    fig = go.Figure()
+    for kind in [k for k in result["n"] if k != "all"]:
+        rows = [r for r in result["rows"] if r["kind"] == kind]
+        fig.add_scatter(x=[r["openloop_error"] for r in rows], y=[r["quick"] for r in rows], mode="markers",
+                        name=f"{kind} (n = {len(rows)}, Spearman {correlation_text(result['spearman'][kind])})",
+                        text=[r["signature"][:8] for r in rows], marker=dict(opacity=0.7))
+    fig.update_layout(title=f"{result['task']}: quick score against open-loop error (n = {result['n']['all']}, "
+                            f"Spearman {correlation_text(result['spearman']['all'])})",
+                      xaxis=dict(title="open-loop error (log)", type="log"), yaxis_title="quick score",
+                      legend=dict(orientation="h", y=-0.2))
+    return fig
+
+
 def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
     """HTML always; PNG too where plotly's image export (kaleido) works on this machine."""
     written = [str(path_stem.with_suffix(".html"))]

@@ -9,7 +9,8 @@ episodes from seed 300000, noise seed 0; ``--quick-episodes``), and their Spearm
 
 or, where rollouts are dear (robosuite), for the schedules searches have already evaluated, with their quick scores
 (each search's own quick protocol), so only the open-loop errors are computed (``--from-study RUN_DIR``, repeatable;
-the kind of a row is its search's sampler).
+the kind of a row is its search's sampler). Beside the JSON it draws quick score against open-loop error
+(``<json stem>.html``, and ``.png`` where kaleido works); ``--figure-only`` draws it again from the JSON alone.
 """
 
 from __future__ import annotations
@@ -69,7 +70,11 @@ def main(argv=None) -> int:
                         help="take the schedules and quick scores a search of this checkpoint evaluated instead of drawing "
                              "and rolling out new ones (--m, --schedules and --seed are then unused); repeatable")
     parser.add_argument("--json", type=output_file, required=True)
+    parser.add_argument("--figure-only", action="store_true",
+                        help="draw the figure of the probe in --json again and exit (no checkpoint, no rollouts)")
     args = parser.parse_args(argv)
+    if args.figure_only:
+        return _figure_only(args.json)
     use_threads(args.threads)
     try:
         policy = load_policy(args.checkpoint)
@@ -96,7 +101,7 @@ def main(argv=None) -> int:
             row["openloop_error"] = bank.error(policy, Schedule.from_items(row["items"], pc.n_layer, pc.num_inference_steps))
         result = _result(args, task, len(bank.obs), searched)
         write_json(args.json, result)
-        _print_table(result, "searched schedules")
+        _report(result, "searched schedules", args.json)
         return 0
     prior = redundancy_prior(policy, task, metrics=("cosine",), n_episodes=2, max_queries=16)["cosine"]
     rng = np.random.default_rng(args.seed)
@@ -119,7 +124,21 @@ def main(argv=None) -> int:
             write_json(args.json, _result(args, task, len(bank.obs), rows, protocol))  # kept as it goes: a rerun goes on
     finally:
         evaluator.close()
-    _print_table(_result(args, task, len(bank.obs), rows, protocol), f"schedules (K = {3 * policy.config.n_layer * args.m})")
+    _report(_result(args, task, len(bank.obs), rows, protocol), f"schedules (K = {3 * policy.config.n_layer * args.m})", args.json)
+    return 0
+
+
+def _figure_only(path) -> int:
+    import json
+
+    try:
+        result = json.loads(path.read_text())
+        if not isinstance(result, dict) or not result.get("rows") or not {"task", "n", "spearman"} <= result.keys():
+            raise ValueError("it holds no probe's schedules")
+    except (OSError, ValueError) as exc:  # missing, not JSON, or empty
+        print(f"error: --json {path} is not an open-loop probe ({exc})", file=sys.stderr)
+        return 2
+    _report(result, "schedules", path)
     return 0
 
 
@@ -171,10 +190,14 @@ def searched_rows(run_dirs: list[str], checkpoint: str) -> list[dict]:
     return rows
 
 
-def _print_table(result: dict, what: str) -> None:
+def _report(result: dict, what: str, json_path) -> None:
+    """The Spearman table on stdout and the figure beside the JSON."""
+    from evo_opt.figures import openloop_figure, write_figure
+
     print(f"| {what} | n | Spearman (open-loop error, quick score) |\n|---|---|---|")
     for name, value in result["spearman"].items():
         print(f"| {name} | {result['n'][name]} | {value:.3f} |" if value is not None else f"| {name} | {result['n'][name]} | - |")
+    print("figure:", ", ".join(write_figure(openloop_figure(result), json_path.with_suffix(""))))
 
 
 def _result(args, task: str, bank_size: int, rows: list[dict], quick: dict | None = None) -> dict:

@@ -44,6 +44,7 @@ def test_the_probe_writes_its_table(tiny_checkpoint, tmp_path, capsys):
     assert result["quick"]["n_episodes"] == 2 and result["quick"]["seed_start"] == 300000
     assert all(r["openloop_error"] > 0 and 0 <= r["quick"] <= 1 for r in result["rows"])
     assert "| all | 3 |" in capsys.readouterr().out
+    assert (tmp_path / "probe.html").is_file()  # the figure beside the JSON
     # a rerun with more schedules goes on: the three kept as they are, the fourth drawn from the same stream
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "4", "--bank-episodes", "1",
                  "--quick-episodes", "2", "--threads", "1", "--json", str(out)]) == 0
@@ -58,6 +59,29 @@ def test_the_probe_writes_its_table(tiny_checkpoint, tmp_path, capsys):
     assert json.loads(out.read_text()) == longer
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "11", "--json", str(tmp_path / "x.json")]) == 2
     assert capsys.readouterr().err.startswith("error: --m 11 is outside [1, 10]") and not (tmp_path / "x.json").exists()
+
+
+def test_the_figure_shows_each_kind_s_schedules_and_is_drawn_again_from_the_json_alone(tmp_path, capsys):
+    from evo_opt.figures import openloop_figure
+
+    rows = [{"kind": k, "signature": f"{i:040x}", "openloop_error": e, "quick": q}
+            for i, (k, e, q) in enumerate([("random", 0.1, 0.2), ("aligned", 0.02, 0.7), ("random", 0.3, 0.0)])]
+    result = {"task": "square", "n": {"all": 3, "random": 2, "aligned": 1}, "spearman": {"all": -1.0, "random": -1.0, "aligned": None},
+              "rows": rows}
+    fig = openloop_figure(result)
+    assert [(t.name.split(" ")[0], list(t.x), list(t.y)) for t in fig.data] == [("random", [0.1, 0.3], [0.2, 0.0]),
+                                                                                ("aligned", [0.02], [0.7])]
+    assert "Spearman -1.00" in fig.layout.title.text and "undefined" in fig.data[1].name
+    probe = tmp_path / "probe.json"
+    probe.write_text(json.dumps(result))
+    assert main(["--json", str(probe), "--figure-only"]) == 0  # no checkpoint: nothing loaded, nothing rolled out
+    assert (tmp_path / "probe.html").is_file() and "| random | 2 | -1.000 |" in capsys.readouterr().out
+    for bad in ("", "[]", json.dumps({"rows": []})):
+        probe.write_text(bad)
+        assert main(["--json", str(probe), "--figure-only"]) == 2
+        assert capsys.readouterr().err.startswith(f"error: --json {probe} is not an open-loop probe")
+    assert main(["--json", str(tmp_path / "none.json"), "--figure-only"]) == 2
+    assert "is not an open-loop probe" in capsys.readouterr().err
 
 
 def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint, tmp_path, capsys):
