@@ -12,7 +12,7 @@ checked equal to the reference path in the tests:
 * the observation tokens' memory and keys/values are computed once per query;
 * the sampler update uses coefficients precomputed from diffusers' ``DDPMScheduler`` (or, for a
   policy sampled with DDIM, its ``DDIMScheduler``, eta 0) with the same float32 arithmetic, and
-  draws its noise from the caller's generator in the same order.
+  draws its noise from the caller's generator (or one generator per row) in the same order.
 
 On a DDIM policy (``DiffusionPolicy.with_ddim(N)``) the lattice is B x N: a schedule there caches
 across the DDIM steps exactly as across DDPM steps.
@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import torch
 from diffusers import DDIMScheduler
+from diffusers.utils.torch_utils import randn_tensor
 from torch.nn import functional as F
 
 from evo_opt.policy import PREDICTION_TYPES
@@ -78,7 +79,7 @@ class DDPMCoefficients:
         x0 = _clean_estimate(self, k, out, sample)
         prev = self.orig_coeff[k] * x0 + self.sample_coeff[k] * sample
         if self.noise_std[k] is not None:
-            prev = prev + self.noise_std[k] * torch.randn(out.shape, generator=generator, dtype=out.dtype, device=out.device)
+            prev = prev + self.noise_std[k] * randn_tensor(out.shape, generator=generator, device=out.device, dtype=out.dtype)
         return prev
 
 

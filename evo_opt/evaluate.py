@@ -11,9 +11,12 @@ With fewer environments than episodes (``batch_size``), an environment whose epi
 starts the next seed at once, so long episodes do not hold up the rest (robosuite episodes run
 from ~40 to 400 steps) and the policy keeps serving a full batch.
 
-Determinism: the policy's noise comes from one ``torch.Generator`` per evaluation seeded with
-``noise_seed``, so the same seeds, batch size, workers and noise seed give the same scores. (An
-episode's noise depends on which other episodes are live in its batch.)
+Determinism, two ways (``noise``): ``"episode"`` gives every episode its own ``torch.Generator``, seeded from
+``noise_seed`` and its reset seed alone (:func:`episode_noise_seed`), so an episode is the same whatever the batch
+size, chunking, workers or resume, and a schedule and full precision play the same episode (paired evaluation,
+:mod:`evo_opt.paired`); ``"batch"`` (the paper's protocol, that of every result before 2026-12-24) draws the noise
+of one evaluation from one generator seeded with ``noise_seed``, so an episode's noise depends on which other
+episodes are live in its batch, and only the same seeds, batch size, workers and noise seed give the same scores.
 
     python -m evo_opt.evaluate --checkpoint checkpoints/pusht --episodes 50 --groups 3
     python -m evo_opt.evaluate --checkpoint checkpoints/pusht --schedule best.json --out eval.json
@@ -84,12 +87,14 @@ class LockstepEvaluator:
         except Exception:
             pass
 
-    def run(self, policy, seeds, noise_seed: int = 0, progress: bool | None = None, desc: str = "episodes") -> list[Episode]:
+    def run(self, policy, seeds, noise_seed: int = 0, progress: bool | None = None, desc: str = "episodes",
+            noise: str = "batch") -> list[Episode]:
         """Play one episode per reset seed; the episodes come back in the order of ``seeds``.
-        ``progress``: a bar of finished episodes (None: only on a terminal)."""
+        ``progress``: a bar of finished episodes (None: only on a terminal); ``noise``: see the module's docstring."""
         check_policy_fits(self.task, policy.config)
+        check_noise(noise)
         seeds = [int(s) for s in seeds]
-        generator = torch.Generator().manual_seed(noise_seed)
+        generator = torch.Generator().manual_seed(noise_seed) if noise == "batch" else noise_seed
         queue = deque(enumerate(seeds))  # (position in seeds, seed)
         first = [queue.popleft() for _ in range(min(self.batch_size, len(seeds)))]
         finished: dict[int, Episode] = {}  # by position in seeds
@@ -108,11 +113,26 @@ class LockstepEvaluator:
         return [finished[i] for i in range(len(seeds))]
 
 
+NOISE_KINDS = ("batch", "episode")
+
+
+def check_noise(noise: str) -> None:
+    if noise not in NOISE_KINDS:
+        raise ValueError(f"noise={noise!r}: expected one of {', '.join(NOISE_KINDS)}")
+
+
+def episode_noise_seed(noise_seed: int, seed: int) -> int:
+    """The seed of one episode's diffusion noise: a function of the evaluation's noise seed and the episode's reset
+    seed alone (NumPy's SeedSequence mixes the two, so nearby seeds give unrelated streams)."""
+    return int(np.random.SeedSequence([noise_seed, seed]).generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
 class _GroupRun:
     """The episodes running on one env group: observation histories and records per env.
 
     An env whose episode ends takes the next ``(position, seed)`` from the shared ``queue``;
-    finished episodes go into ``finished`` by position.
+    finished episodes go into ``finished`` by position. ``send``'s ``generator``: the evaluation's one generator,
+    or its noise seed (an int) for one generator per episode.
     """
 
     def __init__(self, group, episodes: list[tuple[int, int]], shape: tuple[int, int], queue: deque, task, finished: dict):
@@ -125,6 +145,7 @@ class _GroupRun:
         self.infos = [[] for _ in range(n)]
         self.steps = np.zeros(n, dtype=int)
         self.live = np.zeros(n, dtype=bool)
+        self.generators = [None] * n  # per env: its episode's own generator (per-episode noise)
         self.pending = False
         self._start(dict(enumerate(episodes)))
 
@@ -136,12 +157,21 @@ class _GroupRun:
                 self.history = np.zeros((len(self.episodes), *history.shape), dtype=history.dtype)  # (N, To, Do)
             self.history[i] = history
             self.episodes[i], self.rewards[i], self.infos[i], self.steps[i], self.live[i] = episodes[i], [], [], 0, True
+            self.generators[i] = None
 
     def send(self, policy, generator) -> None:
         idx = np.flatnonzero(self.live)
         if not len(idx):
             return
-        actions = policy.predict_action({"obs": torch.from_numpy(self.history[idx])}, generator=generator)["action"].numpy()
+        if isinstance(generator, int):  # per-episode noise: each live episode draws from its own generator
+            for i in idx:
+                if self.generators[i] is None:
+                    self.generators[i] = torch.Generator().manual_seed(episode_noise_seed(generator, self.episodes[i][1]))
+            generator = [self.generators[i] for i in idx]
+            if len(idx) == 1:  # CPU kernels round a batch of one differently: a throwaway second row keeps it bitwise
+                generator = [*generator, torch.Generator()]
+        rows = np.resize(idx, len(generator)) if isinstance(generator, list) else idx
+        actions = policy.predict_action({"obs": torch.from_numpy(self.history[rows])}, generator=generator)["action"].numpy()
         self.group.send({int(i): actions[row] for row, i in enumerate(idx)})
         self.pending = True
 
@@ -195,14 +225,15 @@ def summarize(groups: list[list[Episode]], wall_time_s: float) -> dict:
 def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: int | None = None,
              schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool | None = None,
              evaluator: LockstepEvaluator | None = None, workers: int = 0, desc: str = "episodes",
-             done_groups: list[list[Episode]] = (), on_group=None, max_episode_steps: int | None = None) -> dict:
+             done_groups: list[list[Episode]] = (), on_group=None, max_episode_steps: int | None = None,
+             noise: str = "batch") -> dict:
     """Evaluate ``policy`` (under ``schedule`` if given) on ``n_groups`` × ``n_episodes`` seeds.
 
     Group g uses reset seeds ``seed_start + g * n_episodes + i`` (default start: the task's test
-    seeds) and noise seed ``noise_seed + g``, so groups are independent: ``done_groups`` (the first
-    groups' episodes, from an interrupted evaluation) are not played again, and ``on_group(episodes)``
-    is called as each further group ends. ``max_episode_steps``: see :class:`LockstepEvaluator` (``evaluator``'s own
-    where one is given).
+    seeds) and noise seed ``noise_seed + g`` (``noise="episode"``: every episode its own, from ``noise_seed`` and its
+    seed), so groups are independent: ``done_groups`` (the first groups' episodes, from an interrupted evaluation)
+    are not played again, and ``on_group(episodes)`` is called as each further group ends. ``max_episode_steps``: see
+    :class:`LockstepEvaluator` (``evaluator``'s own where one is given); ``noise``: see the module's docstring.
     """
     own_evaluator = evaluator is None
     if evaluator is None:
@@ -217,7 +248,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     try:
         for g in range(len(groups), n_groups):
             groups.append(evaluator.run(policy, range(seed_start + g * n_episodes, seed_start + (g + 1) * n_episodes),
-                                        noise_seed=noise_seed + g, progress=progress,
+                                        noise_seed=noise_seed + g if noise == "batch" else noise_seed, progress=progress, noise=noise,
                                         desc=desc if n_groups == 1 else f"{desc}, group {g + 1}/{n_groups}"))
             if on_group is not None:
                 on_group(groups[-1])
@@ -230,7 +261,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     result.update(
         task=evaluator.task.name, schedule_k=None if schedule is None else schedule.k,
         schedule_signature=None if schedule is None else schedule.signature(),
-        seed_start=seed_start, noise_seed=noise_seed, batch_size=evaluator.batch_size, workers=evaluator.workers,
+        seed_start=seed_start, noise_seed=noise_seed, noise=noise, batch_size=evaluator.batch_size, workers=evaluator.workers,
         max_episode_steps=evaluator.max_episode_steps,
         per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],
     )

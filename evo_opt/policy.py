@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 
 import torch
 from diffusers import DDIMScheduler, DDPMScheduler
+from diffusers.utils.torch_utils import randn_tensor
 from torch import nn
 from torch.nn import functional as F
 
@@ -169,11 +170,13 @@ class DiffusionPolicy(nn.Module):
 
     # ---- inference ---------------------------------------------------------------------
     @torch.no_grad()
-    def predict_action(self, obs_dict: dict, generator: torch.Generator | None = None) -> dict:
+    def predict_action(self, obs_dict: dict, generator: torch.Generator | list[torch.Generator] | None = None) -> dict:
+        """``generator``: one for the batch, or a list of one per row, so that each row's noise depends on its own
+        generator alone, whatever else is in the batch (the evaluator's per-episode noise)."""
         c = self.config
         device = self.action_normalizer.scale.device  # the policy's device; ``generator`` must live there too
         cond = self.condition(obs_dict["obs"] if "obs" in obs_dict else obs_dict)
-        noise = torch.randn((cond.shape[0], c.horizon, c.action_dim), generator=generator, device=device)
+        noise = randn_tensor((cond.shape[0], c.horizon, c.action_dim), generator=generator, device=device)
         sample = (self.cache or self).denoise(noise, cond, generator)
         action_pred = self.action_normalizer.unnormalize(sample)
         start = c.n_obs_steps - 1

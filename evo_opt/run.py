@@ -131,6 +131,12 @@ class ProgressPrinter:
             left = f", at most {_minutes(elapsed / (done - self.first_done) * max(self.cap - done, 0))} left"
         q_base = study.user_attrs.get(Q_BASE, float("nan"))
         n_ver = len(study.user_attrs.get(VERIFICATIONS, []))
+        if self.delta_acc is None:  # acceptance=paired: the value is the screen's retained estimate
+            screen = trial.user_attrs.get("screen", {})
+            where = (f"screen {screen['verdict']} after {screen['episodes']} paired episodes  " if screen else "")
+            self.log(f"trial {trial.number:4d}  {done}/{self.cap if self.cap is not None else '-'}  gen {gen}  retained {value}  "
+                     f"{where}best {best}  certificates {n_ver}  [{_minutes(elapsed)}{left}]")
+            return
         self.log(f"trial {trial.number:4d}  {done}/{self.cap if self.cap is not None else '-'}  gen {gen}  quick {value}  "
                  f"best {best}  q_base {q_base:.3f}  target {q_base - self.delta_acc:.3f}  formal checks {n_ver}  "
                  f"[{_minutes(elapsed)}{left}]")
@@ -158,8 +164,14 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.schedule import unit_name
     from evo_opt.workers import threads_setting, use_threads
     from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
+    from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedAcceptance, PairedScreen, PairedSettings
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
     from evo_opt.objectives.openloop_pruner import OpenLoopPruner
+
+    acceptance = OmegaConf.to_container(cfg.acceptance)
+    paired = PairedSettings(**{k: v for k, v in acceptance.items() if k != "name"}) if acceptance["name"] == "paired" else None
+    if paired is not None and cfg.study.protocol.get("noise") != "episode":
+        raise ValueError("acceptance=paired needs study.protocol.noise=episode (paired episodes)")
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
     pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
@@ -192,7 +204,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
-                "seed": cfg.seed, "k": k, "weights_sha256": weights_digest(cfg.study.checkpoint)}
+                "seed": cfg.seed, "k": k, "weights_sha256": weights_digest(cfg.study.checkpoint), "acceptance": acceptance}
     if "settings" not in study.user_attrs:
         study.set_user_attr("settings", settings)
     else:
@@ -217,11 +229,18 @@ def search(cfg: DictConfig, log=print) -> dict:
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler, pruner=pruner)
     bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner else None
     objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank)
-    stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
-    log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, storage {storage_url}")
-    if ddim_steps is not None:  # the target stays the score of the policy as trained, not of its DDIM sampling
-        uncached = RolloutObjective(trained, cfg.study.task, k, protocol)
-        TargetEarlyStopping(uncached, log=log).q_base(study)
+    # full precision: the policy as trained (with ddim_steps the target stays its score, not its DDIM sampling's)
+    full = objective if ddim_steps is None else RolloutObjective(trained, cfg.study.task, k, protocol)
+    if paired is not None:
+        store = EpisodeStore(study, paired.chunk)
+        objective.screen = PairedScreen(objective, full, paired, store)
+        stopper = PairedAcceptance(objective, full, paired, store, cfg.study.max_evaluations, log=log)
+    else:
+        stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
+    log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, "
+        f"acceptance {acceptance['name']}, storage {storage_url}")
+    if ddim_steps is not None and paired is None:
+        TargetEarlyStopping(full, log=log).q_base(study)
     q_base = stopper.q_base(study)
     log(f"q_base = {q_base:.3f}")
     if q_base <= cfg.study.delta_acc:
@@ -238,7 +257,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     live.describe(study)
     if stop_record(study) is None:
         recover_trials(study, log)
-        printer = ProgressPrinter(log, cfg.study.max_evaluations, cfg.study.delta_acc)
+        printer = ProgressPrinter(log, cfg.study.max_evaluations, None if paired else cfg.study.delta_acc)
         def recover(study, trial):  # a dead worker's trial, before the cap counts; threads for the workers now here
             recover_trials(study, log)
             use_threads(threads)
@@ -252,8 +271,9 @@ def search(cfg: DictConfig, log=print) -> dict:
     wait_for_running(study, log)
     if ddim_steps is not None and cfg.final_eval and full_result is None and "final_uncached" not in study.user_attrs:
         log("final evaluation of the policy as trained (uncached, its own sampler) ...")
-        full_result = uncached.final(None, study)
-    summary = write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result)
+        full_result = full.final(None, study)
+    summary = write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result,
+                                 full_objective=full, stopper=stopper)
     log(outcome(summary, run_dir))
     return summary
 
@@ -274,6 +294,8 @@ def check_study_settings(study: DictConfig) -> None:
     for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers", "confirm_episodes", "confirm_seed_start"):
         value = p.get(name, 0)
         checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
+    noise = p.get("noise", "batch")
+    checks.append(("protocol.noise", noise, "batch or episode", noise in ("batch", "episode")))
     batch = p.get("batch_size")
     checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
     top = p.get("confirm_top", 3)
@@ -300,6 +322,8 @@ def outcome(s: dict, run_dir: Path) -> str:
     found = (f"K={s['k']}, {s['flops_ratio']:.2f}x fewer FLOPs than full precision" +
              (f", final {s['final']['mean_score']:.3f} ± {s['final']['std_across_groups']:.3f} "
               f"({100 * s['retained']:.1f}% of full precision's {s['final_uncached']['mean_score']:.3f})" if "final" in s else ""))
+    if s.get("acceptance", {}).get("name") == "paired":
+        return paired_outcome(s, found, where)
     if s["stop"] and s["stop"]["reason"] == "accepted":
         v = next(v for v in s["verifications"] if v["accepted"])
         return (f"accepted: trial {v['trial']}'s schedule (formal {v['formal']:.3f} >= target "
@@ -307,13 +331,35 @@ def outcome(s: dict, run_dir: Path) -> str:
     return f"no schedule accepted in {s['evaluated_schedules']} evaluations; best trial {s['best_trial']}: {found}; {where}"
 
 
+def paired_outcome(s: dict, found: str, where: str) -> str:
+    """The last line under acceptance=paired: certified or not, retained % [bounds] and the episodes spent."""
+    a = s["acceptance"]
+    spent = sum(v["decision"]["episodes"] for v in s["verifications"])
+    held = s.get("held_out")
+    held = (f"; held-out {held['episodes']} paired episodes: retained {100 * held['retained']:.1f}% "
+            f"[{100 * held['lo']:.1f}, {100 * held['hi']:.1f}]" if held else "")
+    if s["stop"] and s["stop"]["reason"] == "accepted":
+        v = next(v for v in s["verifications"] if v["accepted"])
+        d = v["decision"]
+        return (f"certified: trial {v['trial']}'s schedule keeps >= {100 * (1 - a['margin']):.0f}% of full precision "
+                f"(retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] at "
+                f"{100 * a['confidence']:.0f}% across the study, {d['episodes']} paired episodes; {spent} in "
+                f"{len(s['verifications'])} decision(s)), {found}{held}; {where}")
+    best = next((v["decision"] for v in s["verifications"] if v["trial"] == s["best_trial"]), None)
+    shown = (f"retained {100 * best['retained']:.1f}% [{100 * best['lo']:.1f}, {100 * best['hi']:.1f}] {best['verdict']}"
+             if best else f"screen retained {100 * s['best_quick']:.1f}%")
+    return (f"not certified after {spent} paired episodes in {len(s['verifications'])} decision(s) and "
+            f"{s['evaluated_schedules']} screened schedules; best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
+
+
 def _check_groups(argv: list[str]) -> None:
     """One-line errors for unknown presets or samplers, before Hydra's multi-line ones."""
-    known = {"study": studies_pkg, "sampler": samplers_pkg}
+    known = {"study": studies_pkg, "sampler": samplers_pkg, "acceptance": Path(__file__).parent / "conf" / "acceptance"}
     for arg in argv:
         group, _, name = arg.partition("=")
         if group in known and name:
-            names = sorted(p.stem for p in Path(known[group].__path__[0]).glob("*.yaml"))
+            folder = known[group] if isinstance(known[group], Path) else Path(known[group].__path__[0])
+            names = sorted(p.stem for p in folder.glob("*.yaml"))
             if name not in names:
                 sys.exit(f"error: unknown {group} {name!r}; choose one of: {', '.join(names)}")
 

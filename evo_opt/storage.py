@@ -129,7 +129,7 @@ def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0, unclai
 
 # what a study computes of the uncached policy alone, keyed by what it depends on (paths in the settings):
 # q_base and the uncached final are the policy as trained (its own sampler), the prior is of the lattice
-UNCACHED_SETTINGS = (("weights_sha256",), ("study", "task"), ("study", "protocol"))
+UNCACHED_SETTINGS = (("weights_sha256",), ("study", "task"), ("study", "protocol"), ("acceptance",))
 _PRIOR = (("weights_sha256",), ("study", "task"), ("study", "ddim_steps"), ("study", "prior"))
 SHARED_EVALUATIONS = {"q_base": UNCACHED_SETTINGS, "q_base_eval": UNCACHED_SETTINGS, "final_uncached": UNCACHED_SETTINGS, "prior": _PRIOR}
 
@@ -155,7 +155,7 @@ def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=p
         for name in list(missing):
             paths = SHARED_EVALUATIONS[name]
             value = stored(other._study_id, name)
-            if value is not None and settings_key(theirs, paths) == settings_key(settings, paths):
+            if value is not None and settings_key(_as_now(theirs), paths) == settings_key(settings, paths):
                 if name == "prior":
                     storage.set_study_system_attr(study._study_id, PRIOR_ATTR, value)
                 else:
@@ -178,7 +178,13 @@ def settings_key(settings: dict, paths) -> list:
 
 def _as_now(stored: dict) -> dict:
     """Stored settings as this version names them: before the step-aligned operators became ``evo``'s default
-    (2026-12-22), ``sampler=evo`` meant the paper's operators alone, today's ``evo_paper``."""
+    (2026-12-22), ``sampler=evo`` meant the paper's operators alone, today's ``evo_paper``; before 2026-12-24 there
+    was one acceptance, today's ``acceptance=paper``."""
+    if "acceptance" not in stored:  # before 2026-12-24 every study used the paper's acceptance and its noise
+        stored = {**stored, "acceptance": {"name": "paper"}}
+        study = stored.get("study")
+        if isinstance(study, dict) and isinstance(study.get("protocol"), dict) and "noise" not in study["protocol"]:
+            stored["study"] = {**study, "protocol": {**study["protocol"], "noise": "batch"}}
     sampler = stored.get("sampler")
     if isinstance(sampler, dict) and sampler.get("name") == "evo" and "aligned_rate" not in sampler:
         stored = {**stored, "sampler": {**sampler, "name": "evo_paper", "aligned_rate": 0.0, "aligned_fraction": 0.0}}

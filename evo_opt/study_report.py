@@ -8,6 +8,7 @@ also uploaded as artifacts of the study so ``optuna-dashboard`` shows them
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from optuna.trial import TrialState
 from evo_opt.cli import write_json
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
+from evo_opt.paired import fixed_ratio_interval, ratio
 from evo_opt.results import brief
 from evo_opt.run_folder import upload_once
 from evo_opt.objectives.early_stopping import CONFIRMATIONS, Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
@@ -58,19 +60,37 @@ def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
     upload_once(study, run_dir, [run_dir / name for name in files])
 
 
-def best_trial(study: optuna.Study, objective, log=print):
-    """The accepted trial, else the best (confirmed on fresh episodes if the protocol says so)."""
+def best_trial(study: optuna.Study, objective, log=print, stopper=None):
+    """The accepted trial, else the best by ``stopper``'s rule (the paper's: confirmed on fresh episodes if the
+    protocol says so)."""
     stop = stop_record(study)
     if stop and stop.get("reason") == "accepted":
         return study.trials[stop["trial"]]
-    return TargetEarlyStopping(objective, log=log).honest_best(study)
+    return (stopper or TargetEarlyStopping(objective, log=log)).honest_best(study)
+
+
+def held_out_check(study: optuna.Study, objective, full_objective, schedule) -> dict | None:
+    """Under paired episodes, the final seed groups (seeds no decision used) as a held-out paired check: retained
+    and its fixed-sample 95% interval (delta method) over the schedule's and full precision's final episodes."""
+    if objective.protocol.noise != "episode":
+        return None
+    cand = objective.kept_scores("final_groups", schedule, study)
+    full = full_objective.kept_scores("final_groups", None, study)
+    if not cand or len(cand) != len(full):
+        return None
+    lo, hi = fixed_ratio_interval(cand, full, 0.025)
+    return {"episodes": len(cand), "retained": ratio(cand, full), "lo": lo, "hi": hi, "level": 0.95,
+            "method": "paired delta method, fixed sample"}
 
 
 def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print,
-                       full_result: dict | None = None) -> dict:
-    """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`)."""
+                       full_result: dict | None = None, full_objective=None, stopper=None) -> dict:
+    """``full_result``: the uncached policy's final evaluation made earlier (see :func:`matching_evaluation`);
+    ``full_objective``: full precision's (default ``objective``'s policy uncached); ``stopper``: the search's
+    acceptance callback (default the paper's)."""
     run_dir = Path(run_dir)
-    trial = best_trial(study, objective, log)
+    full_objective = full_objective or objective
+    trial = best_trial(study, objective, log, stopper)
     schedule = schedule_of(trial)
     schedule.save(run_dir / "best_schedule.json")
     (run_dir / "best_schedule.txt").write_text(schedule.to_table() + "\n")
@@ -83,6 +103,9 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         "threads": torch.get_num_threads(),
         **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
     }
+    settings = getattr(stopper, "settings", None)
+    summary["acceptance"] = ({"name": "paired", **asdict(settings)} if settings is not None
+                             else {"name": "paper", "delta_acc": getattr(stopper, "delta_acc", None)})
     confirmed = study.user_attrs.get(CONFIRMATIONS, {}).get(schedule.signature())
     if confirmed is not None:  # honest selection: the score over quick and fresh episodes
         summary["best_confirmed"] = confirmed["pooled"]
@@ -100,6 +123,12 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         summary["final"] = {k: v for k, v in stored.items() if k not in ("signature", "trial")}
         summary["final_uncached"] = study.user_attrs["final_uncached"]
         summary["retained"] = summary["final"]["mean_score"] / max(summary["final_uncached"]["mean_score"], 1e-9)
+        if objective.protocol.noise == "episode" and not full_objective.kept_scores("final_groups", None, study):
+            log("final evaluation of full precision, paired with the schedule's (held-out check) ...")
+            full_objective.final(None, study)  # the uncached final was adopted from another study without its episodes
+        held = held_out_check(study, objective, full_objective, schedule)
+        if held is not None:
+            summary["held_out"] = held
     write_json(run_dir / "summary.json", summary)
     (run_dir / "summary.md").write_text(_markdown(summary))
     publish_files(study, run_dir, {
@@ -125,6 +154,12 @@ def _markdown(s: dict) -> str:
     if "best_confirmed" in s:
         lines.insert(-1, f"- best trial's score confirmed on fresh episodes (over quick and confirmation): {s['best_confirmed']:.3f}")
     for v in s["verifications"]:
+        if "decision" in v:  # acceptance=paired
+            d = v["decision"]
+            lines.append(f"- paired certificate trial {v['trial']} (decision {v['decision_index']}, alpha {d['alpha']:.4f}): "
+                         f"retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] over {d['episodes']} "
+                         f"paired episodes (schedule {d['candidate_mean']:.3f}, full precision {d['full_mean']:.3f}) -> {d['verdict']}")
+            continue
         confirmed = f", confirmed {v['confirmed']:.3f}" if "confirmed" in v else ""
         lines.append(f"- formal check trial {v['trial']}: quick {v['quick']:.3f}{confirmed}, formal {v['formal']:.3f} -> "
                      f"{'accepted' if v['accepted'] else 'rejected'}")
@@ -132,4 +167,8 @@ def _markdown(s: dict) -> str:
         f, u = s["final"], s["final_uncached"]
         lines.append(f"- final {len(f['group_mean_scores'])}x{f['n_episodes'] // len(f['group_mean_scores'])}: schedule {f['mean_score']:.3f} ± {f['std_across_groups']:.3f}, "
                      f"uncached {u['mean_score']:.3f} ± {u['std_across_groups']:.3f} (retained {100 * s['retained']:.1f}%)")
+    if "held_out" in s:
+        h = s["held_out"]
+        lines.append(f"- held-out check (the final seeds, used by no decision): retained {100 * h['retained']:.1f}% "
+                     f"[{100 * h['lo']:.1f}, {100 * h['hi']:.1f}] ({100 * h['level']:.0f}% interval, {h['episodes']} paired episodes)")
     return "\n".join(lines) + "\n"

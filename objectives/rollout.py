@@ -66,6 +66,9 @@ class Protocol:
     # end every episode after this many steps (None: the task's benchmark limit, e.g. Push-T's 300); shorter
     # episodes score lower, so part of the protocol
     max_episode_steps: int | None = None
+    # the diffusion noise: "batch" (the paper's: one stream per evaluation) or "episode" (each episode's from its
+    # own seed, so a schedule and full precision play the same episodes: acceptance=paired)
+    noise: str = "batch"
 
 
 class RolloutObjective:
@@ -77,6 +80,7 @@ class RolloutObjective:
         cfg = policy.config
         self.n_layers, self.n_steps = cfg.n_layer, cfg.num_inference_steps
         self.encoding = encoding
+        self.screen = None  # acceptance=paired: (trial, schedule) -> the trial's value (objectives.paired_acceptance)
         self._local = threading.local()  # n_jobs > 1: each thread rolls out its own policy copy and envs
 
     @property
@@ -128,6 +132,8 @@ class RolloutObjective:
             trial.report(error, ERROR_STEP)
             if trial.should_prune():
                 raise optuna.TrialPruned(f"open-loop error {error:.3g}: clearly worse than the parents'")
+        if self.screen is not None:  # acceptance=paired: the paired screen's retained estimate
+            return self.screen(trial, schedule)
         result = self.quick(schedule)
         duplicate = self._earlier_with(trial, signature)  # two workers that drew it at the same moment: the lower number's counts
         if duplicate is not None:
@@ -136,6 +142,11 @@ class RolloutObjective:
         trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
         trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
         return result["mean_score"]
+
+    def play(self, schedule, seed_start: int, episodes: int, desc: str) -> list[float]:
+        """Per-episode scores of ``schedule`` (None: this objective's policy uncached) on consecutive seeds."""
+        result = self._run(schedule, episodes, seed_start, desc, evaluator=self._worker.evaluator)
+        return [e["score"] for e in result["per_episode"]]
 
     def _earlier_with(self, trial: optuna.Trial, signature: str) -> int | None:
         for other in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING)):
@@ -149,7 +160,7 @@ class RolloutObjective:
         return evaluate(self._worker.policy, self.task, n_episodes=episodes, n_groups=groups, seed_start=seed_start,
                         schedule=schedule, noise_seed=self.protocol.noise_seed, evaluator=evaluator, desc=desc,
                         batch_size=self.protocol.batch_size, workers=self.protocol.env_workers,
-                        max_episode_steps=self.protocol.max_episode_steps, **kw)
+                        max_episode_steps=self.protocol.max_episode_steps, noise=self.protocol.noise, **kw)
 
     def quick(self, schedule) -> dict:
         p = self.protocol
@@ -189,6 +200,10 @@ class RolloutObjective:
         """Seed groups (``kind`` final_groups) or chunks (formal_chunks) of ``schedule``'s evaluation already kept
         in ``study`` by an interrupted one."""
         return len(study.user_attrs.get(self._kept_key(kind, schedule), []))
+
+    def kept_scores(self, kind: str, schedule, study: optuna.Study) -> list[float]:
+        """The per-episode scores of ``schedule``'s kept groups or chunks, in seed order."""
+        return [e["score"] for group in study.user_attrs.get(self._kept_key(kind, schedule), []) for e in group]
 
     def _kept_key(self, kind: str, schedule) -> str:
         return f"{kind}:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"

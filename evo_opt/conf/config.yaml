@@ -1,7 +1,9 @@
-# Primary config of `python -m evo_opt.run`. Groups: study (studies/*.yaml), sampler (samplers/*.yaml).
+# Primary config of `python -m evo_opt.run`. Groups: study (studies/*.yaml), sampler (samplers/*.yaml),
+# acceptance (conf/acceptance: paired, the default, or paper, the paper's protocol).
 defaults:
   - study: pusht_m24
   - sampler: evo
+  - acceptance: paired
   - override hydra/job_logging: stdout
   - _self_
 

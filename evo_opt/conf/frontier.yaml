@@ -2,6 +2,9 @@
 # plus the ladder. The preset's refreshes_per_unit and max_evaluations are replaced by each rung's.
 defaults:
   - config
+  # the frontier decides its points by the paper's rule (its committed results); its cheapest points are certified
+  # afterwards with `python -m evo_opt.certify --frontier <frontier.json>` (docs/frontier.md)
+  - override acceptance: paper
   - _self_
 
 frontier:

@@ -1,0 +1,164 @@
+"""Paired acceptance (``acceptance=paired``): a schedule is compared with full precision on the same episodes.
+
+Every episode's noise comes from its own seed (``protocol.noise=episode``), so a schedule and full precision play
+the same episode and each episode gives a pair of scores. Full precision's per-episode scores are played once per
+study and kept in it, chunk by chunk, as are every schedule's (:class:`EpisodeStore`), so nothing is played twice
+and an interrupted decision goes on at its next chunk.
+
+- **Screen** (the trial's value): paired episodes on the quick seeds, ``chunk`` at a time up to
+  ``screen_episodes``. The trial's value is its retained estimate, mean(schedule) / mean(full precision). It is
+  dropped as soon as its upper bound at ``screen_confidence`` falls below ``1 - margin`` (clearly worse: a few
+  episodes), and passed on to the certificate if its estimate at the end reaches ``1 - margin``.
+- **Certificate** (:class:`PairedAcceptance`, a study callback like the paper's early stopping): paired episodes
+  on the formal seeds, ``chunk`` at a time, decided after each chunk by :func:`evo_opt.paired.decide` until it
+  accepts, rejects or reaches ``cap`` undecided. The j-th decision of a study runs at ``alpha / (j (j + 1))``
+  (:func:`evo_opt.paired.study_alpha`), so across the whole study the chance of accepting any schedule that keeps
+  less than ``1 - margin`` is at most ``alpha = 1 - confidence``. An acceptance stops the search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+from evo_opt.paired import Decision, check_margin, decide, study_alpha
+from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping
+from evo_opt.trial_schedule import VERIFY_KEY, schedule_of
+
+SCREEN_KEY = "screen"  # trial user attribute: the screen's decision (a Decision's dict, verdict pass / drop)
+EPISODES_PREFIX = "episodes"  # study user attributes: one chunk of one schedule's (or full precision's) scores
+
+
+@dataclass(frozen=True)
+class PairedSettings:
+    margin: float = 0.03
+    confidence: float = 0.9
+    chunk: int = 25
+    cap: int = 600
+    screen_episodes: int = 50
+    screen_confidence: float = 0.7
+
+    def __post_init__(self):
+        check_margin(self.margin, 1 - self.confidence)
+        check_margin(self.margin, 1 - self.screen_confidence)
+        for name in ("chunk", "cap", "screen_episodes"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"acceptance.{name}={value!r}: expected a positive integer")
+
+    @property
+    def alpha(self) -> float:
+        return 1 - self.confidence
+
+
+class EpisodeStore:
+    """Per-episode scores in a study's user attributes, one attribute per chunk of ``chunk`` consecutive seeds of
+    one schedule (``None``: the objective's policy uncached) on one lattice. A chunk is written once, whole, by
+    whoever plays it first, so concurrent workers never overwrite each other's records (at worst two play the
+    same chunk and write the same scores)."""
+
+    def __init__(self, study: optuna.Study, chunk: int):
+        self.study, self.chunk = study, chunk
+
+    def key(self, objective, schedule, first_seed: int) -> str:
+        who = "uncached" if schedule is None else schedule.signature()
+        return f"{EPISODES_PREFIX}:{objective.n_steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
+
+    def scores(self, objective, schedule, seed_start: int, n: int, desc: str) -> np.ndarray:
+        """The first ``n`` episodes' scores from ``seed_start`` on, playing the chunks not kept yet."""
+        out = []
+        for first in range(seed_start, seed_start + n, self.chunk):
+            key = self.key(objective, schedule, first)
+            kept = self.study.user_attrs.get(key)
+            if kept is None:
+                kept = [round(s, 6) for s in objective.play(schedule, first, self.chunk, desc)]
+                self.study.set_user_attr(key, kept)
+            out += kept
+        return np.asarray(out[:n], dtype=float)
+
+
+class PairedScreen:
+    """The trial's value under ``acceptance=paired`` (set as ``RolloutObjective.screen``)."""
+
+    def __init__(self, objective, full_objective, settings: PairedSettings, store: EpisodeStore):
+        self.objective, self.full, self.settings, self.store = objective, full_objective, settings, store
+
+    def __call__(self, trial: optuna.Trial, schedule) -> float:
+        s, p = self.settings, self.objective.protocol
+        n = 0
+        while True:
+            n = min(n + s.chunk, s.screen_episodes)
+            full = self.store.scores(self.full, None, p.quick_seed_start, n, "screen")
+            cand = self.store.scores(self.objective, schedule, p.quick_seed_start, n, "screen")
+            d = decide(cand, full, margin=s.margin, alpha=1 - s.screen_confidence, cap=s.screen_episodes)
+            trial.report(d.retained, d.episodes)
+            if d.verdict in ("reject", "undecided", "accept") or n >= s.screen_episodes:
+                break
+        passed = d.verdict != "reject" and d.retained >= 1 - s.margin
+        trial.set_user_attr(SCREEN_KEY, {**d.to_dict(), "verdict": "pass" if passed else "drop"})
+        trial.set_user_attr("episode_scores", [round(c, 4) for c in cand[:d.episodes]])
+        return d.retained
+
+
+class PairedAcceptance(TargetEarlyStopping):
+    """The paper's early-stopping callback with the paired certificate as its verification: a trial whose screen
+    passed (or a seed marked to be verified) is certified on the formal seeds; an acceptance stops the search.
+    ``full_objective``: the policy full precision is (for EVO on a DDIM lattice, the policy as trained)."""
+
+    def __init__(self, objective, full_objective, settings: PairedSettings, store: EpisodeStore,
+                 max_evaluations: int | None = None, log=print):
+        super().__init__(objective, delta_acc=0.0, max_evaluations=max_evaluations, log=log)
+        self.full, self.settings, self.store = full_objective, settings, store
+
+    def _triggers(self, study: optuna.Study, trial: FrozenTrial, q_base: float) -> bool:
+        return bool(trial.user_attrs.get(VERIFY_KEY)) or trial.user_attrs.get(SCREEN_KEY, {}).get("verdict") == "pass"
+
+    def honest_best(self, study: optuna.Study) -> FrozenTrial:
+        """Nothing accepted: the decided schedule with the highest lower bound, else the best screen estimate."""
+        decided = study.user_attrs.get(VERIFICATIONS, [])
+        if decided:
+            return study.trials[max(decided, key=lambda v: (v["decision"]["lo"], v["decision"]["retained"]))["trial"]]
+        return study.best_trial
+
+    def q_base(self, study: optuna.Study) -> float:
+        """Full precision's mean on the first formal chunk (its episodes are the first of every certificate)."""
+        if Q_BASE not in study.user_attrs:
+            self.log("full precision on the first formal episodes (kept for every paired decision) ...")
+            p = self.objective.protocol
+            full = self.store.scores(self.full, None, p.formal_seed_start, self.settings.chunk, "formal")
+            study.set_user_attr(Q_BASE, float(full.mean()))
+        return study.user_attrs[Q_BASE]
+
+    def certify(self, study: optuna.Study, schedule, alpha: float, label: str) -> Decision:
+        """The sequential decision on the formal seeds, ``chunk`` paired episodes per look."""
+        s, p = self.settings, self.objective.protocol
+        n = 0
+        while True:
+            n = min(n + s.chunk, s.cap)
+            full = self.store.scores(self.full, None, p.formal_seed_start, n, "formal")
+            cand = self.store.scores(self.objective, schedule, p.formal_seed_start, n, "formal")
+            d = decide(cand, full, margin=s.margin, alpha=alpha, cap=s.cap)
+            self.log(f"{label}: {d.describe()} -> {d.verdict}")
+            if d.verdict != "continue":
+                return d
+
+    def _verify(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        verified = study.user_attrs.get(VERIFICATIONS, [])
+        if any(v["signature"] == trial.user_attrs.get("signature") for v in verified):
+            return
+        index = len(verified) + 1
+        alpha = study_alpha(self.settings.alpha, index)
+        why = "a seed schedule" if trial.user_attrs.get(VERIFY_KEY) else f"screen retained {trial.value:.3f}"
+        self.log(f"trial {trial.number}: {why} -> paired certificate (decision {index} of the study, alpha {alpha:.4f})")
+        d = self.certify(study, schedule_of(trial), alpha, f"trial {trial.number}")
+        record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
+                  "formal": d.candidate_mean, "q_base": d.full_mean, "delta_acc": None, "accepted": d.verdict == "accept",
+                  "decision": d.to_dict(), "decision_index": index,
+                  "evaluations_before": len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))}
+        study.set_user_attr(VERIFICATIONS, study.user_attrs.get(VERIFICATIONS, []) + [record])
+        if d.verdict == "accept":
+            self._stop(study, {"reason": "accepted", "trial": trial.number, "formal": d.candidate_mean,
+                               "retained": d.retained, "lo": d.lo, "hi": d.hi, "episodes": d.episodes})
