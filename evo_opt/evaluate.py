@@ -13,8 +13,9 @@ from ~40 to 400 steps) and the policy keeps serving a full batch.
 
 Determinism, two ways (``noise``): ``"episode"`` gives every episode its own ``torch.Generator``, seeded from
 ``noise_seed`` and its reset seed alone (:func:`episode_noise_seed`), so an episode is the same whatever the batch
-size, chunking, workers or resume, and a schedule and full precision play the same episode (paired evaluation,
-:mod:`evo_opt.paired`); ``"batch"`` (the paper's protocol, that of every result before 2026-12-24) draws the noise
+size, chunking, workers or resume (bitwise at a given torch thread count: with several threads CPU kernels split a
+batch by its size and round rows differently), and a schedule and full precision play the same episode (paired
+evaluation, :mod:`evo_opt.paired`); ``"batch"`` (the paper's protocol, that of every result before 2026-12-24) draws the noise
 of one evaluation from one generator seeded with ``noise_seed``, so an episode's noise depends on which other
 episodes are live in its batch, and only the same seeds, batch size, workers and noise seed give the same scores.
 

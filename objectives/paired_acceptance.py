@@ -9,7 +9,8 @@ and an interrupted decision goes on at its next chunk.
   ``screen_episodes``. The trial's value is its retained estimate, mean(schedule) / mean(full precision). It is
   dropped as soon as its upper bound at ``screen_confidence`` falls below ``1 - margin`` (clearly worse: a few
   episodes), and passed on to the certificate if its estimate at the end reaches ``1 - margin``.
-- **Certificate** (:class:`PairedAcceptance`, a study callback like the paper's early stopping): paired episodes
+- **Certificate** (:class:`PairedAcceptance`, a study callback like the paper's early stopping; every schedule the
+  screen passes, seeds included): paired episodes
   on the formal seeds, ``chunk`` at a time, decided after each chunk by :func:`evo_opt.paired.decide` until it
   accepts, rejects or reaches ``cap`` undecided. The j-th decision of a study runs at ``alpha / (j (j + 1))``
   (:func:`evo_opt.paired.study_alpha`), so across the whole study the chance of accepting any schedule that keeps
@@ -26,7 +27,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from evo_opt.paired import Decision, check_margin, decide, study_alpha
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping
-from evo_opt.trial_schedule import VERIFY_KEY, schedule_of
+from evo_opt.trial_schedule import schedule_of
 
 SCREEN_KEY = "screen"  # trial user attribute: the screen's decision (a Decision's dict, verdict pass / drop)
 EPISODES_PREFIX = "episodes"  # study user attributes: one chunk of one schedule's (or full precision's) scores
@@ -55,29 +56,47 @@ class PairedSettings:
 
 
 class EpisodeStore:
-    """Per-episode scores in a study's user attributes, one attribute per chunk of ``chunk`` consecutive seeds of
-    one schedule (``None``: the objective's policy uncached) on one lattice. A chunk is written once, whole, by
-    whoever plays it first, so concurrent workers never overwrite each other's records (at worst two play the
+    """Per-episode scores, one record per chunk of ``chunk`` consecutive seeds of one schedule (``None``: the
+    objective's policy uncached) on one lattice: by default in a study's user attributes (``study``), else in any
+    ``get(key)`` / ``put(key, scores)`` pair (``evo_opt.certify`` keeps a JSON file). A chunk is written once, whole,
+    by whoever plays it first, so concurrent workers never overwrite each other's records (at worst two play the
     same chunk and write the same scores)."""
 
-    def __init__(self, study: optuna.Study, chunk: int):
-        self.study, self.chunk = study, chunk
+    def __init__(self, study: optuna.Study | None, chunk: int, get=None, put=None, prefix: str = EPISODES_PREFIX):
+        self.chunk, self.prefix = chunk, prefix
+        self.get = get or (lambda key: study.user_attrs.get(key))
+        self.put = put or study.set_user_attr
 
     def key(self, objective, schedule, first_seed: int) -> str:
         who = "uncached" if schedule is None else schedule.signature()
-        return f"{EPISODES_PREFIX}:{objective.n_steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
+        return f"{self.prefix}:{objective.n_steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
 
     def scores(self, objective, schedule, seed_start: int, n: int, desc: str) -> np.ndarray:
         """The first ``n`` episodes' scores from ``seed_start`` on, playing the chunks not kept yet."""
         out = []
         for first in range(seed_start, seed_start + n, self.chunk):
             key = self.key(objective, schedule, first)
-            kept = self.study.user_attrs.get(key)
+            kept = self.get(key)
             if kept is None:
                 kept = [round(s, 6) for s in objective.play(schedule, first, self.chunk, desc)]
-                self.study.set_user_attr(key, kept)
+                self.put(key, kept)
             out += kept
         return np.asarray(out[:n], dtype=float)
+
+
+def certify(store: EpisodeStore, objective, full_objective, schedule, seed_start: int, settings: PairedSettings,
+            alpha: float, log=print, label: str = "certificate") -> Decision:
+    """The sequential paired decision from ``seed_start`` on, ``settings.chunk`` episodes per look, until it accepts,
+    rejects or spends ``settings.cap`` episodes."""
+    n = 0
+    while True:
+        n = min(n + settings.chunk, settings.cap)
+        full = store.scores(full_objective, None, seed_start, n, "formal")
+        cand = store.scores(objective, schedule, seed_start, n, "formal")
+        d = decide(cand, full, margin=settings.margin, alpha=alpha, cap=settings.cap)
+        log(f"{label}: {d.describe()} -> {d.verdict}")
+        if d.verdict != "continue":
+            return d
 
 
 class PairedScreen:
@@ -114,7 +133,9 @@ class PairedAcceptance(TargetEarlyStopping):
         self.full, self.settings, self.store = full_objective, settings, store
 
     def _triggers(self, study: optuna.Study, trial: FrozenTrial, q_base: float) -> bool:
-        return bool(trial.user_attrs.get(VERIFY_KEY)) or trial.user_attrs.get(SCREEN_KEY, {}).get("verdict") == "pass"
+        """The screen passed it. Seeds marked to be verified at once (``VERIFY_KEY``) are screened like the rest:
+        a certificate costs a share of the study's confidence, so none is spent on a schedule clearly worse."""
+        return trial.user_attrs.get(SCREEN_KEY, {}).get("verdict") == "pass"
 
     def honest_best(self, study: optuna.Study) -> FrozenTrial:
         """Nothing accepted: the decided schedule with the highest lower bound, else the best screen estimate."""
@@ -132,28 +153,16 @@ class PairedAcceptance(TargetEarlyStopping):
             study.set_user_attr(Q_BASE, float(full.mean()))
         return study.user_attrs[Q_BASE]
 
-    def certify(self, study: optuna.Study, schedule, alpha: float, label: str) -> Decision:
-        """The sequential decision on the formal seeds, ``chunk`` paired episodes per look."""
-        s, p = self.settings, self.objective.protocol
-        n = 0
-        while True:
-            n = min(n + s.chunk, s.cap)
-            full = self.store.scores(self.full, None, p.formal_seed_start, n, "formal")
-            cand = self.store.scores(self.objective, schedule, p.formal_seed_start, n, "formal")
-            d = decide(cand, full, margin=s.margin, alpha=alpha, cap=s.cap)
-            self.log(f"{label}: {d.describe()} -> {d.verdict}")
-            if d.verdict != "continue":
-                return d
-
     def _verify(self, study: optuna.Study, trial: FrozenTrial) -> None:
         verified = study.user_attrs.get(VERIFICATIONS, [])
         if any(v["signature"] == trial.user_attrs.get("signature") for v in verified):
             return
         index = len(verified) + 1
         alpha = study_alpha(self.settings.alpha, index)
-        why = "a seed schedule" if trial.user_attrs.get(VERIFY_KEY) else f"screen retained {trial.value:.3f}"
+        why = f"screen retained {trial.value:.3f}"
         self.log(f"trial {trial.number}: {why} -> paired certificate (decision {index} of the study, alpha {alpha:.4f})")
-        d = self.certify(study, schedule_of(trial), alpha, f"trial {trial.number}")
+        d = certify(self.store, self.objective, self.full, schedule_of(trial), self.objective.protocol.formal_seed_start,
+                    self.settings, alpha, self.log, f"trial {trial.number}")
         record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
                   "formal": d.candidate_mean, "q_base": d.full_mean, "delta_acc": None, "accepted": d.verdict == "accept",
                   "decision": d.to_dict(), "decision_index": index,

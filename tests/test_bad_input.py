@@ -75,7 +75,8 @@ def evaluate_cli(ws, schedule=None, checkpoint="ckpt", *extra):
 
 
 def run_cli(ws, *overrides):
-    return ["-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={ws / 'runs'}", f"study.checkpoint={ws / 'ckpt'}", *overrides]
+    return ["-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={ws / 'runs'}", f"study.checkpoint={ws / 'ckpt'}",
+            "acceptance=paper", *overrides]
 
 
 CASES = [

@@ -96,7 +96,7 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
         storage = f"journal:{tmp_path}/study.log"
     else:
         storage, drop = fresh_database(storage_kind)
-    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "sampler=random", f"runs_dir={tmp_path}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "sampler=random", "acceptance=paper", f"runs_dir={tmp_path}",
             f"study.checkpoint={tiny_checkpoint}", f"storage={storage}", "study.refreshes_per_unit=2",
             "study.max_evaluations=40", "study.protocol.quick_episodes=2", "study.protocol.formal_episodes=1",
             "study.delta_acc=-1", "final_eval=false", "threads=1", SHORT_EPISODES]

@@ -193,7 +193,7 @@ def test_confirmation_plays_fresh_seeds(tiny_policy):
 
 
 def run_cli(runs, ckpt, *overrides):
-    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "acceptance=paper", f"runs_dir={runs}", f"study.checkpoint={ckpt}",
             "study.refreshes_per_unit=2", "study.max_evaluations=6", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.protocol.final_groups=2", "study.protocol.final_episodes=2",
             "study.prior.episodes=1", "study.prior.max_queries=2",
@@ -446,7 +446,7 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, sto
         storage, drop = f"sqlite:///{tmp_path}/study.db", lambda: None
     else:
         storage, drop = fresh_database(storage_kind)
-    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "acceptance=paper", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             f"storage={storage}", "study.refreshes_per_unit=2", "study.max_evaluations=8", "study.protocol.quick_episodes=2",
             "study.protocol.formal_episodes=2", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false", SHORT_EPISODES]
@@ -600,7 +600,7 @@ def test_evo_presets_differ_only_where_they_say():
 
 
 def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resume(tmp_path, tiny_checkpoint):
-    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "acceptance=paper", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             "study.refreshes_per_unit=2", "study.max_evaluations=1", "study.protocol.quick_episodes=100", "study.verify_seeds=1",
             "study.protocol.formal_episodes=20", "threads=1", "study.delta_acc=-1", "study.prior.episodes=1",
             "study.prior.max_queries=2", "sampler.population_size=3", "sampler.n_elites=1", "final_eval=false", SHORT_EPISODES]
@@ -687,7 +687,7 @@ def test_a_chunked_formal_evaluation_goes_on_at_its_next_chunk(tiny_policy, monk
 
 
 def test_ctrl_c_during_a_chunked_q_base_resumes_from_its_kept_chunks(tmp_path, tiny_checkpoint):
-    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", "acceptance=paper", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
             "study.refreshes_per_unit=2", "study.protocol.formal_episodes=40", "+study.protocol.formal_chunks=4", "threads=1",
             "study.prior.episodes=1", "study.prior.max_queries=2", "init_only=true"]
     storage = f"sqlite:///{tmp_path}/pusht_m8-evo/study.db"

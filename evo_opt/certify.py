@@ -1,0 +1,200 @@
+"""``python -m evo_opt.certify``: decide whether schedules keep full precision's score, paired and sequentially.
+
+One schedule (``--schedule``), or a frontier's points (``--frontier frontier.json``: per method its cheapest point
+accepted by the paper's rule, then the next ones up, ``--tries`` at most, until one is certified). Each decision is
+the paired sequential test of :mod:`evo_opt.paired` on the formal seeds (per-episode noise, ``--chunk`` episodes per
+look, at most ``--cap``); the planned decisions share ``1 - --confidence`` equally (Bonferroni over the plan, fixed
+before any episode), so the chance that any certified point keeps less than ``1 - --margin`` is at most that.
+Every certified point then gets a held-out check on ``--held-out`` fresh paired episodes (the task's test seeds,
+used by no decision). Per-episode scores are kept in ``--store`` (JSON), so a rerun plays nothing twice and an
+interrupted run goes on at its next chunk.
+
+    python -m evo_opt.certify --checkpoint checkpoints/pusht --schedule uniform:24
+    python -m evo_opt.certify --frontier docs/results/pusht_frontier/frontier.json --out certified.json
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+
+def _unpaired_fixed_episodes(cand, full, margin: float, alpha: float, power: float = 0.8) -> int | None:
+    """Episodes (both arms together) a fixed-size unpaired one-sided z-test of ``mean(c) >= (1 - margin) mean(f)``
+    needs at level ``alpha`` and ``power`` at the effect and spreads observed: the reference the sequential paired
+    test is compared with."""
+    import numpy as np
+    from scipy.stats import norm
+
+    c, f = np.asarray(cand), np.asarray(full)
+    effect = c.mean() - (1 - margin) * f.mean()
+    if effect <= 0:
+        return None
+    z = norm.ppf(1 - alpha) + norm.ppf(power)
+    per_arm = z ** 2 * (c.var(ddof=1) + (1 - margin) ** 2 * f.var(ddof=1)) / effect ** 2
+    return int(2 * math.ceil(per_arm))
+
+
+class JsonStore:
+    """Per-episode records in one JSON file, written whole (temporary file, then rename) after each chunk."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self.data = json.loads(self.path.read_text()) if self.path.exists() else {}
+
+    def get(self, key):
+        return self.data.get(key)
+
+    def put(self, key, value) -> None:
+        self.data[key] = value
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.data))
+        os.replace(tmp, self.path)
+
+
+def frontier_plan(frontier: dict, methods, tries: int) -> list[dict]:
+    """Per method, its points accepted by the paper's rule from the cheapest up, ``tries`` at most."""
+    plan = []
+    for method in methods or sorted({p["method"] for p in frontier["points"]}):
+        points = sorted((p for p in frontier["points"] if p["method"] == method and p.get("accepted")), key=lambda p: p["gflops"])
+        plan += points[:tries]
+    return plan
+
+
+def point_policy(policy, point: dict):
+    """The policy and schedule a frontier point runs: DDIM points sample with fewer steps, uncached."""
+    from evo_opt.schedule import Schedule
+
+    if point["method"] == "ddim":
+        return policy.with_ddim(point["n"]), None
+    schedule = Schedule.from_dict(point["schedule"])
+    peer = policy if schedule.n_steps == policy.config.num_inference_steps else policy.with_ddim(schedule.n_steps)
+    return peer, schedule
+
+
+def run(args, log=print) -> dict:
+    from evo_opt.checkpoint import checkpoint_task, load_any_policy, weights_digest
+    from evo_opt.flops import flops_report, reference_flops
+    from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedSettings, certify
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.paired import fixed_ratio_interval, ratio
+    from evo_opt.schedule import Schedule
+    from evo_opt.tasks import check_policy_fits, get_task
+
+    settings = PairedSettings(margin=args.margin, confidence=args.confidence, chunk=args.chunk, cap=args.cap)
+    frontier = json.loads(Path(args.frontier).read_text()) if args.frontier else None
+    checkpoint = frontier["checkpoint"] if frontier else args.checkpoint
+    policy = load_any_policy(checkpoint)
+    digest = weights_digest(checkpoint)
+    if frontier and frontier["weights_sha256"] != digest:
+        raise ValueError(f"{args.frontier} was made with other weights than those in {checkpoint} now")
+    task = get_task(args.task or (frontier["task"] if frontier else checkpoint_task(checkpoint)))
+    check_policy_fits(task, policy.config)
+    if frontier:
+        plan = frontier_plan(frontier, args.methods, args.tries)
+        if not plan:
+            raise ValueError(f"{args.frontier}: no accepted point to certify")
+    else:
+        schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, args.ddim_steps or policy.config.num_inference_steps)
+        plan = [{"key": f"schedule:{schedule.signature()[:12]}", "method": "schedule", "schedule": schedule.to_dict(),
+                 "gflops": None}]
+    protocol = Protocol(noise="episode", batch_size=args.batch_size, env_workers=args.workers,
+                        max_episode_steps=args.max_episode_steps, formal_seed_start=args.seed_start)
+    store_path = args.store or Path("runs") / "certify" / f"{task.name}-{digest[:12]}.json"
+    backing = JsonStore(store_path)
+    store = EpisodeStore(None, settings.chunk, get=backing.get, put=backing.put, prefix=f"episodes:{digest[:12]}")
+    full = RolloutObjective(policy, task.name, 0, protocol)
+    alpha = settings.alpha / len(plan)
+    full_gflops = reference_flops(policy.config) / 1e9
+    log(f"{len(plan)} planned decision(s), each at alpha {alpha:.4f} (margin {settings.margin}, confidence "
+        f"{settings.confidence} across them); episodes kept in {store_path}")
+    decisions, certified = [], {}
+    for point in plan:
+        if point["method"] in certified:
+            continue
+        peer, schedule = point_policy(policy, point)
+        if point["gflops"] is None:  # a schedule given on the command line
+            point = {**point, "gflops": flops_report(peer.config, schedule)["gflops_cached"]}
+        objective = RolloutObjective(peer, task.name, 0, protocol)
+        d = certify(store, objective, full, schedule, args.seed_start, settings, alpha, log, point["key"])
+        cand = store.scores(objective, schedule, args.seed_start, d.episodes, "formal")
+        ref = store.scores(full, None, args.seed_start, d.episodes, "formal")
+        record = {"key": point["key"], "method": point["method"], "gflops": point["gflops"],
+                  "flops_ratio": full_gflops / point["gflops"] if point["gflops"] else None,
+                  "paper_formal": point.get("formal"), "decision": d.to_dict(),
+                  "unpaired_fixed_episodes": _unpaired_fixed_episodes(cand, ref, settings.margin, alpha),
+                  "paired_episodes_spent": 2 * d.episodes}
+        if d.verdict == "accept":
+            certified[point["method"]] = point["key"]
+            if args.held_out:
+                start = task.test_seed_start
+                hc = store.scores(objective, schedule, start, args.held_out, "held-out")
+                hf = store.scores(full, None, start, args.held_out, "held-out")
+                lo, hi = fixed_ratio_interval(hc, hf, 0.025)
+                record["held_out"] = {"episodes": args.held_out, "seed_start": start, "retained": ratio(hc, hf),
+                                      "lo": lo, "hi": hi, "level": 0.95, "at_or_above_certified_lo": ratio(hc, hf) >= d.lo}
+                log(f"{point['key']}: held-out {args.held_out} paired episodes: retained {100 * ratio(hc, hf):.1f}% "
+                    f"[{100 * lo:.1f}, {100 * hi:.1f}] (certified lower bound {100 * d.lo:.1f}%)")
+        decisions.append(record)
+    result = {"format": "evo_opt.certify/1", "task": task.name, "checkpoint": checkpoint, "weights_sha256": digest,
+              "frontier": str(args.frontier) if args.frontier else None, "margin": settings.margin,
+              "confidence": settings.confidence, "alpha_per_decision": alpha, "chunk": settings.chunk, "cap": settings.cap,
+              "seed_start": args.seed_start, "protocol": {"batch_size": args.batch_size, "env_workers": args.workers,
+                                                          "max_episode_steps": args.max_episode_steps, "noise": "episode"},
+              "decisions": decisions, "cheapest_certified": certified,
+              "command": "python -m evo_opt.certify " + " ".join(sys.argv[1:]), "date": datetime.date.today().isoformat()}
+    return result
+
+
+def main(argv=None) -> int:
+    from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
+    from evo_opt.schedule import SPEC_HELP, ScheduleError
+    from evo_opt.checkpoint import CheckpointError
+    from evo_opt.workers import use_threads
+
+    parser = Parser(description="Certify that schedules keep full precision's score: paired, sequential, anytime-valid.")
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--schedule", help=SPEC_HELP + " (with --checkpoint)")
+    what.add_argument("--frontier", type=Path, help="a frontier.json: certify each method's cheapest accepted points")
+    parser.add_argument("--checkpoint", help="policy folder (with --schedule)")
+    parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
+    parser.add_argument("--ddim-steps", type=positive_int, default=None, help="the schedule's lattice is a DDIM one of this many steps")
+    parser.add_argument("--methods", type=lambda s: s.split(","), default=None, help="frontier methods, comma-separated (default: all)")
+    parser.add_argument("--tries", type=positive_int, default=2, help="frontier points per method at most, cheapest first")
+    parser.add_argument("--margin", type=float, default=0.03, help="relative margin: keeps >= 1 - margin (default 0.03)")
+    parser.add_argument("--confidence", type=float, default=0.9, help="across all planned decisions (default 0.9)")
+    parser.add_argument("--chunk", type=positive_int, default=25, help="paired episodes per look")
+    parser.add_argument("--cap", type=positive_int, default=600, help="paired episodes per decision at most")
+    parser.add_argument("--seed-start", type=count, default=200000, help="first formal seed of the decisions")
+    parser.add_argument("--held-out", type=count, default=150, help="paired episodes of each certified point's held-out check (0: none)")
+    parser.add_argument("--batch-size", type=positive_int, default=None, help="envs in lockstep (default: the task's)")
+    parser.add_argument("--workers", type=count, default=0, help="env worker processes")
+    parser.add_argument("--max-episode-steps", type=positive_int, default=None)
+    parser.add_argument("--threads", type=threads, default="auto")
+    parser.add_argument("--store", type=output_file, default=None, help="per-episode scores (JSON; default runs/certify/<task>-<weights>.json)")
+    parser.add_argument("--out", type=output_file, help="write the decisions here (JSON)")
+    args = parser.parse_args(argv)
+    if args.schedule and not args.checkpoint:
+        parser.error("--schedule needs --checkpoint")
+    use_threads(args.threads)
+    try:
+        result = run(args)
+    except (CheckpointError, ScheduleError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for r in result["decisions"]:
+        d = r["decision"]
+        print(f"{r['key']}: {d['verdict']} — retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] "
+              f"after {d['episodes']} paired episodes")
+    if args.out:
+        write_json(args.out, result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
