@@ -44,7 +44,7 @@ from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt
 from evo_opt.results import brief
 from evo_opt.run import _check_groups, check_study_settings, run_job, search
 from evo_opt.run_folder import default_storage
-from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_key
+from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_as_now, settings_key
 from evo_opt.workers import threads_setting, use_threads
 
 # what a stored point depends on: a frontier resumed with other values would mix incomparable points
@@ -84,11 +84,12 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     points_study = optuna.create_study(study_name=f"{cfg.study_name}-frontier", storage=storage,
                                        direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study) | {"ddim_steps": None}, "sampler": None, "seed": cfg.seed,
-                "k": None, "weights_sha256": weights_digest(cfg.study.checkpoint)}
+                "k": None, "weights_sha256": weights_digest(cfg.study.checkpoint),
+                "acceptance": OmegaConf.to_container(cfg.acceptance)}
     stored = points_study.user_attrs.get("settings")
     if stored is None:
         points_study.set_user_attr("settings", settings)
-    elif settings_key(stored, _SAME) != settings_key(settings, _SAME):
+    elif settings_key(settings_as_now(stored), _SAME) != settings_key(settings, _SAME):
         raise ValueError(f"the frontier {points_study.study_name!r} in {storage_url} was made with other weights, task, "
                          "protocol or delta_acc; use another study_name or the original options")
     if earlier:

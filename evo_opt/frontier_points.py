@@ -63,7 +63,8 @@ def earlier_frontier(path: str, cfg, weights_sha256: str) -> dict:
         raise ValueError(f"frontier.resume_from={path}: not a {FORMAT} file")
     mine = {"weights_sha256": weights_sha256, "task": cfg.study.task,
             "protocol": OmegaConf.to_container(cfg.study.protocol), "delta_acc": cfg.study.delta_acc}
-    other = [name for name, value in mine.items() if earlier.get(name) != value]
+    theirs = {**earlier, "protocol": {"noise": "batch", **(earlier.get("protocol") or {})}}  # before 2026-12-24: batch noise
+    other = [name for name, value in mine.items() if theirs.get(name) != value]
     if other:
         raise ValueError(f"frontier.resume_from={path} was made with other {', '.join(other)}; it cannot be continued here")
     return earlier

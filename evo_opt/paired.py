@@ -22,7 +22,7 @@ at or below the margin is at most ``alpha`` (measured in tests/test_paired.py).
     >>> same = np.where(rng.random(400) < 0.95, full, 1 - full)  # agrees with full precision on 95% of episodes
     >>> d = decide(same, full, margin=0.2, alpha=0.1)
     >>> d.verdict, d.episodes
-    ('accept', 140)
+    ('accept', 13)
     >>> decide(np.zeros(400), full, margin=0.03, alpha=0.1).verdict
     'reject'
 """

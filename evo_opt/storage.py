@@ -155,7 +155,7 @@ def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=p
         for name in list(missing):
             paths = SHARED_EVALUATIONS[name]
             value = stored(other._study_id, name)
-            if value is not None and settings_key(_as_now(theirs), paths) == settings_key(settings, paths):
+            if value is not None and settings_key(settings_as_now(theirs), paths) == settings_key(settings, paths):
                 if name == "prior":
                     storage.set_study_system_attr(study._study_id, PRIOR_ATTR, value)
                 else:
@@ -176,7 +176,7 @@ def settings_key(settings: dict, paths) -> list:
     return values
 
 
-def _as_now(stored: dict) -> dict:
+def settings_as_now(stored: dict) -> dict:
     """Stored settings as this version names them: before the step-aligned operators became ``evo``'s default
     (2026-12-22), ``sampler=evo`` meant the paper's operators alone, today's ``evo_paper``; before 2026-12-24 there
     was one acceptance, today's ``acceptance=paper``."""
@@ -215,7 +215,8 @@ _ABSENT = _Absent()
 def check_resumable(stored: dict, settings: dict, where: str, checkpoint: str) -> None:
     """A resumed study must run with the settings and the policy weights it was created with; only its
     cap may change. ValueError (one line, naming up to three differences) otherwise."""
-    stored = {"weights_sha256": settings["weights_sha256"], **_as_now(stored)}  # studies made before the digest was recorded
+    stored = {"weights_sha256": settings["weights_sha256"], **settings_as_now(stored)}  # studies made before the digest was recorded
+    settings = settings_as_now(settings)
 
     def without(d: dict, *keys: str) -> dict:
         return {**{k: v for k, v in d.items() if k not in keys},
