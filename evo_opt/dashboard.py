@@ -11,16 +11,18 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 METRIC = "quick score"
+PAIRED_METRIC = "retained (paired screen)"  # acceptance=paired: mean(schedule) / mean(full precision), same episodes
 
 
 class LiveDashboard:
     """An Optuna callback; ``describe`` once before the search."""
 
     def __init__(self, *, title: str, policy: str, weights_sha256: str, task: str, n_layers: int, n_steps: int,
-                 k: int, protocol, delta_acc: float, cap: int | None, every: int = 10):
+                 k: int, protocol, delta_acc: float, cap: int | None, every: int = 10, paired=None):
+        """``paired``: the PairedSettings of acceptance=paired (None: the paper's acceptance)."""
         self.title, self.policy, self.weights, self.task = title, policy, weights_sha256, task
         self.n_layers, self.n_steps, self.k, self.protocol = n_layers, n_steps, k, protocol
-        self.delta_acc, self.cap, self.every = delta_acc, cap, every
+        self.delta_acc, self.cap, self.every, self.paired = delta_acc, cap, every, paired
         self._generation = None
 
     def describe(self, study: optuna.Study) -> None:
@@ -28,7 +30,7 @@ class LiveDashboard:
 
         from evo_opt.redundancy import prior_heatmap, study_prior
 
-        study.set_metric_names([METRIC])
+        study.set_metric_names([METRIC if self.paired is None else PAIRED_METRIC])
         prior = study_prior(study)
         if prior is not None:
             save_plotly_graph_object(study, prior_heatmap(*prior), graph_object_id="prior")
@@ -58,7 +60,7 @@ class LiveDashboard:
             best = max(proposed, key=lambda t: t.value)
             schedule = schedule_of(best)
             save_plotly_graph_object(study, schedule_heatmap(schedule, f"Best schedule so far (trial {best.number}, "
-                                                                       f"quick {best.value:.3f}, K={schedule.k})"),
+                                                                       f"{'quick' if self.paired is None else 'retained'} {best.value:.3f}, K={schedule.k})"),
                                      graph_object_id="best-schedule")
             save_plotly_graph_object(study, trajectory_figure(study), graph_object_id="trajectory")
 
@@ -72,6 +74,8 @@ class LiveDashboard:
         checks = [f"trial {v['trial']}: {v['formal']:.3f} ({'accepted' if v['accepted'] else 'rejected'})"
                   for v in attrs.get(VERIFICATIONS, [])]
         stop = stop_record(study)
+        if self.paired is not None:
+            return self._paired_note(study, done, best, stop)
         return "\n".join([
             f"## {self.title}",
             f"- policy `{self.policy}` (SHA-256 {self.weights[:12]}…), task {self.task}; lattice "
@@ -83,5 +87,26 @@ class LiveDashboard:
             f"- status: {len(done)}/{self.cap if self.cap is not None else '-'} evaluated schedules"
             + (f", best quick {best.value:.3f} (trial {best.number})" if best else "")
             + f"; formal checks: {', '.join(checks) or 'none'}"
+            + (f"; stopped ({stop['reason']})" if stop else "; searching"),
+        ]) + "\n"
+
+    def _paired_note(self, study: optuna.Study, done: list[FrozenTrial], best, stop) -> str:
+        from evo_opt.objectives.early_stopping import VERIFICATIONS
+
+        a, p = self.paired, self.protocol
+        decisions = [f"trial {v['trial']}: retained {100 * v['decision']['retained']:.1f}% [{100 * v['decision']['lo']:.1f}, "
+                     f"{100 * v['decision']['hi']:.1f}] over {v['decision']['episodes']} paired episodes, {v['decision']['verdict']}"
+                     for v in study.user_attrs.get(VERIFICATIONS, [])]
+        return "\n".join([
+            f"## {self.title}",
+            f"- policy `{self.policy}` (SHA-256 {self.weights[:12]}…), task {self.task}; lattice "
+            f"{3 * self.n_layers} units × {self.n_steps} steps; K = {self.k} refreshes",
+            f"- acceptance: paired. Certified = keeps ≥ {100 * (1 - a.margin):.0f}% of full precision's score, at "
+            f"{100 * a.confidence:.0f}% confidence across the study; each schedule is screened on ≤ {a.screen_episodes} "
+            f"paired episodes (seeds from {p.quick_seed_start}), a passed one certified on ≤ {a.cap} (seeds from "
+            f"{p.formal_seed_start}), {a.chunk} per look; final {p.final_groups} × {p.final_episodes} paired (test seeds, held out)",
+            f"- status: {len(done)}/{self.cap if self.cap is not None else '-'} screened schedules"
+            + (f", best retained {best.value:.3f} (trial {best.number})" if best else "")
+            + f"; certificates: {'; '.join(decisions) or 'none'}"
             + (f"; stopped ({stop['reason']})" if stop else "; searching"),
         ]) + "\n"

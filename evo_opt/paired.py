@@ -88,9 +88,14 @@ class Decision:
         return asdict(self)
 
     def describe(self) -> str:
-        """One line: ``retained 98.2% [95.1, 101.0] (90%, 240 paired episodes)``."""
+        """One line, e.g. ``retained 98.2% [95.1, 101.0] (95% bounds, 240 paired episodes)``."""
         return (f"retained {100 * self.retained:.1f}% [{100 * self.lo:.1f}, {100 * self.hi:.1f}] "
-                f"({100 * (1 - self.alpha):.0f}% bounds, {self.episodes} paired episodes)")
+                f"({confidence_text(self.alpha)} bounds, {self.episodes} paired episodes)")
+
+
+def confidence_text(alpha: float) -> str:
+    """``1 - alpha`` as a percentage with the digits that tell it from 100%: 90%, 97.5%, 99.67%."""
+    return f"{100 * (1 - alpha):.4g}%"
 
 
 def retained_bounds(candidate, full, alpha: float) -> tuple[float, float]:

@@ -133,7 +133,7 @@ class ProgressPrinter:
         n_ver = len(study.user_attrs.get(VERIFICATIONS, []))
         if self.delta_acc is None:  # acceptance=paired: the value is the screen's retained estimate
             screen = trial.user_attrs.get("screen", {})
-            where = (f"screen {screen['verdict']} after {screen['episodes']} paired episodes  " if screen else "")
+            where = (f"screen {screen['verdict']} after {screen.get('played', screen['episodes'])} paired episodes  " if screen else "")
             self.log(f"trial {trial.number:4d}  {done}/{self.cap if self.cap is not None else '-'}  gen {gen}  retained {value}  "
                      f"{where}best {best}  certificates {n_ver}  [{_minutes(elapsed)}{left}]")
             return
@@ -253,7 +253,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     stopper.verify_pending(study)
     live = LiveDashboard(title=cfg.study_name, policy=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"],
                          task=cfg.study.task, n_layers=pc.n_layer, n_steps=n_steps, k=k, protocol=protocol,
-                         delta_acc=cfg.study.delta_acc, cap=cfg.study.max_evaluations)
+                         delta_acc=cfg.study.delta_acc, cap=cfg.study.max_evaluations, paired=paired)
     live.describe(study)
     if stop_record(study) is None:
         recover_trials(study, log)

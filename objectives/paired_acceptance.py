@@ -38,7 +38,7 @@ class PairedSettings:
     margin: float = 0.03
     confidence: float = 0.9
     chunk: int = 25
-    cap: int = 600
+    cap: int = 300
     screen_episodes: int = 50
     screen_confidence: float = 0.7
 
@@ -117,7 +117,7 @@ class PairedScreen:
             if d.verdict in ("reject", "undecided", "accept") or n >= s.screen_episodes:
                 break
         passed = d.verdict != "reject" and d.retained >= 1 - s.margin
-        trial.set_user_attr(SCREEN_KEY, {**d.to_dict(), "verdict": "pass" if passed else "drop"})
+        trial.set_user_attr(SCREEN_KEY, {**d.to_dict(), "verdict": "pass" if passed else "drop", "played": n})
         trial.set_user_attr("episode_scores", [round(c, 4) for c in cand[:d.episodes]])
         return d.retained
 

@@ -8,8 +8,9 @@ checkpoint: checkpoints/pusht
 ddim_steps: null
 refreshes_per_unit: 24
 delta_acc: 0.02
-# hard cap on evaluated schedules (5 generations of 30)
-max_evaluations: 150
+# hard cap on evaluated schedules: under the paired acceptance (the default) each screens on up to 50 paired
+# episodes and a certificate spends up to 300, so 20 keep the main job within 15 min on 2 cores (docs/acceptance.md)
+max_evaluations: 20
 # enqueued as the first trials, whatever the sampler: "uniform" is the EfficientVLA schedule at
 # this M (refreshes of all units together, every T/M steps), the best fixed-interval start
 seed_schedules: [uniform]

@@ -15,7 +15,7 @@ acceptance:
   confidence: 0.9
   # paired episodes added per look (the formal seeds, in lockstep batches) and the most one decision may spend
   chunk: 25
-  cap: 600
+  cap: 300
   # the screen on the quick seeds: up to screen_episodes in chunks of `chunk`; dropped as soon as its upper bound at
   # screen_confidence is below the margin; passed on to the certificate if its retained estimate then reaches 1 - margin
   screen_episodes: 50
