@@ -125,6 +125,8 @@ def run(args, log=print) -> dict:
         cand = store.scores(objective, schedule, args.seed_start, d.episodes, "formal")
         ref = store.scores(full, None, args.seed_start, d.episodes, "formal")
         record = {"key": point["key"], "method": point["method"], "gflops": point["gflops"],
+                  "schedule": None if schedule is None else {"signature": schedule.signature(), "k": schedule.k,
+                                                              "lattice_steps": schedule.n_steps},
                   "flops_ratio": full_gflops / point["gflops"] if point["gflops"] else None,
                   "paper_formal": point.get("formal"), "decision": d.to_dict(),
                   "unpaired_fixed_episodes": _unpaired_fixed_episodes(cand, ref, settings.margin, alpha),
@@ -151,6 +153,55 @@ def run(args, log=print) -> dict:
     return result
 
 
+TABLE_BEGIN, TABLE_END = "<!-- certified:begin -->", "<!-- certified:end -->"
+
+
+def latency_ratio(folder: Path, record: dict) -> float | None:
+    """The median one-thread latency speed-up of a certified point, from the frontier folder's latency JSONs
+    (``python -m evo_opt.latency``): matched by schedule signature, or by name for a DDIM point."""
+    for path in sorted(folder.glob("latency_*.json")):
+        data = json.loads(path.read_text())
+        signature = (record.get("schedule") or {}).get("signature")
+        by_name = record["method"] == "ddim" and path.stem == "latency_" + record["key"].replace(":", "_")
+        if by_name or (signature and data.get("schedule_signature") == signature):
+            return data.get("speedup_median")
+    return None
+
+
+def certified_table(paths) -> str:
+    """The Markdown table of certified.json files: per policy and method, the cheapest certified point (else the
+    last decided), its FLOPs and latency ratios, retained % [bounds], paired episodes, decision and held-out check."""
+    rows = ["| policy | method | point | FLOPs ratio | latency ratio | decision | retained % [bounds] | paired episodes "
+            "| held-out retained % [95% CI] (episodes) |", "|---|---|---|---|---|---|---|---|---|"]
+    for path in paths:
+        data = json.loads(Path(path).read_text())
+        folder = Path(path).parent
+        for method in sorted({r["method"] for r in data["decisions"]}):
+            mine = [r for r in data["decisions"] if r["method"] == method]
+            r = next((r for r in mine if r["decision"]["verdict"] == "accept"), mine[-1])
+            d, h = r["decision"], r.get("held_out")
+            latency = latency_ratio(folder, r) or latency_ratio(folder.parent, r)
+            held = f"{_percent(h['retained'], h['lo'], h['hi'])} ({h['episodes']})" if h else "-"
+            rows.append(f"| `{data['checkpoint']}` | {method} | {r['key']} | {r['flops_ratio']:.2f}× | "
+                        f"{f'{latency:.2f}×' if latency else '-'} | {d['verdict']} at {100 * (1 - d['alpha']):.4g}% | "
+                        f"{_percent(d['retained'], d['lo'], d['hi'])} | {d['episodes']} | {held} |")
+    return "\n".join(rows)
+
+
+def _percent(value: float, lo: float, hi: float) -> str:
+    return f"{100 * value:.1f} [{100 * lo:.1f}, {'∞' if hi == math.inf else f'{100 * hi:.1f}'}]"
+
+
+def write_table(paths, document: Path) -> None:
+    """Replace the block between the markers in ``document`` with :func:`certified_table`."""
+    text = document.read_text()
+    if TABLE_BEGIN not in text or TABLE_END not in text:
+        raise ValueError(f"{document}: no {TABLE_BEGIN} ... {TABLE_END} block to fill")
+    head, rest = text.split(TABLE_BEGIN, 1)
+    _, tail = rest.split(TABLE_END, 1)
+    document.write_text(f"{head}{TABLE_BEGIN}\n{certified_table(paths)}\n{TABLE_END}{tail}")
+
+
 def main(argv=None) -> int:
     from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
     from evo_opt.schedule import SPEC_HELP, ScheduleError
@@ -161,6 +212,10 @@ def main(argv=None) -> int:
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--schedule", help=SPEC_HELP + " (with --checkpoint)")
     what.add_argument("--frontier", type=Path, help="a frontier.json: certify each method's cheapest accepted points")
+    what.add_argument("--table", type=Path, nargs="+", metavar="CERTIFIED_JSON",
+                      help="write the table of these certified.json files into --document (plays nothing)")
+    parser.add_argument("--document", type=Path, default=Path("docs/RESULTS.md"),
+                        help=f"with --table: the file whose {TABLE_BEGIN} ... {TABLE_END} block it replaces")
     parser.add_argument("--checkpoint", help="policy folder (with --schedule)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
     parser.add_argument("--ddim-steps", type=positive_int, default=None, help="the schedule's lattice is a DDIM one of this many steps")
@@ -181,6 +236,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.schedule and not args.checkpoint:
         parser.error("--schedule needs --checkpoint")
+    if args.table:
+        try:
+            write_table(args.table, args.document)
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote the table of {len(args.table)} file(s) into {args.document}")
+        return 0
     use_threads(args.threads)
     try:
         result = run(args)

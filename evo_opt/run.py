@@ -333,6 +333,8 @@ def outcome(s: dict, run_dir: Path) -> str:
 
 def paired_outcome(s: dict, found: str, where: str) -> str:
     """The last line under acceptance=paired: certified or not, retained % [bounds] and the episodes spent."""
+    from evo_opt.paired import confidence_text
+
     a = s["acceptance"]
     spent = sum(v["decision"]["episodes"] for v in s["verifications"])
     held = s.get("held_out")
@@ -345,11 +347,17 @@ def paired_outcome(s: dict, found: str, where: str) -> str:
                 f"(retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] at "
                 f"{100 * a['confidence']:.0f}% across the study, {d['episodes']} paired episodes; {spent} in "
                 f"{len(s['verifications'])} decision(s)), {found}{held}; {where}")
-    best = next((v["decision"] for v in s["verifications"] if v["trial"] == s["best_trial"]), None)
-    shown = (f"retained {100 * best['retained']:.1f}% [{100 * best['lo']:.1f}, {100 * best['hi']:.1f}] {best['verdict']}"
-             if best else f"screen retained {100 * s['best_quick']:.1f}%")
-    return (f"not certified after {spent} paired episodes in {len(s['verifications'])} decision(s) and "
-            f"{s['evaluated_schedules']} screened schedules; best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
+    best = next((v["decision"] for v in s["verifications"] if v["trial"] == s["best_trial"]), None) or s.get("best_screen")
+    shown = (f"{'certificate' if best is not s.get('best_screen') else 'screen'} retained {100 * best['retained']:.1f}% "
+             f"[{_bound(best['lo'])}, {_bound(best['hi'])}] ({confidence_text(best['alpha'])} bounds) over {best['episodes']} paired episodes, "
+             f"{best['verdict']}" if best else f"screen retained {100 * s['best_quick']:.1f}%")
+    return (f"not certified: {s.get('screens_passed', 0)} of {s['evaluated_schedules']} screened schedules passed the screen "
+            f"({s.get('screen_episodes', 0)} paired episodes), {len(s['verifications'])} certificate(s) ({spent} paired "
+            f"episodes); best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
+
+
+def _bound(value: float) -> str:
+    return "inf" if value == float("inf") else f"{100 * value:.1f}"
 
 
 def _check_groups(argv: list[str]) -> None:

@@ -24,6 +24,7 @@ from evo_opt.paired import fixed_ratio_interval, ratio
 from evo_opt.results import brief
 from evo_opt.run_folder import upload_once
 from evo_opt.objectives.early_stopping import CONFIRMATIONS, Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
+from evo_opt.objectives.paired_acceptance import SCREEN_KEY
 from evo_opt.trial_schedule import schedule_of
 
 
@@ -106,6 +107,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
     settings = getattr(stopper, "settings", None)
     summary["acceptance"] = ({"name": "paired", **asdict(settings)} if settings is not None
                              else {"name": "paper", "delta_acc": getattr(stopper, "delta_acc", None)})
+    if settings is not None:  # the screens' paired episodes and the best trial's screen, for the last line
+        screens = [t.user_attrs.get(SCREEN_KEY) for t in evaluated if t.user_attrs.get(SCREEN_KEY)]
+        summary["screen_episodes"] = sum(s.get("played", s["episodes"]) for s in screens)
+        summary["screens_passed"] = sum(s["verdict"] == "pass" for s in screens)
+        summary["best_screen"] = trial.user_attrs.get(SCREEN_KEY)
     confirmed = study.user_attrs.get(CONFIRMATIONS, {}).get(schedule.signature())
     if confirmed is not None:  # honest selection: the score over quick and fresh episodes
         summary["best_confirmed"] = confirmed["pooled"]

@@ -708,3 +708,80 @@ def test_ctrl_c_during_a_chunked_q_base_resumes_from_its_kept_chunks(tmp_path, t
     assert f"({kept} of 4 chunks kept from an interrupted run)" in again.stdout and 1 <= kept < 4
     study = optuna.load_study(study_name="pusht_m8-evo", storage=storage)
     assert study.user_attrs["q_base_eval"]["n_episodes"] == 40
+
+
+def test_paired_acceptance_end_to_end_certifies_reports_and_resumes(tmp_path, tiny_checkpoint):
+    """The default acceptance on the CLI. The untrained policy's 48-step episodes score the same under any schedule
+    (it does not reach the T), so every schedule keeps 100% of full precision on every paired episode: at a margin of
+    90% the first screened schedule is certified within the cap, and the held-out final agrees."""
+    args = [sys.executable, "-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={tmp_path}", f"study.checkpoint={tiny_checkpoint}",
+            "study.refreshes_per_unit=2", "study.max_evaluations=3", "study.protocol.final_groups=2",
+            "study.protocol.final_episodes=3", "study.prior.episodes=1", "study.prior.max_queries=2", *EVO_SMALL,
+            "acceptance.margin=0.9", "acceptance.chunk=8", "acceptance.cap=48", "acceptance.screen_episodes=8",
+            SHORT_EPISODES]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    last = proc.stdout.strip().splitlines()[-1]
+    assert last.startswith("certified: trial 0's schedule keeps >= 10% of full precision (retained 100.0% [") and \
+        "held-out 6 paired episodes: retained 100.0%" in last, last
+    run_dir = tmp_path / "pusht_m8-evo"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["acceptance"]["name"] == "paired" and summary["acceptance"]["margin"] == 0.9
+    [v] = summary["verifications"]
+    assert v["accepted"] and v["decision"]["verdict"] == "accept" and v["decision_index"] == 1
+    assert v["decision"]["lo"] > 0.1 and v["decision"]["alpha"] == pytest.approx(0.05)
+    assert summary["held_out"]["episodes"] == 6 and summary["held_out"]["retained"] == pytest.approx(1.0, abs=1e-3)
+    assert "paired certificate trial 0 (decision 1, alpha 0.0500)" in (run_dir / "summary.md").read_text()
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
+    assert study.trials[0].user_attrs["screen"]["verdict"] == "pass" and study.trials[0].intermediate_values
+    kept = {k for k in study.user_attrs if k.startswith("episodes:")}
+    assert any(":uncached:300000:8" in k for k in kept) and any(":uncached:200000:8" in k for k in kept)
+    # the same command again: nothing is played again, the same line
+    again = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and again.stdout.strip().splitlines()[-1] == last
+    study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
+    assert {k for k in study.user_attrs if k.startswith("episodes:")} == kept and len(study.trials) == 1
+    # the paper's acceptance on the same study name is another protocol: refused in one line
+    paper = subprocess.run([a for a in args if not a.startswith("acceptance.")] + ["acceptance=paper"],
+                           capture_output=True, text=True, timeout=600)
+    assert paper.returncode == 2 and "created with other settings" in paper.stderr and "Traceback" not in paper.stderr
+
+
+class PlayedScores:
+    """Stands for a rollout objective in the certificate's unit tests: ``play`` returns fixed per-seed scores (full
+    precision's when the schedule is None, else ``scale`` times them) and counts what it played."""
+
+    def __init__(self, scale, protocol=Protocol(noise="episode"), n_steps=100):
+        self.scale, self.protocol, self.n_steps, self.played = scale, protocol, n_steps, []
+
+    def play(self, schedule, first, n, desc):
+        self.played.append((schedule is None, first))
+        rng = np.random.default_rng(first)
+        full = rng.uniform(0.3, 0.9, n)
+        return list(full if schedule is None else np.clip(self.scale * full, 0, 1))
+
+
+def test_the_certificate_accepts_rejects_spends_alpha_and_keeps_its_episodes():
+    from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedAcceptance, PairedSettings
+
+    settings = PairedSettings(margin=0.1, confidence=0.9, chunk=10, cap=300)
+    study = optuna.create_study(direction="maximize")
+    worse, same = PlayedScores(0.85), PlayedScores(1.0)
+    full = PlayedScores(1.0)
+    store = EpisodeStore(study, settings.chunk)
+    for seed, objective in enumerate((worse, same)):
+        s = Schedule.random(12, np.random.default_rng(seed), n_layers=2, n_steps=10)
+        study.add_trial(optuna.trial.create_trial(value=0.99, user_attrs={
+            **seed_attrs(s, "mutation"), "signature": s.signature(), "screen": {"verdict": "pass"}}))
+        stopper = PairedAcceptance(objective, full, settings, store, log=lambda *_: None)
+        assert stopper._triggers(study, study.trials[-1], 0.0)
+        stopper._verify(study, study.trials[-1])
+    first, second = study.user_attrs[VERIFICATIONS]
+    assert first["decision"]["verdict"] == "reject" and first["decision_index"] == 1
+    assert first["decision"]["alpha"] == pytest.approx(0.05) and first["decision"]["hi"] < 0.9
+    assert second["decision"]["verdict"] == "accept" and second["decision_index"] == 2
+    assert second["decision"]["alpha"] == pytest.approx(0.1 / 6) and second["decision"]["lo"] > 0.9
+    assert stop_record(study)["reason"] == "accepted" and stop_record(study)["trial"] == 1
+    # full precision's episodes were played once, for both decisions
+    played_full = [first_seed for is_full, first_seed in full.played if is_full]
+    assert len(played_full) == len(set(played_full)) and played_full[0] == Protocol().formal_seed_start
