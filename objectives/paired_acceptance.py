@@ -25,7 +25,7 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from evo_opt.paired import Decision, check_margin, decide, study_alpha
+from evo_opt.paired import Decision, decide, study_alpha
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping
 from evo_opt.trial_schedule import schedule_of
 
@@ -43,8 +43,11 @@ class PairedSettings:
     screen_confidence: float = 0.7
 
     def __post_init__(self):
-        check_margin(self.margin, 1 - self.confidence)
-        check_margin(self.margin, 1 - self.screen_confidence)
+        for name in ("margin", "confidence", "screen_confidence"):
+            value = getattr(self, name)
+            low_ok = value >= 0 if name == "margin" else value > 0
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and low_ok and value < 1):
+                raise ValueError(f"acceptance.{name}={value!r}: expected a number in {'[0, 1)' if name == 'margin' else '(0, 1)'}")
         for name in ("chunk", "cap", "screen_episodes"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:

@@ -74,9 +74,9 @@ def evaluate_cli(ws, schedule=None, checkpoint="ckpt", *extra):
     return args + (["--schedule", str(ws / schedule) if schedule.endswith((".json", ".txt")) else schedule] if schedule else [])
 
 
-def run_cli(ws, *overrides):
+def run_cli(ws, *overrides, acceptance="paper"):
     return ["-m", "evo_opt.run", "study=pusht_m8", f"runs_dir={ws / 'runs'}", f"study.checkpoint={ws / 'ckpt'}",
-            "acceptance=paper", *overrides]
+            f"acceptance={acceptance}", *overrides]
 
 
 CASES = [
@@ -107,6 +107,22 @@ CASES = [
      "the policy observes 18 numbers and acts with 2; task 'pusht_keypoints' observes 20"),
     ("unknown study preset", lambda ws: run_cli(ws, "study=pusht_m99"), "unknown study 'pusht_m99'; choose one of"),
     ("unknown sampler", lambda ws: run_cli(ws, "sampler=cmaes"), "unknown sampler 'cmaes'; choose one of"),
+    ("unknown acceptance", lambda ws: run_cli(ws, acceptance="nosuch"), "unknown acceptance 'nosuch'; choose one of: paired, paper"),
+    ("paired margin of 100%", lambda ws: run_cli(ws, "acceptance.margin=1.0", acceptance="paired"),
+     "acceptance.margin=1.0: expected a number in [0, 1)"),
+    ("paired confidence of 1", lambda ws: run_cli(ws, "acceptance.confidence=1", acceptance="paired"),
+     "acceptance.confidence=1: expected a number in (0, 1)"),
+    ("paired certificate cap 0", lambda ws: run_cli(ws, "acceptance.cap=0", acceptance="paired"),
+     "acceptance.cap=0: expected a positive integer"),
+    ("paired acceptance with batch noise", lambda ws: run_cli(ws, "study.protocol.noise=batch", acceptance="paired"),
+     "acceptance=paired needs study.protocol.noise=episode"),
+    ("unknown noise kind", lambda ws: run_cli(ws, "study.protocol.noise=shared"), "study.protocol.noise='shared': expected batch or episode"),
+    ("certify a schedule without a checkpoint", lambda ws: ["-m", "evo_opt.certify", "--schedule", "uniform:2"],
+     "--schedule needs --checkpoint"),
+    ("certify a missing frontier file", lambda ws: ["-m", "evo_opt.certify", "--frontier", str(ws / "absent.json")],
+     "absent.json"),
+    ("certify a margin of 100%", lambda ws: ["-m", "evo_opt.certify", "--checkpoint", str(ws / "ckpt"), "--schedule", "uniform:2",
+                                             "--margin", "1"], "acceptance.margin=1.0: expected a number in [0, 1)"),
     ("unreachable storage URL", lambda ws: run_cli(ws, "storage=postgresql://postgres@127.0.0.1:1/test"), "cannot open storage 'postgresql://postgres@127.0.0.1:1/test': connection failed"),
     ("unknown storage scheme", lambda ws: run_cli(ws, "storage=nosuchdb://x"), "cannot open storage 'nosuchdb://x'"),
     ("refreshes per unit out of range", lambda ws: run_cli(ws, "study.refreshes_per_unit=11"), "study.refreshes_per_unit=11 is outside its valid range [1, 10]"),
