@@ -189,7 +189,7 @@ def certified_table(paths) -> str:
 
 
 def _percent(value: float, lo: float, hi: float) -> str:
-    return f"{100 * value:.1f} [{100 * lo:.1f}, {'∞' if hi == math.inf else f'{100 * hi:.1f}'}]"
+    return f"{100 * value:.1f} [{100 * lo:.1f}, {'∞' if hi in (None, math.inf) else f'{100 * hi:.1f}'}]"  # JSON: inf as null
 
 
 def write_table(paths, document: Path) -> None:
