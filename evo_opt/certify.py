@@ -204,6 +204,7 @@ def write_table(paths, document: Path) -> None:
 
 def main(argv=None) -> int:
     from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
+    from evo_opt.figures import certified_figure, write_figure
     from evo_opt.schedule import SPEC_HELP, ScheduleError
     from evo_opt.checkpoint import CheckpointError
     from evo_opt.workers import use_threads
@@ -213,7 +214,8 @@ def main(argv=None) -> int:
     what.add_argument("--schedule", help=SPEC_HELP + " (with --checkpoint)")
     what.add_argument("--frontier", type=Path, help="a frontier.json: certify each method's cheapest accepted points")
     what.add_argument("--table", type=Path, nargs="+", metavar="CERTIFIED_JSON",
-                      help="write the table of these certified.json files into --document (plays nothing)")
+                      help="write the table of these certified.json files into --document and draw each one's figure "
+                           "beside it (plays nothing)")
     parser.add_argument("--document", type=Path, default=Path("docs/RESULTS.md"),
                         help=f"with --table: the file whose {TABLE_BEGIN} ... {TABLE_END} block it replaces")
     parser.add_argument("--checkpoint", help="policy folder (with --schedule)")
@@ -239,6 +241,8 @@ def main(argv=None) -> int:
     if args.table:
         try:
             write_table(args.table, args.document)
+            for path in args.table:  # and each file's figure beside it, drawn again from its JSON
+                write_figure(certified_figure(json.loads(Path(path).read_text())), Path(path).with_suffix(""))
         except (OSError, ValueError, KeyError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -256,6 +260,7 @@ def main(argv=None) -> int:
               f"after {d['episodes']} paired episodes")
     if args.out:
         write_json(args.out, result)
+        write_figure(certified_figure(result), args.out.with_suffix(""))
     return 0
 
 

@@ -82,3 +82,31 @@ def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
     except Exception as exc:  # kaleido or its browser missing: HTML only
         print(f"warning: {path_stem}.png not written ({type(exc).__name__}: {exc}); HTML only")
     return written
+
+
+def certified_figure(result: dict) -> go.Figure:
+    """Retained % of full precision against FLOPs ratio per decided point (``python -m evo_opt.certify``): the
+    anytime-valid bounds of its decision, the held-out check beside it, the margin as a line."""
+    fig = go.Figure()
+    for method in sorted({r["method"] for r in result["decisions"]}):
+        rows = [r for r in result["decisions"] if r["method"] == method]
+        d = [r["decision"] for r in rows]
+        hi = [100 * (x["hi"] if x["hi"] not in (None, float("inf")) else 2.0) for x in d]  # an open bound drawn at 200%
+        fig.add_scatter(x=[r["flops_ratio"] for r in rows], y=[100 * x["retained"] for x in d], mode="markers",
+                        name=f"{method} (certificate)", text=[f"{r['key']}: {x['verdict']}, {x['episodes']} paired episodes"
+                                                               for r, x in zip(rows, d)],
+                        marker=dict(size=10, symbol=["star" if x["verdict"] == "accept" else "x" for x in d]),
+                        error_y=dict(type="data", symmetric=False, array=[h - 100 * x["retained"] for h, x in zip(hi, d)],
+                                     arrayminus=[100 * (x["retained"] - x["lo"]) for x in d]))
+        held = [r for r in rows if r.get("held_out")]
+        if held:
+            h = [r["held_out"] for r in held]
+            fig.add_scatter(x=[r["flops_ratio"] * 1.02 for r in held], y=[100 * x["retained"] for x in h], mode="markers",
+                            name=f"{method} (held-out, 95%)", marker=dict(size=8, symbol="circle-open"),
+                            error_y=dict(type="data", symmetric=False, array=[100 * (x["hi"] - x["retained"]) for x in h],
+                                         arrayminus=[100 * (x["retained"] - x["lo"]) for x in h]))
+    fig.add_hline(y=100 * (1 - result["margin"]), line_dash="dash", annotation_text=f"keeps {100 * (1 - result['margin']):.0f}%")
+    fig.update_layout(title=f"Certified points: {result['checkpoint']} ({result['task']}), {100 * result['confidence']:.0f}% "
+                            "across the planned decisions", xaxis_title="FLOPs ratio (full precision / schedule)",
+                      yaxis_title="retained % of full precision (paired)", yaxis_range=[60, 130])
+    return fig
