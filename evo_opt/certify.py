@@ -25,14 +25,14 @@ from pathlib import Path
 
 def _unpaired_fixed_episodes(cand, full, margin: float, alpha: float, power: float = 0.8) -> int | None:
     """Episodes (both arms together) a fixed-size unpaired one-sided z-test of ``mean(c) >= (1 - margin) mean(f)``
-    needs at level ``alpha`` and ``power`` at the effect and spreads observed: the reference the sequential paired
-    test is compared with."""
+    (or of ``<``, for a schedule below the margin) needs at level ``alpha`` and ``power`` at the effect and spreads
+    observed: the reference the sequential paired test is compared with."""
     import numpy as np
     from scipy.stats import norm
 
     c, f = np.asarray(cand), np.asarray(full)
-    effect = c.mean() - (1 - margin) * f.mean()
-    if effect <= 0:
+    effect = abs(c.mean() - (1 - margin) * f.mean())
+    if effect == 0:
         return None
     z = norm.ppf(1 - alpha) + norm.ppf(power)
     per_arm = z ** 2 * (c.var(ddof=1) + (1 - margin) ** 2 * f.var(ddof=1)) / effect ** 2
