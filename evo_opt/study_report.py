@@ -35,18 +35,27 @@ def trajectory_figure(study: optuna.Study) -> go.Figure:
     best = np.maximum.accumulate([t.value for t in done]) if done else []
     position = {t.number: i + 1 for i, t in enumerate(done)}
     fig = go.Figure()
-    fig.add_scatter(x=xs, y=[t.value for t in done], mode="markers", name="quick score", marker=dict(size=4, color="#9aa"))
-    fig.add_scatter(x=xs, y=list(best), mode="lines", name="best quick score")
+    fig.add_scatter(x=xs, y=[t.value for t in done], mode="markers", name="trial value",
+                    marker=dict(size=4, color="#9aa"))
+    fig.add_scatter(x=xs, y=list(best), mode="lines", name="best so far")
     ver = study.user_attrs.get(VERIFICATIONS, [])
+    paired = any("decision" in v for v in ver)  # acceptance=paired: values and certificates are retained fractions
     if ver:
-        fig.add_scatter(x=[position.get(v["trial"]) for v in ver], y=[v["formal"] for v in ver], mode="markers",
-                        name="formal evaluation", marker=dict(size=10, symbol=["star" if v["accepted"] else "x" for v in ver]))
-    if Q_BASE in study.user_attrs:
+        fig.add_scatter(x=[position.get(v["trial"]) for v in ver],
+                        y=[v["decision"]["retained"] if paired else v["formal"] for v in ver], mode="markers",
+                        name="paired certificate" if paired else "formal evaluation",
+                        marker=dict(size=10, symbol=["star" if v["accepted"] else "x" for v in ver]),
+                        error_y=dict(type="data", symmetric=False, array=[min(v["decision"]["hi"], 2) - v["decision"]["retained"] for v in ver],
+                                     arrayminus=[v["decision"]["retained"] - v["decision"]["lo"] for v in ver]) if paired else None)
+    if paired:
+        fig.add_hline(y=1 - ver[0]["decision"]["margin"], line_dash="dash", annotation_text="margin")
+    elif Q_BASE in study.user_attrs:
         fig.add_hline(y=study.user_attrs[Q_BASE], line_dash="dash", annotation_text="q_base")
     stop = stop_record(study)
     if stop and stop.get("trial") in position:
         fig.add_vline(x=position[stop["trial"]], line_dash="dot", annotation_text="accepted")
-    fig.update_layout(title=f"Search trajectory: {study.study_name}", xaxis_title="evaluated schedules", yaxis_title="score")
+    fig.update_layout(title=f"Search trajectory: {study.study_name}", xaxis_title="evaluated schedules",
+                      yaxis_title="retained (paired)" if paired else "score", legend=dict(orientation="h", y=-0.2))
     return fig
 
 
