@@ -307,6 +307,9 @@ def main(argv=None) -> int:
     parser.add_argument("--groups", type=positive_int, default=3, help="seed groups (mean ± std across groups)")
     parser.add_argument("--seed-start", type=count, default=None, help="first reset seed (default: task's test seeds)")
     parser.add_argument("--noise-seed", type=count, default=0)
+    parser.add_argument("--noise", choices=NOISE_KINDS, default="batch",
+                        help="batch: one noise stream per evaluation (the paper's); episode: each episode's from its seed "
+                             "(the same episode in any batch, paired with other evaluations)")
     parser.add_argument("--batch-size", type=positive_int, default=None, help="envs in lockstep (default: the task's, e.g. 10 for robosuite; else --episodes)")
     parser.add_argument("--workers", type=count, default=0,
                         help="env worker processes (0: step the envs in this process); changes the noise batches")
@@ -328,7 +331,8 @@ def main(argv=None) -> int:
             raise ValueError("the checkpoint names no task; pass --task")
         check_policy_fits(get_task(task), policy.config)
         result = evaluate(policy, task, args.episodes, args.groups, args.seed_start, schedule,
-                          args.batch_size, args.noise_seed, workers=args.workers, max_episode_steps=args.max_episode_steps)
+                          args.batch_size, args.noise_seed, workers=args.workers, max_episode_steps=args.max_episode_steps,
+                          noise=args.noise)
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -13,7 +13,8 @@ def brief(result: dict) -> dict:
 
 
 def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: int, groups: int, workers: int,
-                        batch_size: int | None = None, noise_seed: int = 0, max_episode_steps: int | None = None) -> dict:
+                        batch_size: int | None = None, noise_seed: int = 0, max_episode_steps: int | None = None,
+                        noise: str = "batch") -> dict:
     """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
     this checkpoint's weights under this protocol (test seeds); otherwise ValueError naming what differs."""
     from evo_opt.checkpoint import weights_digest
@@ -28,7 +29,9 @@ def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: 
     batch_size = batch_size or default_batch_size(spec, episodes)
     expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
                 "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
-                "batch_size": batch_size, "workers": min(workers, batch_size), "max_episode_steps": max_episode_steps}
+                "batch_size": batch_size, "workers": min(workers, batch_size), "max_episode_steps": max_episode_steps,
+                "noise": noise}
+    result = {"noise": "batch", **result}  # files written before 2026-12-24: one noise stream per batch
 
     def shown(key, value):  # digests by their first 12 hex digits
         return f"{value[:12]}..." if key == "weights_sha256" and isinstance(value, str) else repr(value)

@@ -196,7 +196,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     if cfg.full_result:
         full_result = matching_evaluation(cfg.full_result, cfg.study.checkpoint, cfg.study.task, protocol.final_episodes,
                                           protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed,
-                                          protocol.max_episode_steps)
+                                          protocol.max_episode_steps, protocol.noise)
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
     storage_url = cfg.storage or default_storage(run_dir)
