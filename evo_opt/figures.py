@@ -106,7 +106,7 @@ def certified_figure(result: dict) -> go.Figure:
                             error_y=dict(type="data", symmetric=False, array=[100 * (x["hi"] - x["retained"]) for x in h],
                                          arrayminus=[100 * (x["retained"] - x["lo"]) for x in h]))
     fig.add_hline(y=100 * (1 - result["margin"]), line_dash="dash", annotation_text=f"keeps {100 * (1 - result['margin']):.0f}%")
-    fig.update_layout(title=f"Certified points: {result['checkpoint']} ({result['task']}), {100 * result['confidence']:.0f}% "
+    fig.update_layout(title=f"Paired certificates: {result['checkpoint']} ({result['task']}), {100 * result['confidence']:.0f}% "
                             "across the planned decisions", xaxis_title="FLOPs ratio (full precision / schedule)",
                       yaxis_title="retained % of full precision (paired)", yaxis_range=[60, 130])
     return fig
