@@ -116,13 +116,14 @@ class PairedScreen:
             full = self.store.scores(self.full, None, p.quick_seed_start, n, "screen")
             cand = self.store.scores(self.objective, schedule, p.quick_seed_start, n, "screen")
             d = decide(cand, full, margin=s.margin, alpha=1 - s.screen_confidence, cap=s.screen_episodes)
-            trial.report(d.retained, d.episodes)
+            if np.isfinite(d.retained):
+                trial.report(d.retained, d.episodes)
             if d.verdict in ("reject", "undecided", "accept") or n >= s.screen_episodes:
                 break
         passed = d.verdict != "reject" and d.retained >= 1 - s.margin
         trial.set_user_attr(SCREEN_KEY, {**d.to_dict(), "verdict": "pass" if passed else "drop", "played": n})
         trial.set_user_attr("episode_scores", [round(c, 4) for c in cand[:d.episodes]])
-        return d.retained
+        return d.retained if np.isfinite(d.retained) else d.lo  # full precision scored nothing: no ratio, its bound
 
 
 class PairedAcceptance(TargetEarlyStopping):
