@@ -169,20 +169,19 @@ def latency_ratio(folder: Path, record: dict) -> float | None:
 
 
 def certified_table(paths) -> str:
-    """The Markdown table of certified.json files: per policy and method, the cheapest certified point (else the
-    last decided), its FLOPs and latency ratios, retained % [bounds], paired episodes, decision and held-out check."""
+    """The Markdown table of certified.json files: every decided point, per policy and method from the cheapest (the
+    first certified one is its method's answer), with its FLOPs and latency ratios, decision, retained % [bounds],
+    paired episodes and held-out check."""
     rows = ["| policy | method | point | FLOPs ratio | latency ratio | decision | retained % [bounds] | paired episodes "
             "| held-out retained % [95% CI] (episodes) |", "|---|---|---|---|---|---|---|---|---|"]
     for path in paths:
         data = json.loads(Path(path).read_text())
         folder = Path(path).parent
-        for method in sorted({r["method"] for r in data["decisions"]}):
-            mine = [r for r in data["decisions"] if r["method"] == method]
-            r = next((r for r in mine if r["decision"]["verdict"] == "accept"), mine[-1])
+        for r in sorted(data["decisions"], key=lambda r: (r["method"], -r["flops_ratio"])):
             d, h = r["decision"], r.get("held_out")
             latency = latency_ratio(folder, r) or latency_ratio(folder.parent, r)
             held = f"{_percent(h['retained'], h['lo'], h['hi'])} ({h['episodes']})" if h else "-"
-            rows.append(f"| `{data['checkpoint']}` | {method} | {r['key']} | {r['flops_ratio']:.2f}× | "
+            rows.append(f"| `{data['checkpoint']}` | {r['method']} | {r['key']} | {r['flops_ratio']:.2f}× | "
                         f"{f'{latency:.2f}×' if latency else '-'} | {d['verdict']} at {100 * (1 - d['alpha']):.4g}% | "
                         f"{_percent(d['retained'], d['lo'], d['hi'])} | {d['episodes']} | {held} |")
     return "\n".join(rows)
