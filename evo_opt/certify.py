@@ -80,9 +80,9 @@ def point_policy(policy, point: dict):
 def run(args, log=print) -> dict:
     from evo_opt.checkpoint import checkpoint_task, load_any_policy, weights_digest
     from evo_opt.flops import flops_report, reference_flops
-    from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedSettings, certify
+    from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedSettings, sequential_decision
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
-    from evo_opt.paired import fixed_ratio_interval, ratio
+    from evo_opt.paired import held_out, percent_bounds
     from evo_opt.schedule import Schedule
     from evo_opt.tasks import check_policy_fits, get_task
 
@@ -121,9 +121,10 @@ def run(args, log=print) -> dict:
         if point["gflops"] is None:  # a schedule given on the command line
             point = {**point, "gflops": flops_report(peer.config, schedule)["gflops_cached"]}
         objective = RolloutObjective(peer, task.name, 0, protocol)
-        d = certify(store, objective, full, schedule, args.seed_start, settings, alpha, log, point["key"])
-        cand = store.scores(objective, schedule, args.seed_start, d.episodes, "formal")
-        ref = store.scores(full, None, args.seed_start, d.episodes, "formal")
+        d, cand, ref = sequential_decision(store, objective, full, schedule, args.seed_start, margin=settings.margin,
+                                           alpha=alpha, cap=settings.cap, desc="formal",
+                                           on_look=lambda d: log(f"{point['key']}: {d.describe()} -> {d.verdict}"))
+        cand, ref = cand[:d.episodes], ref[:d.episodes]
         record = {"key": point["key"], "method": point["method"], "gflops": point["gflops"],
                   "schedule": None if schedule is None else {"signature": schedule.signature(), "k": schedule.k,
                                                               "lattice_steps": schedule.n_steps},
@@ -137,11 +138,10 @@ def run(args, log=print) -> dict:
                 start = task.test_seed_start
                 hc = store.scores(objective, schedule, start, args.held_out, "held-out")
                 hf = store.scores(full, None, start, args.held_out, "held-out")
-                lo, hi = fixed_ratio_interval(hc, hf, 0.025)
-                record["held_out"] = {"episodes": args.held_out, "seed_start": start, "retained": ratio(hc, hf),
-                                      "lo": lo, "hi": hi, "level": 0.95, "at_or_above_certified_lo": ratio(hc, hf) >= d.lo}
-                log(f"{point['key']}: held-out {args.held_out} paired episodes: retained {100 * ratio(hc, hf):.1f}% "
-                    f"[{100 * lo:.1f}, {100 * hi:.1f}] (certified lower bound {100 * d.lo:.1f}%)")
+                h = held_out(hc, hf)
+                record["held_out"] = {**h, "seed_start": start, "at_or_above_certified_lo": h["retained"] >= d.lo}
+                log(f"{point['key']}: held-out {args.held_out} paired episodes: retained "
+                    f"{percent_bounds(h['retained'], h['lo'], h['hi'])} (certified lower bound {100 * d.lo:.1f}%)")
         decisions.append(record)
     result = {"format": "evo_opt.certify/1", "task": task.name, "checkpoint": checkpoint, "weights_sha256": digest,
               "frontier": str(args.frontier) if args.frontier else None, "margin": settings.margin,
@@ -172,6 +172,8 @@ def certified_table(paths) -> str:
     """The Markdown table of certified.json files: every decided point, per policy and method from the cheapest (the
     first certified one is its method's answer), with its FLOPs and latency ratios, decision, retained % [bounds],
     paired episodes and held-out check."""
+    from evo_opt.paired import percent_bounds
+
     rows = ["| policy | method | point | FLOPs ratio | latency ratio | decision | retained % [bounds] | paired episodes "
             "| held-out retained % [95% CI] (episodes) |", "|---|---|---|---|---|---|---|---|---|"]
     for path in paths:
@@ -180,15 +182,11 @@ def certified_table(paths) -> str:
         for r in sorted(data["decisions"], key=lambda r: (r["method"], -r["flops_ratio"])):
             d, h = r["decision"], r.get("held_out")
             latency = latency_ratio(folder, r) or latency_ratio(folder.parent, r)
-            held = f"{_percent(h['retained'], h['lo'], h['hi'])} ({h['episodes']})" if h else "-"
+            held = f"{percent_bounds(h['retained'], h['lo'], h['hi'])} ({h['episodes']})" if h else "-"
             rows.append(f"| `{data['checkpoint']}` | {r['method']} | {r['key']} | {r['flops_ratio']:.2f}× | "
                         f"{f'{latency:.2f}×' if latency else '-'} | {d['verdict']} at {100 * (1 - d['alpha']):.4g}% | "
-                        f"{_percent(d['retained'], d['lo'], d['hi'])} | {d['episodes']} | {held} |")
+                        f"{percent_bounds(d['retained'], d['lo'], d['hi'])} | {d['episodes']} | {held} |")
     return "\n".join(rows)
-
-
-def _percent(value: float, lo: float, hi: float) -> str:
-    return f"{100 * value:.1f} [{100 * lo:.1f}, {'∞' if hi in (None, math.inf) else f'{100 * hi:.1f}'}]"  # JSON: inf as null
 
 
 def write_table(paths, document: Path) -> None:
@@ -204,6 +202,7 @@ def write_table(paths, document: Path) -> None:
 def main(argv=None) -> int:
     from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
     from evo_opt.figures import certified_figure, write_figure
+    from evo_opt.paired import percent_bounds
     from evo_opt.schedule import SPEC_HELP, ScheduleError
     from evo_opt.checkpoint import CheckpointError
     from evo_opt.workers import use_threads
@@ -255,7 +254,7 @@ def main(argv=None) -> int:
         return 2
     for r in result["decisions"]:
         d = r["decision"]
-        print(f"{r['key']}: {d['verdict']} — retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] "
+        print(f"{r['key']}: {d['verdict']} — retained {percent_bounds(d['retained'], d['lo'], d['hi'])} "
               f"after {d['episodes']} paired episodes")
     if args.out:
         write_json(args.out, result)

@@ -92,11 +92,11 @@ class LiveDashboard:
 
     def _paired_note(self, study: optuna.Study, done: list[FrozenTrial], best, stop) -> str:
         from evo_opt.objectives.early_stopping import VERIFICATIONS
+        from evo_opt.paired import percent_bounds
 
         a, p = self.paired, self.protocol
-        decisions = [f"trial {v['trial']}: retained {100 * v['decision']['retained']:.1f}% [{100 * v['decision']['lo']:.1f}, "
-                     f"{100 * v['decision']['hi']:.1f}] over {v['decision']['episodes']} paired episodes, {v['decision']['verdict']}"
-                     for v in study.user_attrs.get(VERIFICATIONS, [])]
+        decisions = [f"trial {v['trial']}: retained {percent_bounds(d['retained'], d['lo'], d['hi'])} over {d['episodes']} "
+                     f"paired episodes, {d['verdict']}" for v in study.user_attrs.get(VERIFICATIONS, []) for d in [v["decision"]]]
         return "\n".join([
             f"## {self.title}",
             f"- policy `{self.policy}` (SHA-256 {self.weights[:12]}…), task {self.task}; lattice "

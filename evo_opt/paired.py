@@ -89,8 +89,14 @@ class Decision:
 
     def describe(self) -> str:
         """One line, e.g. ``retained 98.2% [95.1, 101.0] (95% bounds, 240 paired episodes)``."""
-        return (f"retained {100 * self.retained:.1f}% [{100 * self.lo:.1f}, {100 * self.hi:.1f}] "
+        return (f"retained {percent_bounds(self.retained, self.lo, self.hi)} "
                 f"({confidence_text(self.alpha)} bounds, {self.episodes} paired episodes)")
+
+
+def percent_bounds(value: float, lo: float, hi: float | None) -> str:
+    """``98.2% [95.1, 101.0]``: a retained fraction and its bounds in percent (an open upper bound, stored in JSON as
+    null, reads ``inf``)."""
+    return f"{100 * value:.1f}% [{100 * lo:.1f}, {'inf' if hi is None or hi == math.inf else f'{100 * hi:.1f}'}]"
 
 
 def confidence_text(alpha: float) -> str:
@@ -152,6 +158,13 @@ def fixed_ratio_interval(candidate, full, alpha: float) -> tuple[float, float]:
     se = float(residual.std(ddof=1) / math.sqrt(len(c)) / f.mean())
     z = float(norm.ppf(1 - alpha))
     return r - z * se, r + z * se
+
+
+def held_out(candidate, full) -> dict:
+    """A held-out check on paired episodes no decision used: retained and its fixed-sample 95% interval."""
+    lo, hi = fixed_ratio_interval(candidate, full, 0.025)
+    return {"episodes": len(candidate), "retained": ratio(candidate, full), "lo": lo, "hi": hi, "level": 0.95,
+            "method": "paired delta method, fixed sample"}
 
 
 def check_margin(margin: float, alpha: float) -> None:

@@ -333,31 +333,27 @@ def outcome(s: dict, run_dir: Path) -> str:
 
 def paired_outcome(s: dict, found: str, where: str) -> str:
     """The last line under acceptance=paired: certified or not, retained % [bounds] and the episodes spent."""
-    from evo_opt.paired import confidence_text
+    from evo_opt.paired import confidence_text, percent_bounds
 
     a = s["acceptance"]
     spent = sum(v["decision"]["episodes"] for v in s["verifications"])
     held = s.get("held_out")
-    held = (f"; held-out {held['episodes']} paired episodes: retained {100 * held['retained']:.1f}% "
-            f"[{100 * held['lo']:.1f}, {100 * held['hi']:.1f}]" if held else "")
+    held = (f"; held-out {held['episodes']} paired episodes: retained {percent_bounds(held['retained'], held['lo'], held['hi'])}"
+            if held else "")
     if s["stop"] and s["stop"]["reason"] == "accepted":
         v = next(v for v in s["verifications"] if v["accepted"])
         d = v["decision"]
         return (f"certified: trial {v['trial']}'s schedule keeps >= {100 * (1 - a['margin']):.0f}% of full precision "
-                f"(retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] at "
+                f"(retained {percent_bounds(d['retained'], d['lo'], d['hi'])} at "
                 f"{100 * a['confidence']:.0f}% across the study, {d['episodes']} paired episodes; {spent} in "
                 f"{len(s['verifications'])} decision(s)), {found}{held}; {where}")
     best = next((v["decision"] for v in s["verifications"] if v["trial"] == s["best_trial"]), None) or s.get("best_screen")
-    shown = (f"{'certificate' if best is not s.get('best_screen') else 'screen'} retained {100 * best['retained']:.1f}% "
-             f"[{_bound(best['lo'])}, {_bound(best['hi'])}] ({confidence_text(best['alpha'])} bounds) over {best['episodes']} paired episodes, "
+    shown = (f"{'certificate' if best is not s.get('best_screen') else 'screen'} retained "
+             f"{percent_bounds(best['retained'], best['lo'], best['hi'])} ({confidence_text(best['alpha'])} bounds) over {best['episodes']} paired episodes, "
              f"{best['verdict']}" if best else f"screen retained {100 * s['best_quick']:.1f}%")
     return (f"not certified: {s.get('screens_passed', 0)} of {s['evaluated_schedules']} screened schedules passed the screen "
             f"({s.get('screen_episodes', 0)} paired episodes), {len(s['verifications'])} certificate(s) ({spent} paired "
             f"episodes); best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
-
-
-def _bound(value: float) -> str:
-    return "inf" if value == float("inf") else f"{100 * value:.1f}"
 
 
 def _check_groups(argv: list[str]) -> None:

@@ -20,7 +20,7 @@ from optuna.trial import TrialState
 from evo_opt.cli import write_json
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
-from evo_opt.paired import fixed_ratio_interval, ratio
+from evo_opt.paired import held_out, percent_bounds
 from evo_opt.results import brief
 from evo_opt.run_folder import upload_once
 from evo_opt.objectives.early_stopping import CONFIRMATIONS, Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
@@ -88,9 +88,7 @@ def held_out_check(study: optuna.Study, objective, full_objective, schedule) -> 
     full = full_objective.kept_scores("final_groups", None, study)
     if not cand or len(cand) != len(full):
         return None
-    lo, hi = fixed_ratio_interval(cand, full, 0.025)
-    return {"episodes": len(cand), "retained": ratio(cand, full), "lo": lo, "hi": hi, "level": 0.95,
-            "method": "paired delta method, fixed sample"}
+    return held_out(cand, full)
 
 
 def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval: bool = True, log=print,
@@ -172,7 +170,7 @@ def _markdown(s: dict) -> str:
         if "decision" in v:  # acceptance=paired
             d = v["decision"]
             lines.append(f"- paired certificate trial {v['trial']} (decision {v['decision_index']}, alpha {d['alpha']:.4f}): "
-                         f"retained {100 * d['retained']:.1f}% [{100 * d['lo']:.1f}, {100 * d['hi']:.1f}] over {d['episodes']} "
+                         f"retained {percent_bounds(d['retained'], d['lo'], d['hi'])} over {d['episodes']} "
                          f"paired episodes (schedule {d['candidate_mean']:.3f}, full precision {d['full_mean']:.3f}) -> {d['verdict']}")
             continue
         confirmed = f", confirmed {v['confirmed']:.3f}" if "confirmed" in v else ""
@@ -184,6 +182,6 @@ def _markdown(s: dict) -> str:
                      f"uncached {u['mean_score']:.3f} ± {u['std_across_groups']:.3f} (retained {100 * s['retained']:.1f}%)")
     if "held_out" in s:
         h = s["held_out"]
-        lines.append(f"- held-out check (the final seeds, used by no decision): retained {100 * h['retained']:.1f}% "
-                     f"[{100 * h['lo']:.1f}, {100 * h['hi']:.1f}] ({100 * h['level']:.0f}% interval, {h['episodes']} paired episodes)")
+        lines.append(f"- held-out check (the final seeds, used by no decision): retained {percent_bounds(h['retained'], h['lo'], h['hi'])} "
+                     f"({100 * h['level']:.0f}% interval, {h['episodes']} paired episodes)")
     return "\n".join(lines) + "\n"

@@ -74,32 +74,38 @@ class EpisodeStore:
         who = "uncached" if schedule is None else schedule.signature()
         return f"{self.prefix}:{objective.n_steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
 
+    def chunk_scores(self, objective, schedule, first_seed: int, desc: str) -> list[float]:
+        """One chunk's scores from ``first_seed`` on, played (and kept) if not kept yet."""
+        key = self.key(objective, schedule, first_seed)
+        kept = self.get(key)
+        if kept is None:
+            kept = [round(s, 6) for s in objective.play(schedule, first_seed, self.chunk, desc)]
+            self.put(key, kept)
+        return kept
+
     def scores(self, objective, schedule, seed_start: int, n: int, desc: str) -> np.ndarray:
         """The first ``n`` episodes' scores from ``seed_start`` on, playing the chunks not kept yet."""
-        out = []
-        for first in range(seed_start, seed_start + n, self.chunk):
-            key = self.key(objective, schedule, first)
-            kept = self.get(key)
-            if kept is None:
-                kept = [round(s, 6) for s in objective.play(schedule, first, self.chunk, desc)]
-                self.put(key, kept)
-            out += kept
+        out = [score for first in range(seed_start, seed_start + n, self.chunk)
+               for score in self.chunk_scores(objective, schedule, first, desc)]
         return np.asarray(out[:n], dtype=float)
 
 
-def certify(store: EpisodeStore, objective, full_objective, schedule, seed_start: int, settings: PairedSettings,
-            alpha: float, log=print, label: str = "certificate") -> Decision:
-    """The sequential paired decision from ``seed_start`` on, ``settings.chunk`` episodes per look, until it accepts,
-    rejects or spends ``settings.cap`` episodes."""
-    n = 0
+def sequential_decision(store: EpisodeStore, objective, full_objective, schedule, seed_start: int, *, margin: float,
+                        alpha: float, cap: int, desc: str, on_look=None) -> tuple[Decision, np.ndarray, np.ndarray]:
+    """The paired decision from ``seed_start`` on, one chunk of the store per look, until it accepts, rejects or
+    reaches ``cap`` episodes undecided; ``on_look(decision)`` after each look. Returns the decision and the
+    schedule's and full precision's scores of the episodes played."""
+    cand, full = [], []
     while True:
-        n = min(n + settings.chunk, settings.cap)
-        full = store.scores(full_objective, None, seed_start, n, "formal")
-        cand = store.scores(objective, schedule, seed_start, n, "formal")
-        d = decide(cand, full, margin=settings.margin, alpha=alpha, cap=settings.cap)
-        log(f"{label}: {d.describe()} -> {d.verdict}")
+        first = seed_start + len(cand)
+        full += store.chunk_scores(full_objective, None, first, desc)
+        cand += store.chunk_scores(objective, schedule, first, desc)
+        n = min(len(cand), cap)
+        d = decide(cand[:n], full[:n], margin=margin, alpha=alpha, cap=cap)
+        if on_look is not None:
+            on_look(d)
         if d.verdict != "continue":
-            return d
+            return d, np.asarray(cand[:n], dtype=float), np.asarray(full[:n], dtype=float)
 
 
 class PairedScreen:
@@ -109,19 +115,17 @@ class PairedScreen:
         self.objective, self.full, self.settings, self.store = objective, full_objective, settings, store
 
     def __call__(self, trial: optuna.Trial, schedule) -> float:
-        s, p = self.settings, self.objective.protocol
-        n = 0
-        while True:
-            n = min(n + s.chunk, s.screen_episodes)
-            full = self.store.scores(self.full, None, p.quick_seed_start, n, "screen")
-            cand = self.store.scores(self.objective, schedule, p.quick_seed_start, n, "screen")
-            d = decide(cand, full, margin=s.margin, alpha=1 - s.screen_confidence, cap=s.screen_episodes)
+        s = self.settings
+
+        def report(d: Decision) -> None:  # each look as an intermediate value: the dashboard draws the screen's curve
             if np.isfinite(d.retained):
                 trial.report(d.retained, d.episodes)
-            if d.verdict in ("reject", "undecided", "accept") or n >= s.screen_episodes:
-                break
+
+        d, cand, _ = sequential_decision(self.store, self.objective, self.full, schedule,
+                                         self.objective.protocol.quick_seed_start, margin=s.margin,
+                                         alpha=1 - s.screen_confidence, cap=s.screen_episodes, desc="screen", on_look=report)
         passed = d.verdict != "reject" and d.retained >= 1 - s.margin
-        trial.set_user_attr(SCREEN_KEY, {**d.to_dict(), "verdict": "pass" if passed else "drop", "played": n})
+        trial.set_user_attr(SCREEN_KEY, {**d.to_dict(), "verdict": "pass" if passed else "drop", "played": len(cand)})
         trial.set_user_attr("episode_scores", [round(c, 4) for c in cand[:d.episodes]])
         return d.retained if np.isfinite(d.retained) else d.lo  # full precision scored nothing: no ratio, its bound
 
@@ -165,8 +169,10 @@ class PairedAcceptance(TargetEarlyStopping):
         alpha = study_alpha(self.settings.alpha, index)
         why = f"screen retained {trial.value:.3f}"
         self.log(f"trial {trial.number}: {why} -> paired certificate (decision {index} of the study, alpha {alpha:.4f})")
-        d = certify(self.store, self.objective, self.full, schedule_of(trial), self.objective.protocol.formal_seed_start,
-                    self.settings, alpha, self.log, f"trial {trial.number}")
+        d, _, _ = sequential_decision(self.store, self.objective, self.full, schedule_of(trial),
+                                      self.objective.protocol.formal_seed_start, margin=self.settings.margin, alpha=alpha,
+                                      cap=self.settings.cap, desc="formal",
+                                      on_look=lambda d: self.log(f"trial {trial.number}: {d.describe()} -> {d.verdict}"))
         record = {"trial": trial.number, "signature": trial.user_attrs["signature"], "quick": trial.value,
                   "formal": d.candidate_mean, "q_base": d.full_mean, "delta_acc": None, "accepted": d.verdict == "accept",
                   "decision": d.to_dict(), "decision_index": index,
