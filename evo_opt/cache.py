@@ -12,10 +12,13 @@ checked equal to the reference path in the tests:
 * the observation tokens' memory and keys/values are computed once per query;
 * the sampler update uses coefficients precomputed from diffusers' ``DDPMScheduler`` (or, for a
   policy sampled with DDIM, its ``DDIMScheduler``, eta 0) with the same float32 arithmetic, and
-  draws its noise from the caller's generator (or one generator per row) in the same order.
+  draws its noise from the caller's generator (or one generator per row) in the same order; the
+  multistep solvers (DPM-Solver++, UniPC) step through their own diffusers scheduler.
 
-On a DDIM policy (``DiffusionPolicy.with_ddim(N)``) the lattice is B x N: a schedule there caches
-across the DDIM steps exactly as across DDPM steps.
+A schedule carries its lattice (``Schedule.solver`` and ``n_steps``): on a lattice of N steps the
+executor samples with that solver (DDIM where a shorter schedule names none) and caches across its
+steps exactly as across the policy's own, so ``apply_schedule(policy, schedule)`` runs any
+frontier point on the policy as loaded.
 
 Example:
     >>> from evo_opt.policy import DiffusionPolicy, PolicyConfig
@@ -32,11 +35,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from diffusers import DDIMScheduler
+from diffusers import DDIMScheduler, DDPMScheduler
 from diffusers.utils.torch_utils import randn_tensor
 from torch.nn import functional as F
 
-from evo_opt.policy import PREDICTION_TYPES
+from evo_opt.policy import PREDICTION_TYPES, scheduler_step
 from evo_opt.schedule import Schedule
 
 SA, CA, FFN = 0, 1, 2
@@ -124,11 +127,28 @@ class DDIMCoefficients:
         return self.sqrt_alpha_prod_prev[k] * x0 + self.direction_coeff[k] * eps
 
 
+class SolverSteps:
+    """A multistep solver's update through its own diffusers ``step``; its history of model outputs lives in the
+    scheduler and is reset at each query's first step."""
+
+    def __init__(self, scheduler, num_inference_steps: int):
+        self.scheduler, self.n_steps = scheduler, num_inference_steps
+        scheduler.set_timesteps(num_inference_steps)
+        self.timesteps = scheduler.timesteps.clone()
+
+    def step(self, k: int, out: torch.Tensor, sample: torch.Tensor, generator) -> torch.Tensor:
+        if k == 0:
+            self.scheduler.set_timesteps(self.n_steps)
+        return scheduler_step(self.scheduler, out, self.timesteps[k], sample, generator)
+
+
 def sampler_coefficients(scheduler, num_inference_steps: int):
-    """The cached loop's update for the policy's scheduler: DDPM, or DDIM (eta 0)."""
+    """The cached loop's update for a lattice's scheduler: DDPM, DDIM (eta 0), or a multistep solver's own."""
     if isinstance(scheduler, DDIMScheduler):
         return DDIMCoefficients.from_scheduler(scheduler, num_inference_steps)
-    return DDPMCoefficients.from_scheduler(scheduler, num_inference_steps)
+    if isinstance(scheduler, DDPMScheduler):
+        return DDPMCoefficients.from_scheduler(scheduler, num_inference_steps)
+    return SolverSteps(scheduler, num_inference_steps)
 
 
 def _clean_estimate(coeffs, k: int, out: torch.Tensor, sample: torch.Tensor, clip: bool = True) -> torch.Tensor:
@@ -150,12 +170,12 @@ class CachedDenoiser:
     def __init__(self, policy, schedule: Schedule):
         model = policy.model
         c = model.config
-        schedule.require_lattice(c.n_layer, policy.config.num_inference_steps)
+        scheduler = policy.lattice_scheduler(schedule)
         if model.training:
             raise RuntimeError("apply_schedule needs the policy in eval mode (call policy.eval())")
         self.model, self.schedule = model, schedule
-        self.coeffs = sampler_coefficients(policy.noise_scheduler, schedule.n_steps)
-        self.timesteps = policy.noise_scheduler.timesteps.clone()
+        self.coeffs = sampler_coefficients(scheduler, schedule.n_steps)
+        self.timesteps = scheduler.timesteps.clone()
         grid = schedule.mask()
         self.computed = [tuple(int(b) for b in grid[:, k].nonzero()[0]) for k in range(schedule.n_steps)]
         self.n_heads, self.n_emb = c.n_head, c.n_emb

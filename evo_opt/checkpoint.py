@@ -220,7 +220,7 @@ def _scheduler(sched_cfg: dict, source: str) -> tuple[str, dict]:
     """The diffusers scheduler a ``noise_scheduler`` cfg names (``_target_``; DDPM when none) and its arguments."""
     name = str(sched_cfg.get("_target_", "DDPMScheduler")).rsplit(".", 1)[-1]
     if name not in SCHEDULERS:
-        raise CheckpointError(f"{source}: noise scheduler {name}: the cache reproduces {' and '.join(SCHEDULERS)} only")
+        raise CheckpointError(f"{source}: noise scheduler {name}: the cache reproduces {', '.join(SCHEDULERS)} only")
     accepted = inspect.signature(SCHEDULERS[name].__init__).parameters
     unknown = sorted(set(sched_cfg) - set(accepted) - {"_target_"})
     if unknown:

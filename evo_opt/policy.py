@@ -23,12 +23,13 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 
 import torch
-from diffusers import DDIMScheduler, DDPMScheduler
+from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler, UniPCMultistepScheduler
 from diffusers.utils.torch_utils import randn_tensor
 from torch import nn
 from torch.nn import functional as F
 
 from evo_opt.model import DPTConfig, TransformerForDiffusion
+from evo_opt.schedule import SOLVERS, ScheduleError
 from evo_opt.vision import ObsEncoder, encoder_output_dim
 
 DP_SCHEDULER = dict(
@@ -38,8 +39,38 @@ DP_SCHEDULER = dict(
 
 # what the model outputs: the noise, the clean actions, or the velocity (diffusers' v-prediction)
 PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")
-# the diffusers schedulers a policy samples with: those whose update the cache reproduces exactly
-SCHEDULERS = {"DDPMScheduler": DDPMScheduler, "DDIMScheduler": DDIMScheduler}
+# the diffusers schedulers a checkpoint may name: those whose update the cache reproduces exactly
+MULTISTEP = (DPMSolverMultistepScheduler, UniPCMultistepScheduler)
+SCHEDULERS = {c.__name__: c for c in (DDPMScheduler, DDIMScheduler, *MULTISTEP)}
+# a schedule's solver (evo_opt.schedule.SOLVERS): a scheduler class and its options, the rest of its config the policy's
+SOLVER_SCHEDULERS = {
+    "ddpm": (DDPMScheduler, {}),
+    "ddim": (DDIMScheduler, {}),
+    "dpm++2m": (DPMSolverMultistepScheduler, {"algorithm_type": "dpmsolver++", "solver_order": 2}),
+    "dpm++3m": (DPMSolverMultistepScheduler, {"algorithm_type": "dpmsolver++", "solver_order": 3}),
+    "unipc": (UniPCMultistepScheduler, {"solver_order": 2}),
+}
+assert tuple(SOLVER_SCHEDULERS) == SOLVERS
+
+
+def solver_scheduler(base, solver: str):
+    """The diffusers scheduler ``solver`` names, on ``base``'s noise schedule, prediction type and clip of the
+    clean-action estimate: Diffusion Policy's ``clip_sample`` is, for the multistep solvers, diffusers' thresholding at
+    a fixed maximum, which clamps to ``[-clip_sample_range, clip_sample_range]``."""
+    cls, options = SOLVER_SCHEDULERS[solver]
+    cfg = base.config
+    if cls in MULTISTEP and not isinstance(base, MULTISTEP):
+        options = options | {"thresholding": cfg.clip_sample, "sample_max_value": cfg.clip_sample_range}
+    elif cls not in MULTISTEP and isinstance(base, MULTISTEP):
+        options = options | {"clip_sample": cfg.thresholding, "clip_sample_range": cfg.sample_max_value}
+    return cls.from_config(cfg, **options)
+
+
+def scheduler_step(scheduler, out: torch.Tensor, t, sample: torch.Tensor, generator) -> torch.Tensor:
+    """One diffusers update. Only DDPM draws noise: DDIM (eta 0) and the multistep solvers are deterministic."""
+    if isinstance(scheduler, DDPMScheduler):
+        return scheduler.step(out, t, sample, generator=generator).prev_sample
+    return scheduler.step(out, t, sample).prev_sample
 
 
 @dataclass(frozen=True)
@@ -76,7 +107,7 @@ class PolicyConfig:
         elif self.crop_shape is not None:
             raise ValueError("crop_shape needs obs_shapes (images to crop)")
         if self.scheduler_class not in SCHEDULERS:
-            raise ValueError(f"scheduler_class={self.scheduler_class!r}: the cache reproduces {' and '.join(SCHEDULERS)} only")
+            raise ValueError(f"scheduler_class={self.scheduler_class!r}: the cache reproduces {', '.join(SCHEDULERS)} only")
         if not 1 <= self.n_action_steps <= self.horizon - self.n_obs_steps + 1:
             raise ValueError(
                 f"n_action_steps={self.n_action_steps} must be in [1, horizon - n_obs_steps + 1 = "
@@ -162,11 +193,27 @@ class DiffusionPolicy(nn.Module):
 
     def with_ddim(self, num_inference_steps: int) -> "DiffusionPolicy":
         """The same weights sampled with diffusers' DDIM (eta 0) in fewer steps: the "fewer steps" peer."""
+        return self.with_solver("ddim", num_inference_steps)
+
+    def with_solver(self, solver: str, num_inference_steps: int) -> "DiffusionPolicy":
+        """The same weights sampled with ``solver`` (a name of :data:`evo_opt.schedule.SOLVERS`) in this many steps."""
         peer = DiffusionPolicy(replace(self.config, num_inference_steps=num_inference_steps), self.model)
         for name, module in self.named_children():  # the same modules, not copies
             setattr(peer, name, module)
-        peer.noise_scheduler = DDIMScheduler.from_config(self.noise_scheduler.config)
+        peer.noise_scheduler = solver_scheduler(self.noise_scheduler, solver)
         return peer.train(self.training)
+
+    def lattice_scheduler(self, schedule):
+        """A fresh scheduler that samples on ``schedule``'s lattice (see :meth:`evo_opt.schedule.Schedule.solver_on`),
+        its timesteps set."""
+        solver = schedule.solver_on(self.config.n_layer, self.config.num_inference_steps)
+        own = self.noise_scheduler
+        scheduler = type(own).from_config(own.config) if solver is None else solver_scheduler(own, solver)
+        if schedule.n_steps > scheduler.config.num_train_timesteps:
+            raise ScheduleError(f"a lattice of {schedule.n_steps} steps: the policy was trained on "
+                             f"{scheduler.config.num_train_timesteps} timesteps")
+        scheduler.set_timesteps(schedule.n_steps)
+        return scheduler
 
     # ---- inference ---------------------------------------------------------------------
     @torch.no_grad()
@@ -248,8 +295,7 @@ class DiffusionPolicy(nn.Module):
         scheduler = self.noise_scheduler
         scheduler.set_timesteps(self.config.num_inference_steps)
         for t in scheduler.timesteps:
-            eps = self.model(sample, t, cond)
-            sample = scheduler.step(eps, t, sample, generator=generator).prev_sample
+            sample = scheduler_step(scheduler, self.model(sample, t, cond), t, sample, generator)
         return sample
 
     # ---- training ----------------------------------------------------------------------

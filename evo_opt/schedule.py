@@ -29,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 KINDS = ("SA", "CA", "FFN")
+# the samplers a schedule's lattice may name (diffusers' schedulers, see evo_opt.policy.SOLVER_SCHEDULERS); a schedule
+# naming none samples with the policy's own sampler on its own lattice, or with DDIM on a shorter one
+SOLVERS = ("ddpm", "ddim", "dpm++2m", "dpm++3m", "unipc")
 FORMAT = "evo_opt.schedule/1"
 _UNIT_NAME = re.compile(r"^layers\.(\d+)\.(SA|CA|FFN)$")
 
@@ -58,10 +61,13 @@ class Schedule:
     positions: tuple[tuple[int, int], ...]
     n_layers: int = 8
     n_steps: int = 100
+    solver: str | None = None  # the lattice's sampler, a name of SOLVERS (None: see solver_on)
 
-    def __init__(self, positions, n_layers: int = 8, n_steps: int = 100, k: int | None = None):
+    def __init__(self, positions, n_layers: int = 8, n_steps: int = 100, k: int | None = None, solver: str | None = None):
         if n_layers < 1 or n_steps < 1:
             raise ScheduleError(f"lattice must be at least 1x1, got n_layers={n_layers}, n_steps={n_steps}")
+        if solver is not None and solver not in SOLVERS:
+            raise ScheduleError(f"unknown solver {solver!r}: expected one of {', '.join(SOLVERS)}")
         pairs = [(int(b), int(t)) for b, t in positions]
         n_units = 3 * n_layers
         for b, t in pairs:
@@ -89,6 +95,7 @@ class Schedule:
         object.__setattr__(self, "positions", tuple(unique))
         object.__setattr__(self, "n_layers", n_layers)
         object.__setattr__(self, "n_steps", n_steps)
+        object.__setattr__(self, "solver", solver)
 
     # ---- views -------------------------------------------------------------------------
     @property
@@ -119,8 +126,8 @@ class Schedule:
         return {unit_name(b): int(counts[b]) for b in range(self.n_units)}
 
     def signature(self) -> str:
-        """Stable identity of the canonical form (lattice size included)."""
-        text = f"{self.n_layers}x{self.n_steps}:" + ";".join(f"{b},{t}" for b, t in self.positions)
+        """Stable identity of the canonical form (lattice size and a named solver included)."""
+        text = (f"{self.solver}:" if self.solver else "") + f"{self.n_layers}x{self.n_steps}:" + ";".join(f"{b},{t}" for b, t in self.positions)
         return hashlib.sha1(text.encode()).hexdigest()
 
     def items(self) -> list[int]:
@@ -128,8 +135,9 @@ class Schedule:
         return [b * self.n_steps + t for b, t in self.positions]
 
     @classmethod
-    def from_items(cls, items, n_layers: int = 8, n_steps: int = 100, k: int | None = None) -> "Schedule":
-        return cls([divmod(int(i), n_steps) for i in items], n_layers, n_steps, k=k)
+    def from_items(cls, items, n_layers: int = 8, n_steps: int = 100, k: int | None = None,
+                   solver: str | None = None) -> "Schedule":
+        return cls([divmod(int(i), n_steps) for i in items], n_layers, n_steps, k=k, solver=solver)
 
     @staticmethod
     def required_items(n_layers: int = 8, n_steps: int = 100) -> list[int]:
@@ -145,36 +153,59 @@ class Schedule:
             )
         return self
 
+    def solver_on(self, n_layers: int, n_steps: int) -> str | None:
+        """The sampler this schedule runs with on a policy of ``n_layers`` layers sampling ``n_steps`` steps: None
+        (the policy's own, on its own lattice) or a name of SOLVERS; DDIM where it names none on a shorter lattice.
+
+            >>> Schedule.uniform(n_layers=1, n_steps=4, refreshes_per_unit=2).solver_on(1, 100)
+            'ddim'
+        """
+        if self.n_layers != n_layers:
+            raise ScheduleError(f"schedule lattice has {self.n_layers} layers, the policy {n_layers}")
+        if self.solver is not None or self.n_steps < n_steps:
+            return self.solver or "ddim"
+        if self.n_steps > n_steps:
+            raise ScheduleError(f"schedule lattice {self.n_layers} layers x {self.n_steps} steps names no solver and "
+                                f"has more steps than the policy samples ({n_steps}): say its solver (one of {', '.join(SOLVERS)})")
+        return None
+
+    def lattice_name(self) -> str:
+        """E.g. ``100 steps`` or ``dpm++2m 8 steps`` (for tables and logs)."""
+        return f"{self.solver + ' ' if self.solver else ''}{self.n_steps} steps"
+
     def is_full(self) -> bool:
         return self.k == self.n_units * self.n_steps
 
     # ---- constructors ------------------------------------------------------------------
     @classmethod
-    def full(cls, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
-        return cls([(b, t) for b in range(3 * n_layers) for t in range(n_steps)], n_layers, n_steps)
+    def full(cls, n_layers: int = 8, n_steps: int = 100, solver: str | None = None) -> "Schedule":
+        return cls([(b, t) for b in range(3 * n_layers) for t in range(n_steps)], n_layers, n_steps, solver=solver)
 
     @classmethod
-    def uniform(cls, n_layers: int = 8, n_steps: int = 100, refreshes_per_unit: int = 8) -> "Schedule":
+    def uniform(cls, n_layers: int = 8, n_steps: int = 100, refreshes_per_unit: int = 8,
+                solver: str | None = None) -> "Schedule":
         """Every unit refreshes together every ``n_steps / M`` steps (EfficientVLA-style)."""
         if not 1 <= refreshes_per_unit <= n_steps:
             raise ScheduleError(f"refreshes_per_unit must be in [1, {n_steps}], got {refreshes_per_unit}")
         steps = sorted({int(s) for s in np.floor(np.arange(refreshes_per_unit) * n_steps / refreshes_per_unit)})
-        return cls.together(steps, n_layers, n_steps)
+        return cls.together(steps, n_layers, n_steps, solver)
 
     @classmethod
-    def together(cls, steps, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+    def together(cls, steps, n_layers: int = 8, n_steps: int = 100, solver: str | None = None) -> "Schedule":
         """Every unit refreshes at the same ``steps`` (step 0 is added if missing)."""
-        return cls([(b, int(t)) for b in range(3 * n_layers) for t in sorted({0, *steps})], n_layers, n_steps)
+        return cls([(b, int(t)) for b in range(3 * n_layers) for t in sorted({0, *steps})], n_layers, n_steps,
+                   solver=solver)
 
     @classmethod
-    def random(cls, k: int, rng: np.random.Generator, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
+    def random(cls, k: int, rng: np.random.Generator, n_layers: int = 8, n_steps: int = 100,
+               solver: str | None = None) -> "Schedule":
         """Step 0 of every unit plus ``k - B`` positions drawn uniformly from the rest."""
         n_units = 3 * n_layers
         if not n_units <= k <= n_units * n_steps:
             raise ScheduleError(f"K={k} outside its valid range [{n_units}, {n_units * n_steps}]")
         free = np.array([(b, t) for b in range(n_units) for t in range(1, n_steps)])
         chosen = free[rng.choice(len(free), size=k - n_units, replace=False)]
-        return cls([(b, 0) for b in range(n_units)] + [tuple(p) for p in chosen], n_layers, n_steps)
+        return cls([(b, 0) for b in range(n_units)] + [tuple(p) for p in chosen], n_layers, n_steps, solver=solver)
 
     def cut_to(self, k: int, weights=None) -> "Schedule":
         """This schedule with ``k`` of its positions (step 0 of every unit kept): the next rung of a
@@ -202,7 +233,7 @@ class Schedule:
             for b in sorted(range(B), key=lambda b: (keep[b] - share[b], b))[: k - B - int(keep.sum())]:
                 keep[b] += 1
             kept = [(b, later[b][(2 * i + 1) * len(later[b]) // (2 * n)]) for b, n in enumerate(keep) for i in range(n)]
-        return Schedule([(b, 0) for b in range(B)] + kept, self.n_layers, self.n_steps, k=k)
+        return Schedule([(b, 0) for b in range(B)] + kept, self.n_layers, self.n_steps, k=k, solver=self.solver)
 
     def random_subset(self, k: int, rng: np.random.Generator) -> "Schedule":
         """``k`` of this schedule's positions: step 0 of every unit plus a uniform draw of the rest."""
@@ -210,7 +241,7 @@ class Schedule:
             raise ScheduleError(f"cannot cut a K={self.k} schedule to K={k}: K must be in [{self.n_units}, {self.k}]")
         later = [p for p in self.positions if p[1] > 0]
         kept = [later[i] for i in rng.choice(len(later), size=k - self.n_units, replace=False)]
-        return Schedule([(b, 0) for b in range(self.n_units)] + kept, self.n_layers, self.n_steps, k=k)
+        return Schedule([(b, 0) for b in range(self.n_units)] + kept, self.n_layers, self.n_steps, k=k, solver=self.solver)
 
     # ---- formats -----------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -218,6 +249,7 @@ class Schedule:
             "format": FORMAT,
             "n_layers": self.n_layers,
             "n_steps": self.n_steps,
+            **({"solver": self.solver} if self.solver else {}),
             "k": self.k,
             "signature": self.signature(),
             "units": {unit_name(b): self.steps_of(b) for b in range(self.n_units)},
@@ -238,7 +270,7 @@ class Schedule:
             raise ScheduleError(f"not a schedule: expected format {FORMAT!r} with 'units', or 'selected_block_timestep_pairs'")
         n_layers, n_steps = int(data["n_layers"]), int(data["n_steps"])
         positions = [(unit_index(name, n_layers), t) for name, steps in data["units"].items() for t in steps]
-        schedule = cls(positions, n_layers, n_steps, k=data.get("k"))
+        schedule = cls(positions, n_layers, n_steps, k=data.get("k"), solver=data.get("solver"))
         if "signature" in data and data["signature"] != schedule.signature():
             raise ScheduleError("schedule signature does not match its positions (file edited or corrupted)")
         return schedule
@@ -282,24 +314,38 @@ class Schedule:
     def from_spec(cls, text: str, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
         """A schedule file, a point of a frontier (``frontier.json#evo:M8``), or one generated on the lattice:
         ``uniform:M``, ``steps:t1,t2,...`` (every unit refreshes at these steps, step 0 included),
-        ``random:K[:seed]`` or ``full`` (the CLIs' ``--schedule``)."""
+        ``random:K[:seed]`` or ``full`` (the CLIs' ``--schedule``), each on another lattice with ``@solver:N``
+        (e.g. ``full@dpm++2m:8``: DPM-Solver++ 2M in 8 steps, uncached).
+
+            >>> Schedule.from_spec("uniform:2@unipc:4", n_layers=1).lattice_name()
+            'unipc 4 steps'
+        """
         path, hashed, key = text.rpartition("#")
         if hashed:
             return cls.from_frontier(path, key)
         kind, _, rest = text.partition(":")
+        solver = None
+        if kind.partition("@")[0] in ("full", "uniform", "steps", "random") and "@" in text:
+            text, _, lattice = text.partition("@")
+            solver, _, steps = lattice.rpartition(":")
+            if not steps.isdigit() or solver not in SOLVERS:
+                raise ScheduleError(f"@{lattice}: expected @<solver>:<steps> with a solver of {', '.join(SOLVERS)}, "
+                                    "e.g. @dpm++2m:8")
+            n_steps = int(steps)
+            kind, _, rest = text.partition(":")
         if kind == "full":
-            return cls.full(n_layers, n_steps)
+            return cls.full(n_layers, n_steps, solver)
         if kind == "uniform" and rest:
-            return cls.uniform(n_layers, n_steps, int(rest))
+            return cls.uniform(n_layers, n_steps, int(rest), solver)
         if kind == "steps" and rest:
             try:
                 steps = [int(t) for t in rest.split(",")]
             except ValueError:
                 raise ScheduleError(f"steps:{rest}: expected comma-separated step indices, e.g. steps:0,45,68") from None
-            return cls.together(steps, n_layers, n_steps)
+            return cls.together(steps, n_layers, n_steps, solver)
         if kind == "random" and rest:
             k, _, seed = rest.partition(":")
-            return cls.random(int(k), np.random.default_rng(int(seed or 0)), n_layers, n_steps)
+            return cls.random(int(k), np.random.default_rng(int(seed or 0)), n_layers, n_steps, solver)
         return cls.load(text, n_layers=n_layers, n_steps=n_steps)
 
     @classmethod

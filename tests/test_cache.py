@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from evo_opt.cache import CachedDenoiser, DDIMCoefficients, DDPMCoefficients, apply_schedule, remove_schedule
+from evo_opt.policy import scheduler_step, solver_scheduler
 from evo_opt.schedule import Schedule, ScheduleError
 
 OBS = torch.randn(3, 2, 18, generator=torch.Generator().manual_seed(7))
@@ -85,11 +86,56 @@ def test_full_schedule_on_a_ddim_lattice_reproduces_plain_ddim(tiny_policy, pred
     policy = read_as(tiny_policy, prediction_type).with_ddim(4)
     reference = predict(policy)["action_pred"]
     assert (reference - predict(tiny_policy)["action_pred"]).abs().max().item() > 1e-3  # DDIM-4 is not DDPM-10
-    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=4)):
-        cached = predict(policy)["action_pred"]
-    assert (cached - reference).abs().max().item() <= 1e-6
-    with pytest.raises(ScheduleError, match="2 layers x 10 steps does not match the policy"):
+    for host in (policy, read_as(tiny_policy, prediction_type)):  # the DDIM peer, or the policy as loaded
+        with apply_schedule(host, Schedule.full(n_layers=2, n_steps=4)):
+            cached = predict(host)["action_pred"]
+        assert (cached - reference).abs().max().item() <= 1e-6
+    with pytest.raises(ScheduleError, match="2 layers x 10 steps names no solver and has more steps than the policy"):
         apply_schedule(policy, Schedule.full(n_layers=2, n_steps=10))
+
+
+MULTISTEP_SOLVERS = pytest.mark.parametrize("solver", ["dpm++2m", "dpm++3m", "unipc"])
+
+
+@MULTISTEP_SOLVERS
+@EACH_PREDICTION_TYPE
+def test_full_schedule_on_a_solver_lattice_reproduces_the_uncached_solver(tiny_policy, solver, prediction_type):
+    """A schedule that names its solver runs on the policy as loaded; full, it is the uncached solver, query after
+    query (the multistep history is reset at each)."""
+    policy = read_as(tiny_policy, prediction_type)
+    peer = policy.with_solver(solver, 6)
+    reference = predict(peer)["action_pred"]
+    assert torch.equal(predict(peer)["action_pred"], reference)
+    assert (reference - predict(policy.with_ddim(6))["action_pred"]).abs().max().item() > 1e-4  # not DDIM
+    for host in (policy, peer):
+        with apply_schedule(host, Schedule.full(n_layers=2, n_steps=6, solver=solver)):
+            for _ in range(2):
+                assert (predict(host)["action_pred"] - reference).abs().max().item() <= 1e-6
+    assert policy.cache is None and type(policy.noise_scheduler).__name__ == "DDPMScheduler"
+
+
+@MULTISTEP_SOLVERS
+def test_sparse_schedule_on_a_solver_lattice_follows_eq1(tiny_policy, solver):
+    schedule = Schedule.random(17, np.random.default_rng(4), n_layers=2, n_steps=5, solver=solver)
+    with torch.no_grad():
+        expected = cached_by_definition(tiny_policy.with_solver(solver, 5), schedule, OBS, torch.Generator().manual_seed(5))
+    with apply_schedule(tiny_policy, schedule):
+        got = predict(tiny_policy, seed=5)["action_pred"]
+    assert (got - expected).abs().max().item() <= 1e-5
+
+
+@MULTISTEP_SOLVERS
+def test_a_solver_keeps_the_policys_noise_schedule_and_clip(tiny_policy, solver):
+    """Built from the policy's DDPM config: the same alphas and prediction type; its thresholding at a fixed maximum
+    is Diffusion Policy's clip of the clean-action estimate to [-1, 1]."""
+    base = tiny_policy.noise_scheduler
+    scheduler = solver_scheduler(base, solver)
+    assert torch.equal(scheduler.alphas_cumprod, base.alphas_cumprod)
+    assert scheduler.config.prediction_type == base.config.prediction_type
+    x0 = 3 * torch.randn(4, 16, 2, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(scheduler._threshold_sample(x0), x0.clamp(-1, 1))
+    unclipped = solver_scheduler(type(base).from_config(base.config, clip_sample=False), solver)
+    assert not unclipped.config.thresholding
 
 
 def test_sparse_schedule_on_a_ddim_lattice_follows_eq1(tiny_policy):
@@ -146,7 +192,7 @@ def cached_by_definition(policy, schedule, obs, generator):
                     cache[b] = branch(x)
                 x = x + cache[b]
         eps = model.head(model.ln_f(x))
-        sample = scheduler.step(eps, t, sample, generator=generator).prev_sample
+        sample = scheduler_step(scheduler, eps, t, sample, generator)
     return policy.action_normalizer.unnormalize(sample)
 
 
@@ -191,5 +237,5 @@ def test_plugin_leaves_policy_unchanged(tiny_policy):
 
 
 def test_lattice_mismatch_is_rejected(tiny_policy):
-    with pytest.raises(ScheduleError, match="does not match the policy"):
+    with pytest.raises(ScheduleError, match="schedule lattice has 8 layers, the policy 2"):
         apply_schedule(tiny_policy, Schedule.uniform())

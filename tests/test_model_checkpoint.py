@@ -171,6 +171,33 @@ def test_a_ddim_checkpoint_samples_with_ddim_on_its_own_lattice(tmp_path):
     assert again.config.scheduler_class == "DDIMScheduler" and torch.equal(act(again), reference)
 
 
+def test_a_dpm_solver_checkpoint_samples_with_it_on_its_own_lattice(tmp_path):
+    """A DP-T whose noise_scheduler is DPM-Solver++ loads; it samples as the DPM-Solver++ peer of the DDPM policy
+    (whose clip it names), the full schedule reproduces it, and a saved copy keeps it."""
+    from evo_opt.cache import apply_schedule
+    from evo_opt.schedule import Schedule
+
+    dpm = {k: v for k, v in DP_DDIM_SCHEDULER.items() if k not in ("clip_sample", "set_alpha_to_one")}
+    dpm |= {"_target_": "diffusers.DPMSolverMultistepScheduler", "algorithm_type": "dpmsolver++", "solver_order": 2,
+            "thresholding": True, "sample_max_value": 1.0}
+    cfg = {"policy": DP_POLICY_CFG | {"noise_scheduler": dpm, "num_inference_steps": 6}}
+    policy = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "dpm.ckpt", cfg), trust_pickle=True)
+    assert type(policy.noise_scheduler).__name__ == "DPMSolverMultistepScheduler"
+    obs = {"obs": torch.randn(2, 2, 18, generator=torch.Generator().manual_seed(1))}
+
+    def act(p):
+        return p.predict_action(obs, generator=torch.Generator().manual_seed(0))["action_pred"]
+
+    reference = act(policy)
+    ddpm = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "ddpm.ckpt", {"policy": DP_POLICY_CFG}), trust_pickle=True)
+    assert torch.allclose(act(ddpm.with_solver("dpm++2m", 6)), reference, atol=1e-6)
+    assert (act(ddpm.with_ddim(6)) - reference).abs().max().item() > 1e-4  # not DDIM
+    with apply_schedule(policy, Schedule.full(n_layers=2, n_steps=6)):
+        assert (act(policy) - reference).abs().max().item() <= 1e-6
+    save_policy(policy, tmp_path / "saved")
+    assert torch.equal(act(load_policy(tmp_path / "saved")), reference)
+
+
 def test_a_checkpoint_trained_without_ema_loads_its_model(tmp_path):
     cfg = {"policy": DP_POLICY_CFG, "training": {"use_ema": False}}
     state = dp_ema_state()
@@ -203,8 +230,9 @@ def test_an_unresolved_cfg_resolves_as_diffusion_policys_training_script_does(tm
     ({"_target_": "diffusion_policy.policy.diffusion_unet_lowdim_policy.DiffusionUnetLowdimPolicy", "model": {}},
      "policy class DiffusionUnetLowdimPolicy cannot be cached here: a UNet"),
     ({"_target_": "my.own.Policy"}, "policy class Policy cannot be cached here: only Diffusion Policy's DiffusionTransformerLowdimPolicy"),
-    (DP_POLICY_CFG | {"noise_scheduler": {"_target_": "diffusers.DPMSolverMultistepScheduler"}},
-     "noise scheduler DPMSolverMultistepScheduler: the cache reproduces DDPMScheduler and DDIMScheduler only"),
+    (DP_POLICY_CFG | {"noise_scheduler": {"_target_": "diffusers.EulerDiscreteScheduler"}},
+     "noise scheduler EulerDiscreteScheduler: the cache reproduces DDPMScheduler, DDIMScheduler, "
+     "DPMSolverMultistepScheduler, UniPCMultistepScheduler only"),
     (DP_POLICY_CFG | {"noise_scheduler": DP_DDIM_SCHEDULER | {"variance_type": "fixed_small"}},
      "noise scheduler DDIMScheduler takes no variance_type"),
     ({k: v for k, v in DP_POLICY_CFG.items() if k != "horizon"}, "its cfg.policy has no 'horizon'"),
