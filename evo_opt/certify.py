@@ -67,14 +67,14 @@ def frontier_plan(frontier: dict, methods, tries: int) -> list[dict]:
 
 
 def point_policy(policy, point: dict):
-    """The policy and schedule a frontier point runs: DDIM points sample with fewer steps, uncached."""
+    """The policy and schedule a frontier point runs: a solver's points sample with fewer steps, uncached; a
+    schedule runs on its own lattice."""
+    from evo_opt.frontier_outputs import UNCACHED_METHODS
     from evo_opt.schedule import Schedule
 
-    if point["method"] == "ddim":
-        return policy.with_ddim(point["n"]), None
-    schedule = Schedule.from_dict(point["schedule"])
-    peer = policy if schedule.n_steps == policy.config.num_inference_steps else policy.with_ddim(schedule.n_steps)
-    return peer, schedule
+    if point["method"] in UNCACHED_METHODS:
+        return policy.with_solver(point["method"], point["n"]), None
+    return policy, Schedule.from_dict(point["schedule"])
 
 
 def run(args, log=print) -> dict:
@@ -158,11 +158,13 @@ TABLE_BEGIN, TABLE_END = "<!-- certified:begin -->", "<!-- certified:end -->"
 
 def latency_ratio(folder: Path, record: dict) -> float | None:
     """The median one-thread latency speed-up of a certified point, from the frontier folder's latency JSONs
-    (``python -m evo_opt.latency``): matched by schedule signature, or by name for a DDIM point."""
+    (``python -m evo_opt.latency``): matched by schedule signature, or by name for an uncached solver's point."""
+    from evo_opt.frontier_outputs import UNCACHED_METHODS
+
     for path in sorted(folder.glob("latency_*.json")):
         data = json.loads(path.read_text())
         signature = (record.get("schedule") or {}).get("signature")
-        by_name = record["method"] == "ddim" and path.stem == "latency_" + record["key"].replace(":", "_")
+        by_name = record["method"] in UNCACHED_METHODS and path.stem == "latency_" + record["key"].replace(":", "_")
         if by_name or (signature and data.get("schedule_signature") == signature):
             return data.get("speedup_median")
     return None

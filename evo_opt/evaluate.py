@@ -262,6 +262,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     result.update(
         task=evaluator.task.name, schedule_k=None if schedule is None else schedule.k,
         schedule_signature=None if schedule is None else schedule.signature(),
+        schedule_lattice=None if schedule is None else schedule.lattice_name(),
         seed_start=seed_start, noise_seed=noise_seed, noise=noise, batch_size=evaluator.batch_size, workers=evaluator.workers,
         max_episode_steps=evaluator.max_episode_steps,
         per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],
@@ -325,7 +326,7 @@ def main(argv=None) -> int:
         policy = load_any_policy(args.checkpoint, trust_pickle=args.trust_pickle)
         schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, policy.config.num_inference_steps) if args.schedule else None
         if schedule is not None:
-            schedule.require_lattice(policy.config.n_layer, policy.config.num_inference_steps)
+            policy.lattice_scheduler(schedule)  # it runs on the policy as loaded, on its own lattice
         task = args.task or checkpoint_task(args.checkpoint)
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")

@@ -165,12 +165,13 @@ def main(argv=None) -> int:
         else:
             task = get_task(args.task) if args.task else None
             cfg = PolicyConfig(**hybrid_fields(task and task.obs_shapes, task.obs_dim if task else 18), action_dim=args.action_dim)
-        schedule = Schedule.from_spec(args.schedule, cfg.n_layer, cfg.num_inference_steps).require_lattice(cfg.n_layer, cfg.num_inference_steps)
+        schedule = Schedule.from_spec(args.schedule, cfg.n_layer, cfg.num_inference_steps)
+        schedule.solver_on(cfg.n_layer, cfg.num_inference_steps)  # it runs on the policy as loaded
     except (CheckpointError, ScheduleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     report = flops_report(cfg, schedule, args.batch) | {"gflops_encoder": encoder_flops(cfg, args.batch) / 1e9}
-    print(json.dumps(report | {"unit_counts": schedule.unit_counts()}, indent=1))
+    print(json.dumps(report | {"lattice": schedule.lattice_name(), "unit_counts": schedule.unit_counts()}, indent=1))
     return 0
 
 

@@ -39,7 +39,7 @@ import numpy as np
 import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, write_frontier
+from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief
 from evo_opt.run import _check_groups, check_study_settings, run_job, search
@@ -107,9 +107,9 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     points = []
     if {"efficientvla", "bac"} & set(f.methods):
         points += baseline_points(cfg, policy, objective, point, folder, log)
-    if "ddim" in f.methods:
+    for solver in (m for m in UNCACHED_METHODS if m in f.methods):
         for n in sorted(set(f.ddim_steps), reverse=True):
-            points.append(point(f"ddim:N{n}", lambda n=n: _uncached_record(policy, task, protocol, n)))
+            points.append(point(f"{solver}:N{n}", lambda s=solver, n=n: _uncached_record(policy, task, protocol, s, n)))
     points = [p for p in points if p is not None]  # report_only: the points not evaluated yet
     if "evo" in f.methods:
         points += ladder(cfg, policy, "evo", None, f.rungs, storage_url, folder, point, log)
@@ -322,13 +322,13 @@ def _schedule_record(objective, schedule, method: str, m: int) -> dict:
             "formal": result["mean_score"], "formal_ci95": result["ci95"], "schedule": schedule.to_dict(), "final": None}
 
 
-def _uncached_record(policy, task, protocol, n: int) -> dict:
+def _uncached_record(policy, task, protocol, solver: str, n: int) -> dict:
     from evo_opt.flops import reference_flops
     from evo_opt.objectives.rollout import RolloutObjective
 
-    peer = policy.with_ddim(n)
+    peer = policy.with_solver(solver, n)
     result = RolloutObjective(peer, task, 0, protocol).formal(None)
-    return {"key": f"ddim:N{n}", "method": "ddim", "m": None, "n": n, "k": None, "lattice": None,
+    return {"key": f"{solver}:N{n}", "method": solver, "m": None, "n": n, "k": None, "lattice": None,
             "gflops": reference_flops(peer.config) / 1e9, "formal": result["mean_score"], "formal_ci95": result["ci95"],
             "final": None}
 
@@ -339,8 +339,8 @@ def _with_final(p: dict, policy, task, protocol, point: Points, log) -> dict:
     from evo_opt.objectives.rollout import RolloutObjective
 
     log(f"final evaluation of {p['key']} ({protocol.final_groups} x {protocol.final_episodes}) ...")
-    peer = policy.with_ddim(p["n"]) if p["n"] else policy  # DDIM-N, or EVO on the DDIM-N lattice
-    schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None
+    schedule = Schedule.from_dict(p["schedule"]) if p.get("schedule") else None  # on its own lattice
+    peer = policy.with_solver(p["method"], p["n"]) if schedule is None else policy  # a solver in N steps, uncached
     return point.amend(p | {"final": brief(RolloutObjective(peer, task, 0, protocol).final(schedule, point.study))})
 
 

@@ -61,12 +61,11 @@ def _load(args):
                               action_dim=args.action_dim)
         policy = DiffusionPolicy.build(config).eval()
     c = policy.config
-    n_steps = args.ddim_steps or c.num_inference_steps
-    if args.schedule:
-        schedule = Schedule.from_spec(args.schedule, c.n_layer, n_steps)
-        if schedule.n_steps != n_steps:
-            raise ScheduleError(f"the schedule's lattice has {schedule.n_steps} steps, the policy samples {n_steps}"
-                                + ("" if args.ddim_steps else f" (--ddim-steps {schedule.n_steps} samples it with DDIM)"))
+    if args.schedule:  # a generated one on the DDIM lattice of --ddim-steps; a file or frontier point on its own
+        schedule = Schedule.from_spec(args.schedule, c.n_layer, args.ddim_steps or c.num_inference_steps)
+        if args.ddim_steps and schedule.n_steps != args.ddim_steps:
+            raise ScheduleError(f"the schedule's lattice has {schedule.n_steps} steps, --ddim-steps {args.ddim_steps}")
+        policy.lattice_scheduler(schedule)
     elif args.ddim_steps:
         return policy, None
     else:
@@ -83,7 +82,7 @@ def worker(args) -> dict:
     runs = {}
     order = ["uncached", "cached"] if args.process_index % 2 == 0 else ["cached", "uncached"]
     for name in order:
-        fast = policy.with_ddim(args.ddim_steps) if name == "cached" and args.ddim_steps else policy
+        fast = policy.with_ddim(args.ddim_steps) if name == "cached" and args.ddim_steps and schedule is None else policy
         if name == "cached" and schedule is not None:
             apply_schedule(fast, schedule)
         runs[name] = time_calls(fast, obs, args.warmup, args.iters, args.device)
@@ -94,15 +93,17 @@ def worker(args) -> dict:
 def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None = None) -> dict:
     """Timings and FLOPs of the fast policy (a schedule, DDIM with fewer steps, or a schedule on a DDIM
     lattice) against full precision."""
-    fast_cfg = replace(policy_cfg, num_inference_steps=ddim_steps) if ddim_steps else policy_cfg
     full = reference_flops(policy_cfg)
-    fast = reference_flops(fast_cfg) if schedule is None else schedule_flops(fast_cfg, schedule)
+    if schedule is None:
+        fast = reference_flops(replace(policy_cfg, num_inference_steps=ddim_steps) if ddim_steps else policy_cfg)
+    else:
+        fast = schedule_flops(policy_cfg, schedule)  # on the schedule's lattice
     costs = {"gflops_uncached": full / 1e9, "gflops_cached": fast / 1e9, "flops_ratio": full / fast,
              "gflops_encoder": encoder_flops(policy_cfg) / 1e9}  # in both: a hybrid's encoder, once per query
     if ddim_steps:
         costs["ddim_steps"] = ddim_steps
     if schedule is not None:
-        costs.update(k=schedule.k, mean_refreshes=schedule.mean_refreshes)
+        costs.update(k=schedule.k, mean_refreshes=schedule.mean_refreshes, lattice=schedule.lattice_name())
     out = {"processes": len(results), "threads": results[0]["threads"], **costs}
     for name in ("uncached", "cached"):
         per_process = [statistics.mean(r[name]) for r in results]
@@ -167,8 +168,8 @@ def main(argv=None) -> int:
           f"torch threads {summary['threads']}")
     print(f"uncached: mean {u['mean_ms']:.1f} ms  median {u['median_ms']:.1f} ms  {u['hz']:.2f} Hz  "
           f"{summary['gflops_uncached']:.2f} GFLOP")
-    fast_name = " ".join(([f"DDIM {args.ddim_steps} steps"] if args.ddim_steps else [])
-                         + ([] if schedule is None else [f"cached K={schedule.k}"]))
+    fast_name = (f"DDIM {args.ddim_steps} steps" if schedule is None
+                 else f"cached K={schedule.k} ({schedule.lattice_name()})")
     print(f"{fast_name}: mean {c['mean_ms']:.1f} ms  median {c['median_ms']:.1f} ms  {c['hz']:.2f} Hz  "
           f"{summary['gflops_cached']:.2f} GFLOP")
     print(f"speedup: {summary['speedup_mean']:.2f}x (mean), {summary['speedup_median']:.2f}x (median); "

@@ -161,7 +161,8 @@ class Schedule:
             'ddim'
         """
         if self.n_layers != n_layers:
-            raise ScheduleError(f"schedule lattice has {self.n_layers} layers, the policy {n_layers}")
+            raise ScheduleError(f"schedule lattice {self.n_layers} layers x {self.n_steps} steps does not match the policy "
+                                f"({n_layers} layers)")
         if self.solver is not None or self.n_steps < n_steps:
             return self.solver or "ddim"
         if self.n_steps > n_steps:

@@ -15,13 +15,15 @@ from evo_opt.cli import Parser, count, output_file, positive_int, write_json
 
 
 def schedule_for(spec: str, config):
-    """The schedule ``spec`` on the policy's lattice, checked; None for ``full`` (the uncached policy)."""
+    """The schedule ``spec`` (on the policy's lattice, or the one it names), checked; None for ``full`` (the uncached
+    policy)."""
     from evo_opt.schedule import Schedule
 
     if spec == "full":
         return None
-    return Schedule.from_spec(spec, config.n_layer, config.num_inference_steps).require_lattice(config.n_layer,
-                                                                                                config.num_inference_steps)
+    schedule = Schedule.from_spec(spec, config.n_layer, config.num_inference_steps)
+    schedule.solver_on(config.n_layer, config.num_inference_steps)
+    return schedule
 
 
 def score(checkpoint: str, spec: str, episodes: int, seed_start: int, threads) -> dict:

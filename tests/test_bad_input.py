@@ -60,6 +60,7 @@ def workspace(tmp_path_factory):
     (root / "empty.txt").write_text("# nothing but a comment\n\n")
     (root / "wrong_k.json").write_text(json.dumps(good.to_dict() | {"k": 99}))
     Schedule.uniform(n_layers=8, n_steps=100).save(root / "paper_lattice.json")
+    Schedule.uniform(n_layers=2, n_steps=20).save(root / "long_lattice.json")
     torch.save({"cfg": {}, "state_dicts": {}}, root / "dp.ckpt")
     (root / "runs").mkdir()
     return root
@@ -93,7 +94,11 @@ CASES = [
     ("duplicate position", lambda ws: evaluate_cli(ws, "duplicate.json"), "duplicate position layers.0.SA step 5"),
     ("unit without step 0", lambda ws: evaluate_cli(ws, "no_step0.json"), "step 0 missing for 1 unit(s), e.g. layers.1.FFN"),
     ("edited schedule (signature mismatch)", lambda ws: evaluate_cli(ws, "edited.json"), "signature does not match"),
-    ("schedule for another lattice", lambda ws: evaluate_cli(ws, "paper_lattice.json"), "does not match the policy (2 layers x 10 steps)"),
+    ("schedule for another lattice", lambda ws: evaluate_cli(ws, "paper_lattice.json"), "does not match the policy (2 layers)"),
+    ("schedule with more steps than the policy, no solver", lambda ws: evaluate_cli(ws, "long_lattice.json"),
+     "2 layers x 20 steps names no solver and has more steps than the policy samples (10)"),
+    ("unknown solver of a generated schedule", lambda ws: evaluate_cli(ws, "uniform:2@euler:4"),
+     "@euler:4: expected @<solver>:<steps> with a solver of ddpm, ddim, dpm++2m, dpm++3m, unipc"),
     ("missing schedule file", lambda ws: evaluate_cli(ws, "absent.json"), "cannot read schedule"),
     ("schedule file not UTF-8", lambda ws: evaluate_cli(ws, "latin1.txt"), "latin1.txt: not UTF-8 text"),
     ("schedule table with no line", lambda ws: evaluate_cli(ws, "empty.txt"), "empty.txt: no schedule in it"),
@@ -147,7 +152,7 @@ CASES = [
     ("checkpoint file of a policy folder", lambda ws: evaluate_cli(ws, None, "ckpt/model.safetensors"), "is a file of a policy folder; pass the folder"),
     ("flops checkpoint that is a file", lambda ws: ["-m", "evo_opt.flops", "--checkpoint", str(ws / "good.json")], "is a file, not a policy folder"),
     ("flops schedule for another lattice", lambda ws: ["-m", "evo_opt.flops", "--checkpoint", str(ws / "ckpt"), "--schedule", str(ws / "paper_lattice.json")],
-     "does not match the policy (2 layers x 10 steps)"),
+     "does not match the policy (2 layers)"),
     ("flops batch of zero", lambda ws: ["-m", "evo_opt.flops", "--batch", "0"], "argument --batch: expected a positive integer, got 0"),
     ("latency iterations not a number", lambda ws: ["-m", "evo_opt.latency", "--iters", "x"], "argument --iters: expected a positive integer, got 'x'"),
     ("latency JSON in a missing folder", lambda ws: ["-m", "evo_opt.latency", "--json", str(ws / "no" / "l.json")], "argument --json: folder"),

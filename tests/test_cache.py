@@ -237,5 +237,5 @@ def test_plugin_leaves_policy_unchanged(tiny_policy):
 
 
 def test_lattice_mismatch_is_rejected(tiny_policy):
-    with pytest.raises(ScheduleError, match="schedule lattice has 8 layers, the policy 2"):
+    with pytest.raises(ScheduleError, match=r"schedule lattice 8 layers x 100 steps does not match the policy \(2 layers\)"):
         apply_schedule(tiny_policy, Schedule.uniform())

@@ -40,6 +40,20 @@ def test_flops_on_a_ddim_lattice_match_flop_counter(tiny_policy):
         assert counted(lambda: policy.predict_action(obs)) == schedule_flops(policy.config, schedule, 2)
 
 
+@pytest.mark.parametrize("solver", ["dpm++2m", "dpm++3m", "unipc"])
+def test_flops_on_a_solver_lattice_match_flop_counter(tiny_policy, solver):
+    """A multistep solver in N steps costs N steps of the reference loop (its update is elementwise, not counted);
+    a schedule naming it counts on B x N, applied to the policy as loaded."""
+    from dataclasses import replace
+
+    policy, obs = tiny_policy.with_solver(solver, 4), {"obs": torch.randn(2, 2, 18)}
+    assert counted(lambda: policy.predict_action(obs)) == reference_flops(replace(tiny_policy.config, num_inference_steps=4), 2)
+    for k in (24, 11):
+        schedule = Schedule.random(k, np.random.default_rng(k), n_layers=2, n_steps=4, solver=solver)
+        apply_schedule(tiny_policy, schedule)
+        assert counted(lambda: tiny_policy.predict_action(obs)) == schedule_flops(tiny_policy.config, schedule, 2)
+
+
 def test_branch_kinds_cost_differently():
     u = unit_flops(PolicyConfig(obs_dim=18, action_dim=2))
     assert u.ffn > u.sa > u.ca > 0

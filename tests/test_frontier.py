@@ -114,13 +114,14 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
     assert result["format"] == FORMAT and result["task"] == "pusht"
     assert result["q_base"] == 0.0 and result["target"] == -1.0
     keys = {p["key"] for p in result["points"]}
-    assert keys == {"efficientvla:M4", "efficientvla:M2", "bac:M4", "bac:M2", "ddim:N2", "evo:M4", "evo:M2",
-                    "evo_ddim:M3", "evo_ddim:M2"}
+    solvers = ("ddim", "dpm++2m", "dpm++3m", "unipc")
+    assert keys == {"efficientvla:M4", "efficientvla:M2", "bac:M4", "bac:M2", *(f"{s}:N2" for s in solvers), "evo:M4",
+                    "evo:M2", "evo_ddim:M3", "evo_ddim:M2"}
     for p in result["points"]:
         assert p["method"] in METHODS and p["accepted"] is True and p["gflops"] > 0 and 0 <= p["formal"] <= 1
-        assert (p["k"] is None) == (p["method"] == "ddim")
-    assert result["cheapest_accepted"] == {"efficientvla": "efficientvla:M2", "bac": "bac:M2", "ddim": "ddim:N2",
-                                           "evo": "evo:M2", "evo_ddim": "evo_ddim:M2"}
+        assert (p["k"] is None) == (p["method"] in solvers)
+    assert result["cheapest_accepted"] == {"efficientvla": "efficientvla:M2", "bac": "bac:M2", "evo": "evo:M2",
+                                           "evo_ddim": "evo_ddim:M2", **{s: f"{s}:N2" for s in solvers}}
     cheapest = {p["key"]: p for p in result["points"]}
     assert all(cheapest[key]["final"]["n_episodes"] == 2 for key in result["cheapest_accepted"].values())
     assert result["full"]["formal"] == 0.0 and result["full"]["final"]["n_episodes"] == 2
@@ -287,7 +288,7 @@ def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating
 
 
 def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
-    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, evo_ddim"),
+    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo_ddim"),
                             ("frontier.rungs=[8,0]", "frontier.rungs=[8, 0]: expected a list of positive integers"),
                             ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
                             ("frontier.descent_seeds=0", "frontier.descent_seeds=0: expected a positive integer"),

@@ -23,7 +23,14 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     c = json.loads((tmp_path / "c.json").read_text())
     assert c["ddim_steps"] == 5 and c["k"] == 12 and c["gflops_uncached"] == a["gflops_uncached"]
     assert c["flops_ratio"] > a["flops_ratio"]  # the same 2 refreshes per unit, on a lattice half as long
-    assert latency_main(common + ["--schedule", str(tmp_path / "lattice.json")]) == 2  # its lattice is not the policy's
+    # the schedule carries its lattice: without --ddim-steps it runs as it is; a solver's lattice likewise
+    assert latency_main(common + ["--schedule", str(tmp_path / "lattice.json"), "--json", str(tmp_path / "d.json")]) == 0
+    d = json.loads((tmp_path / "d.json").read_text())
+    assert d["flops_ratio"] == c["flops_ratio"] and d["lattice"] == "5 steps"
+    assert latency_main(common + ["--schedule", "uniform:2@dpm++2m:5", "--json", str(tmp_path / "e.json")]) == 0
+    e = json.loads((tmp_path / "e.json").read_text())
+    assert e["flops_ratio"] == c["flops_ratio"] and e["lattice"] == "dpm++2m 5 steps"
+    assert latency_main(common + ["--ddim-steps", "4", "--schedule", str(tmp_path / "lattice.json")]) == 2
     # the report's wall-clock table reads both files
     from evo_opt.report import main as report_main
 

@@ -88,3 +88,25 @@ def test_wrong_k_and_bad_inputs(tmp_path):
         Schedule.load(tmp_path / "edited.json")
     with pytest.raises(ScheduleError, match="cannot read schedule"):
         Schedule.load(tmp_path / "absent.json")
+
+
+def test_a_schedule_carries_its_lattice():
+    """The solver travels with the schedule through its file, cuts and signature; a schedule naming none keeps the
+    signature it always had (every committed schedule file's stored signature is checked on load)."""
+    plain = Schedule.uniform(n_layers=2, n_steps=8, refreshes_per_unit=4)
+    dpm = Schedule.uniform(n_layers=2, n_steps=8, refreshes_per_unit=4, solver="dpm++2m")
+    assert dpm.positions == plain.positions and dpm.signature() != plain.signature() and dpm != plain
+    assert "solver" not in plain.to_dict() and Schedule.from_dict(dpm.to_dict()) == dpm
+    assert dpm.cut_to(9).solver == "dpm++2m" and dpm.random_subset(9, np.random.default_rng(0)).solver == "dpm++2m"
+    assert Schedule.from_spec("steps:0,3@dpm++2m:8", n_layers=2) == Schedule.together([3], 2, 8, solver="dpm++2m")
+    assert Schedule.from_spec("full@ddim:4", n_layers=2) == Schedule.full(2, 4, "ddim")
+    # where it runs: its solver; else the policy's own sampler on its own lattice, DDIM on a shorter one
+    assert (dpm.solver_on(2, 100), plain.solver_on(2, 8), plain.solver_on(2, 100)) == ("dpm++2m", None, "ddim")
+    with pytest.raises(ScheduleError, match="names no solver and has more steps than the policy samples"):
+        plain.solver_on(2, 4)
+    with pytest.raises(ScheduleError, match=r"does not match the policy \(8 layers\)"):
+        plain.solver_on(8, 8)
+    with pytest.raises(ScheduleError, match="unknown solver 'euler'"):
+        Schedule.full(2, 4, solver="euler")
+    with pytest.raises(ScheduleError, match="expected @<solver>:<steps>"):
+        Schedule.from_spec("uniform:2@dpm++2m", n_layers=2)

@@ -8,8 +8,9 @@ defaults:
   - _self_
 
 frontier:
-  # the methods to run: evo (the ladder of searches), efficientvla, bac, ddim, evo_ddim (EVO on a DDIM lattice)
-  methods: [efficientvla, bac, ddim, evo, evo_ddim]
+  # the methods to run: evo (the ladder of searches), efficientvla, bac, the uncached solvers in fewer steps
+  # (ddim, dpm++2m, dpm++3m: DPM-Solver++ multistep of order 2 / 3, unipc: UniPC), evo_ddim (EVO on a DDIM lattice)
+  methods: [efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo, evo_ddim]
   # budgets M (refreshes per unit on average, K = B * M), searched from the most expensive down
   rungs: [32, 24, 16, 12, 10, 8]
   # evaluated schedules per rung; the ladder stops at the first rung that reaches it without an accepted schedule
@@ -20,8 +21,9 @@ frontier:
   # seeds of a rung from the schedule accepted above: its cut by `descent` (verified formally at once)
   # and descent_seeds - 1 random cuts of it, so the GA's first generation starts near it
   descent_seeds: 10
-  # DDIM step counts of the "fewer steps" method
-  ddim_steps: [32, 24, 16, 12, 10, 8]
+  # step counts of the uncached solvers ("fewer steps" methods), each clipping the clean-action estimate as the
+  # policy's own sampler does
+  ddim_steps: [32, 24, 16, 12, 10, 8, 6, 4, 3, 2]
   # EVO on a DDIM lattice: the policy sampled with DDIM at lattice_steps, searched at M in lattice_rungs
   # (K = B * M there costs about as much as DDIM with M steps)
   lattice_steps: 16
