@@ -101,6 +101,7 @@ def run(args, log=print) -> dict:
             raise ValueError(f"{args.frontier}: no accepted point to certify")
     else:
         schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, args.ddim_steps or policy.config.num_inference_steps)
+        policy.lattice_scheduler(schedule)  # it runs on its own lattice
         plan = [{"key": f"schedule:{schedule.signature()[:12]}", "method": "schedule", "schedule": schedule.to_dict(),
                  "gflops": None}]
     protocol = Protocol(noise="episode", batch_size=args.batch_size, env_workers=args.workers,
@@ -220,7 +221,7 @@ def main(argv=None) -> int:
                         help=f"with --table: the file whose {TABLE_BEGIN} ... {TABLE_END} block it replaces")
     parser.add_argument("--checkpoint", help="policy folder (with --schedule)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--ddim-steps", type=positive_int, default=None, help="the schedule's lattice is a DDIM one of this many steps")
+    parser.add_argument("--ddim-steps", type=positive_int, default=None, help="a generated schedule's lattice is DDIM's of this many steps (a file or frontier point carries its own)")
     parser.add_argument("--methods", type=lambda s: s.split(","), default=None, help="frontier methods, comma-separated (default: all)")
     parser.add_argument("--tries", type=positive_int, default=2, help="frontier points per method at most, cheapest first")
     parser.add_argument("--margin", type=float, default=0.03, help="relative margin: keeps >= 1 - margin (default 0.03)")

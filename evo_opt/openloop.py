@@ -98,7 +98,7 @@ def main(argv=None) -> int:
 
         pc = policy.config
         for row in tqdm(searched, desc="open-loop errors", disable=None):
-            row["openloop_error"] = bank.error(policy, Schedule.from_items(row["items"], pc.n_layer, pc.num_inference_steps))
+            row["openloop_error"] = bank.error(policy, Schedule.from_items(row["items"], pc.n_layer, row["n_steps"]))
         result = _result(args, task, len(bank.obs), searched)
         write_json(args.json, result)
         _report(result, "searched schedules", args.json)
@@ -162,7 +162,7 @@ def _kept_rows(args, task: str, protocol: dict) -> list[dict]:
 def searched_rows(run_dirs: list[str], checkpoint: str) -> list[dict]:
     """Every evaluated schedule of the searches in ``run_dirs`` (once per schedule: its first evaluation), with its
     quick score, its search and the search's sampler as its kind; the searches must be of ``checkpoint``'s weights
-    on its own lattice."""
+    (on any lattice: a schedule runs on its own, and its open-loop error is taken against full precision)."""
     from optuna.trial import TrialState
 
     from evo_opt.checkpoint import weights_digest
@@ -176,15 +176,13 @@ def searched_rows(run_dirs: list[str], checkpoint: str) -> list[dict]:
         settings = study.user_attrs.get("settings") or {}
         if record.get("weights_sha256") != digest:
             raise ValueError(f"{run_dir}: its search is of other weights than {checkpoint}")
-        if (settings.get("study") or {}).get("ddim_steps") is not None:
-            raise ValueError(f"{run_dir}: its search ran on a DDIM lattice; the open-loop error is taken on the policy's own")
         for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
             schedule = schedule_of(trial)
             if schedule.signature() not in seen:
                 seen.add(schedule.signature())
                 rows.append({"kind": record["sampler"], "study": record["study"], "trial": trial.number, "k": schedule.k,
-                             "signature": schedule.signature(), "items": schedule.items(), "quick": trial.value,
-                             "quick_protocol": settings["study"]["protocol"]})
+                             "signature": schedule.signature(), "items": schedule.items(), "n_steps": schedule.n_steps,
+                             "quick": trial.value, "quick_protocol": settings["study"]["protocol"]})
     if not rows:
         raise ValueError(f"no evaluated schedule in {', '.join(run_dirs)}")
     return rows

@@ -139,6 +139,12 @@ def test_the_probe_scores_the_schedules_a_search_evaluated_without_rollouts(tiny
     assert rows[2]["openloop_error"] < 1e-12 < rows[0]["openloop_error"]  # the full schedule is the uncached policy
     assert result["spearman"]["all"] == pytest.approx(-1.0)  # less error, higher score, on these three
     assert "| all | 3 | -1.000 |" in capsys.readouterr().out
+    # a schedule of a search on a DDIM lattice runs on its own: its error is DDIM-5's against full precision
+    study.add_trial(optuna.trial.create_trial(value=0.3, user_attrs=seed_attrs(Schedule.full(2, 5), "seed")))
+    assert main(["--checkpoint", str(tiny_checkpoint), "--from-study", str(run), "--bank-episodes", "1",
+                 "--threads", "1", "--json", str(out)]) == 0
+    ddim = json.loads(out.read_text())["rows"][3]
+    assert (ddim["trial"], ddim["n_steps"]) == (4, 5) and ddim["openloop_error"] > 1e-6
     # a search of other weights, or none at all, is refused in one line before any rollout
     record = json.loads((run / "run.json").read_text())
     (run / "run.json").write_text(json.dumps({**record, "weights_sha256": "0" * 64}))
