@@ -262,7 +262,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     result.update(
         task=evaluator.task.name, schedule_k=None if schedule is None else schedule.k,
         schedule_signature=None if schedule is None else schedule.signature(),
-        schedule_lattice=None if schedule is None else schedule.lattice_name(),
+        schedule_lattice=None if schedule is None else schedule.lattice_name(policy.config.num_inference_steps),
         seed_start=seed_start, noise_seed=noise_seed, noise=noise, batch_size=evaluator.batch_size, workers=evaluator.workers,
         max_episode_steps=evaluator.max_episode_steps,
         per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],

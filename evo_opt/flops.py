@@ -171,7 +171,7 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     report = flops_report(cfg, schedule, args.batch) | {"gflops_encoder": encoder_flops(cfg, args.batch) / 1e9}
-    print(json.dumps(report | {"lattice": schedule.lattice_name(), "unit_counts": schedule.unit_counts()}, indent=1))
+    print(json.dumps(report | {"lattice": schedule.lattice_name(cfg.num_inference_steps), "unit_counts": schedule.unit_counts()}, indent=1))
     return 0
 
 

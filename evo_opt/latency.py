@@ -103,7 +103,7 @@ def summarize(results: list[dict], policy_cfg, schedule, ddim_steps: int | None 
     if ddim_steps:
         costs["ddim_steps"] = ddim_steps
     if schedule is not None:
-        costs.update(k=schedule.k, mean_refreshes=schedule.mean_refreshes, lattice=schedule.lattice_name())
+        costs.update(k=schedule.k, mean_refreshes=schedule.mean_refreshes, lattice=schedule.lattice_name(policy_cfg.num_inference_steps))
     out = {"processes": len(results), "threads": results[0]["threads"], **costs}
     for name in ("uncached", "cached"):
         per_process = [statistics.mean(r[name]) for r in results]
@@ -169,7 +169,7 @@ def main(argv=None) -> int:
     print(f"uncached: mean {u['mean_ms']:.1f} ms  median {u['median_ms']:.1f} ms  {u['hz']:.2f} Hz  "
           f"{summary['gflops_uncached']:.2f} GFLOP")
     fast_name = (f"DDIM {args.ddim_steps} steps" if schedule is None
-                 else f"cached K={schedule.k} ({schedule.lattice_name()})")
+                 else f"cached K={schedule.k} ({schedule.lattice_name(policy.config.num_inference_steps)})")
     print(f"{fast_name}: mean {c['mean_ms']:.1f} ms  median {c['median_ms']:.1f} ms  {c['hz']:.2f} Hz  "
           f"{summary['gflops_cached']:.2f} GFLOP")
     print(f"speedup: {summary['speedup_mean']:.2f}x (mean), {summary['speedup_median']:.2f}x (median); "

@@ -170,9 +170,11 @@ class Schedule:
                                 f"has more steps than the policy samples ({n_steps}): say its solver (one of {', '.join(SOLVERS)})")
         return None
 
-    def lattice_name(self) -> str:
-        """E.g. ``100 steps`` or ``dpm++2m 8 steps`` (for tables and logs)."""
-        return f"{self.solver + ' ' if self.solver else ''}{self.n_steps} steps"
+    def lattice_name(self, policy_steps: int | None = None) -> str:
+        """E.g. ``100 steps`` (the policy's own sampler) or ``dpm++2m 8 steps``; given the steps the policy samples, the
+        solver it runs with there (``ddim 4 steps``)."""
+        solver = self.solver if policy_steps is None else self.solver_on(self.n_layers, policy_steps)
+        return f"{solver + ' ' if solver else ''}{self.n_steps} steps"
 
     def is_full(self) -> bool:
         return self.k == self.n_units * self.n_steps

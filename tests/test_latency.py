@@ -26,7 +26,7 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     # the schedule carries its lattice: without --ddim-steps it runs as it is; a solver's lattice likewise
     assert latency_main(common + ["--schedule", str(tmp_path / "lattice.json"), "--json", str(tmp_path / "d.json")]) == 0
     d = json.loads((tmp_path / "d.json").read_text())
-    assert d["flops_ratio"] == c["flops_ratio"] and d["lattice"] == "5 steps"
+    assert d["flops_ratio"] == c["flops_ratio"] and d["lattice"] == "ddim 5 steps"
     assert latency_main(common + ["--schedule", "uniform:2@dpm++2m:5", "--json", str(tmp_path / "e.json")]) == 0
     e = json.loads((tmp_path / "e.json").read_text())
     assert e["flops_ratio"] == c["flops_ratio"] and e["lattice"] == "dpm++2m 5 steps"
