@@ -59,13 +59,17 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
         )
         return sampler, None
     encoding = ENCODINGS[s.encoding](n_units * n_steps, k, required)
-    if s.name == "random":
+    algorithm = s.get("algorithm", s.name)  # the stock Optuna sampler over the encoding
+    if algorithm == "random":
         return optuna.samplers.RandomSampler(seed=cfg.seed), encoding
-    if s.name == "tpe":
-        return optuna.samplers.TPESampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials), encoding
-    if s.name == "nsga2":
+    if algorithm == "tpe":
+        return optuna.samplers.TPESampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials,
+                                          multivariate=s.get("multivariate", False)), encoding
+    if algorithm == "nsga2":
         return optuna.samplers.NSGAIISampler(seed=cfg.seed, population_size=s.population_size), encoding
-    raise ValueError(f"unknown sampler {s.name!r}")
+    if algorithm == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials), encoding
+    raise ValueError(f"unknown sampler {algorithm!r}")
 
 
 def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:

@@ -11,7 +11,8 @@ import numpy as np
 import optuna
 import pytest
 
-from evo_opt.samplers.encodings import IndexEncoding, PriorityEncoding
+from evo_opt.samplers.encodings import (IndexEncoding, PriorityEncoding, StepSetEncoding, StepWarpEncoding, UnitWarpEncoding,
+                                       warp_steps)
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -275,3 +276,59 @@ def test_an_operator_whose_draws_are_all_seen_gives_way_to_a_random_individual()
     assert len(set(drawn)) == 30 and all(len(d) == 2 * rows and set(required) <= set(d) for d in drawn)
     first = [t.user_attrs[ORIGIN_KEY] for t in study.trials[:8]]
     assert first.count("structured") == 3 and first[-1] == "random"  # slot 7 asked for a 4th structured one
+
+
+STEP_ENCODINGS = [StepSetEncoding, StepWarpEncoding, UnitWarpEncoding]
+STOCK_SAMPLERS = {"random": optuna.samplers.RandomSampler, "tpe": optuna.samplers.TPESampler,
+                  "nsga2": optuna.samplers.NSGAIISampler, "cmaes": optuna.samplers.CmaEsSampler}
+
+
+@pytest.mark.parametrize("encoding, sampler", [(e, s) for e in STEP_ENCODINGS for s in STOCK_SAMPLERS
+                                               if not (s == "cmaes" and e is StepSetEncoding)])  # CMA-ES: the warps
+def test_step_encodings_give_exactly_k_on_the_lattice_reproducibly(encoding, sampler):
+    """Every point of a step encoding's space is a valid schedule of exactly K; the shared ones put every unit at the
+    same steps; a study is reproducible from its seed. (The stand-in objective: a hidden good step set.)"""
+    enc = encoding(ROWS * STEPS, K_LATTICE, LATTICE_REQUIRED)
+    good = {0, 2, 5}
+
+    def study(seed):
+        st = optuna.create_study(direction="maximize", sampler=STOCK_SAMPLERS[sampler](seed=seed))
+        drawn = []
+
+        def objective(trial):
+            items = enc.suggest(trial)
+            assert lattice_valid(items)
+            if encoding is not UnitWarpEncoding:
+                assert len(set(steps_per_unit(items))) == 1  # one shared step set
+            drawn.append(items)
+            return float(np.mean([len(good & set(steps)) for steps in steps_per_unit(items)]))
+
+        st.optimize(objective, n_trials=16)
+        return drawn
+
+    a, b = study(0), study(0)
+    assert a == b and len({tuple(x) for x in a}) > 1
+
+
+def test_the_warp_spans_the_uniform_schedule_and_crowds_refreshes_early_or_late():
+    from evo_opt.schedule import Schedule
+
+    assert warp_steps(1.0, 1.0, 8, 100) == Schedule.uniform(1, 100, 8).steps_of(0)
+    early, late = warp_steps(3.0, 1.0, 8, 100), warp_steps(1.0, 3.0, 8, 100)  # a > 1 early, b > 1 late
+    assert np.mean(late) > np.mean(warp_steps(1.0, 1.0, 8, 100)) > np.mean(early)
+    for a, b in ((0.25, 4.0), (4.0, 0.25), (4.0, 4.0), (0.25, 0.25)):  # the range's corners: still m distinct steps
+        steps = warp_steps(a, b, 10, 12)
+        assert steps[0] == 0 and len(set(steps)) == 10 and max(steps) < 12 and steps == sorted(steps)
+
+
+def test_unit_warp_balances_the_units_deviations_to_the_same_k():
+    enc = UnitWarpEncoding(ROWS * STEPS, K_LATTICE, LATTICE_REQUIRED)  # m = 3, deviations within +-1
+    assert enc.max_deviation == 1 and enc.counts([0] * ROWS).tolist() == [3] * ROWS
+    assert enc.counts([1, 1, 1, 1, 1, -1]).tolist() == [3, 3, 3, 3, 4, 2]  # the surplus taken from the most
+    assert enc.counts([-1, -1, -1, -1, 1, 0]).tolist() == [3, 3, 3, 2, 4, 3]  # the shortfall given to the fewest
+    items = enc.decode(1.0, 1.0, [1, -1, 0, 0, 0, 0])
+    assert lattice_valid(items) and [len(s) for s in steps_per_unit(items)] == [4, 2, 3, 3, 3, 3]
+    with pytest.raises(ValueError, match="k=20 must be 6 units x m refreshes"):
+        UnitWarpEncoding(ROWS * STEPS, 20, LATTICE_REQUIRED)
+    with pytest.raises(ValueError, match="the required items must be step 0 of every unit"):
+        StepSetEncoding(ROWS * STEPS, K_LATTICE, list(range(6)))

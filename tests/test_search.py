@@ -258,6 +258,12 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     t = optuna.load_study(study_name="pusht_m8-tpe", storage=f"sqlite:///{tmp_path}/pusht_m8-tpe/study.db").trials
     assert len(t) == 6 and all(len(x.user_attrs[ITEMS_KEY]) == 12 for x in t)
     assert t[0].user_attrs[ITEMS_KEY] == Schedule.uniform(2, 10, 2).items()  # seeded whatever the sampler
+    # the step-set space: CMA-ES over the warp, every unit at the same steps
+    warp = run_cli(tmp_path, tiny_checkpoint, "sampler=warp_cmaes", "sampler.n_startup_trials=2", "final_eval=false")
+    assert warp.returncode == 0, warp.stderr[-2000:]
+    t = optuna.load_study(study_name="pusht_m8-warp_cmaes", storage=f"sqlite:///{tmp_path}/pusht_m8-warp_cmaes/study.db").trials
+    shared = [schedule_of(x) for x in t[1:] if "warp_a" in x.params]
+    assert shared and all(s.k == 12 and len({tuple(s.steps_of(u)) for u in range(6)}) == 1 for s in shared)
     # the dashboard tells the story: the metric's name, the note (protocol, q_base, target, status), live figures
     for name, folder, n in (("pusht_m8-evo", run_dir, 7), ("pusht_m8-tpe", tmp_path / "pusht_m8-tpe", 6)):
         with Dashboard(f"sqlite:///{folder}/study.db", artifact_dir=folder / "artifacts") as dashboard:

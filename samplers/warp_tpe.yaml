@@ -1,0 +1,6 @@
+# The shared step set as a two-parameter monotone warp (as warp_cmaes), searched by Optuna's multivariate TPE.
+name: warp_tpe
+algorithm: tpe
+encoding: warp
+n_startup_trials: 8
+multivariate: true
