@@ -107,6 +107,46 @@ def enqueue_seeds(study: optuna.Study, seeds: list, verify: int = 0, log=print) 
         study.set_user_attr("seed_schedules", [*study.user_attrs.get("seed_schedules", []), *new])
 
 
+SCREEN_KEY = "openloop_screen"
+
+
+def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int, seed: int, log=print) -> list[tuple]:
+    """Multi-fidelity seeds (``openloop.screen``): ``n`` schedules drawn from the step spaces (half shared warps, half
+    shared step sets, ``samplers/encodings.py``), ranked by their open-loop error on ``bank``, the ``keep`` best as
+    (spec, Schedule). The ranking is kept in the study, so a resumed search draws and scores nothing again."""
+    from tqdm import tqdm
+
+    from evo_opt.samplers.encodings import StepSetEncoding, StepWarpEncoding
+    from evo_opt.schedule import Schedule
+
+    pc = policy.config
+    n_layers, n_steps = pc.n_layer, pc.num_inference_steps
+    stored = study.user_attrs.get(SCREEN_KEY)
+    if stored is None:
+        lattice = (3 * n_layers * n_steps, 3 * n_layers * m, Schedule.required_items(n_layers, n_steps))
+        warp, steps = StepWarpEncoding(*lattice), StepSetEncoding(*lattice)
+        rng = np.random.default_rng([seed, 43])
+        low, high = np.log(warp.WARP_RANGE)
+        drawn = {}
+        for i in range(n):
+            items = (warp.decode(*np.exp(rng.uniform(low, high, 2))) if i % 2 == 0
+                     else steps.decode(rng.integers(1, n_steps, m - 1)))
+            drawn.setdefault(tuple(items), None)
+        log(f"open-loop screen: {len(drawn)} distinct schedules of {n} drawn, ranked by their open-loop error ...")
+        start = time.perf_counter()
+        errors = [bank.error(policy, Schedule.from_items(items, n_layers, n_steps))
+                  for items in tqdm(drawn, desc="open-loop screen", disable=None)]
+        order = np.argsort(errors, kind="stable")[:keep]
+        ranked = list(drawn)
+        stored = {"drawn": n, "distinct": len(drawn), "seconds": time.perf_counter() - start,
+                  "errors": sorted(map(float, errors)), "best": [[float(errors[i]), list(ranked[i])] for i in order]}
+        study.set_user_attr(SCREEN_KEY, stored)
+        log(f"open-loop screen: {stored['seconds']:.0f} s; the {len(order)} best errors "
+            f"{errors[order[0]]:.3g} .. {errors[order[-1]]:.3g} are enqueued")
+    return [(f"openloop screen #{i} (error {e:.3g})", Schedule.from_items(items, n_layers, n_steps))
+            for i, (e, items) in enumerate(stored["best"])]
+
+
 class ProgressPrinter:
     """One line per finished trial: number, evaluated schedules against the cap, generation, score,
     best so far, q_base and the target, formal checks, elapsed time and an estimate of the time left."""
@@ -179,6 +219,9 @@ def search(cfg: DictConfig, log=print) -> dict:
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
     pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
+    screen, keep = cfg.openloop.get("screen", 0), cfg.openloop.get("screen_keep", 10)
+    if not (isinstance(screen, int) and screen >= 0 and isinstance(keep, int) and keep >= 1):
+        raise ValueError(f"openloop.screen={screen}, openloop.screen_keep={keep}: expected an integer >= 0 and one >= 1")
     threads = threads_setting(cfg.threads)
     use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
@@ -231,8 +274,10 @@ def search(cfg: DictConfig, log=print) -> dict:
                                          "prior.json": {"metric": metric, "units": units, "weights": prior.tolist()}})
     sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler, pruner=pruner)
-    bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner else None
-    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank)
+    bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner or screen else None
+    if screen:
+        enqueue_seeds(study, screened_seeds(study, policy, bank, m, screen, keep, cfg.seed, log), 0, log)
+    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank if pruner else None)
     # full precision: the policy as trained (with ddim_steps the target stays its score, not its DDIM sampling's)
     full = objective if ddim_steps is None else RolloutObjective(trained, cfg.study.task, k, protocol)
     if paired is not None:

@@ -121,7 +121,7 @@ class _StepEncoding:
         self.n_items, self.k, self.m = n_items, k, k // self.n_units
 
     def _items(self, steps_per_unit) -> list[int]:
-        return sorted(u * self.n_steps + t for u, steps in enumerate(steps_per_unit) for t in steps)
+        return sorted(int(u * self.n_steps + t) for u, steps in enumerate(steps_per_unit) for t in steps)
 
     def _suggest_warp(self, trial: optuna.Trial) -> tuple[float, float]:
         return tuple(trial.suggest_float(name, *self.WARP_RANGE, log=True) for name in ("warp_a", "warp_b"))

@@ -343,6 +343,35 @@ def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp
     assert bad.returncode == 2 and bad.stderr.startswith("error: OpenLoopPruner: need parents >= 1")
 
 
+def test_the_open_loop_screen_seeds_the_search_with_its_lowest_errors_once(tmp_path, tiny_checkpoint):
+    """openloop.screen: schedules drawn from the step spaces, ranked by open-loop error; the best are the search's
+    first trials, their errors those the bank gives them again; a resumed search draws and scores nothing again."""
+    from evo_opt.checkpoint import load_policy
+    from evo_opt.fidelity import ObservationBank
+
+    options = ("sampler=random", "final_eval=false", "openloop.screen=12", "openloop.screen_keep=3", "openloop.bank_episodes=1")
+    proc = run_cli(tmp_path, tiny_checkpoint, *options)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    study = study_of(tmp_path / "pusht_m8-random", "pusht_m8-random")
+    screen = study.user_attrs["openloop_screen"]
+    assert screen["drawn"] == 12 and len(screen["errors"]) == screen["distinct"] <= 12
+    assert [e for e, _ in screen["best"]] == screen["errors"][:3]
+    # the first trials after the preset's uniform seed (a screened schedule equal to it is not enqueued twice)
+    screened = [t for t in study.trials if "openloop screen" in t.user_attrs.get(ORIGIN_KEY, "")]
+    assert [t.number for t in screened] == list(range(1, 1 + len(screened))) and screened
+    assert {tuple(items) for _, items in screen["best"]} <= {tuple(t.user_attrs[ITEMS_KEY]) for t in study.trials[:4]}
+    bank = ObservationBank.from_npz(tmp_path / "pusht_m8-random" / "openloop_bank_1.npz")
+    policy = load_policy(tiny_checkpoint)
+    for error, items in screen["best"]:
+        schedule = Schedule.from_items(items, 2, 10)
+        assert len({tuple(schedule.steps_of(u)) for u in range(6)}) == 1  # a shared step set
+        assert bank.error(policy, schedule) == pytest.approx(error, rel=1e-5)
+    again = run_cli(tmp_path, tiny_checkpoint, *options, "study.max_evaluations=7")
+    assert again.returncode == 0 and "open-loop screen:" not in again.stdout
+    bad = run_cli(tmp_path / "bad", tiny_checkpoint, "openloop.screen=-1")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: openloop.screen=-1") and not (tmp_path / "bad").exists()
+
+
 def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, tiny_checkpoint):
     from evo_opt.evaluate import main as evaluate_main
 

@@ -30,6 +30,11 @@ openloop:
   bank_episodes: 4
   parents: 10
   ratio: 1.5
+  # multi-fidelity seeds (with or without prune): `screen` schedules drawn from the step spaces (half shared warps,
+  # half shared step sets) ranked by their open-loop error on the bank, the `screen_keep` best enqueued before the
+  # sampler's own (0: off)
+  screen: 0
+  screen_keep: 10
 # allow a Diffusion Policy .ckpt (a pickle: loading it runs code from the file)
 trust_pickle: false
 # only create the study, q_base and the prior, then exit (run once before parallel workers)
