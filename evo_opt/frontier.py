@@ -16,7 +16,8 @@ and each method's cheapest accepted point with its final 3 × 50.
 * ``efficientvla``, ``bac`` — the baselines at every rung; ``ddim`` — the same weights sampled
   with DDIM at N steps, uncached.
 * ``evo_ddim`` — EVO on a DDIM lattice: the policy sampled with DDIM at ``lattice_steps`` and
-  searched as above on the B × N lattice at M in ``lattice_rungs`` (studies ``<study>-ddim<N>-M<m>``).
+  searched as above on the B × N lattice at M in ``lattice_rungs`` (studies ``<study>-ddim<N>-M<m>``);
+  with ``lattice_solver`` another solver's lattice (studies ``<study>-<solver><N>-M<m>``).
 
 q_base, the redundancy prior and the uncached final evaluation are computed once and shared by
 every study of the storage. Every point is kept in the storage (the ``<study>-frontier`` study),
@@ -65,6 +66,10 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         raise ValueError(f"frontier.descent_seeds={f.descent_seeds}: expected a positive integer")
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
+    from evo_opt.schedule import SOLVERS
+
+    if f.get("lattice_solver", "ddim") not in SOLVERS:
+        raise ValueError(f"frontier.lattice_solver={f.lattice_solver!r}: choose one of {', '.join(SOLVERS)}")
     check_study_settings(cfg.study)
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.tasks import check_policy_fits, get_task
@@ -179,11 +184,13 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     from evo_opt.schedule import Schedule
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
-    peer = policy if lattice_steps is None else policy.with_ddim(lattice_steps)
+    solver = cfg.frontier.get("lattice_solver", "ddim")
+    peer = policy if lattice_steps is None else policy.with_solver(solver, lattice_steps)
     pc, storage = policy.config, open_storage(storage_url)
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     points = []
-    above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps), None)  # the ladder starts at full precision
+    # the ladder starts at full precision (on a solver's lattice: the uncached solver)
+    above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps, peer.schedule_solver), None)
     for m in sorted(set(rungs), reverse=True):
         name = rung_study(cfg, lattice_steps, m)
         if f"{method}:M{m}" in point or point.report_only:  # a finished rung: nothing to run (unless its cap is raised)
@@ -207,6 +214,8 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
         with open_dict(rung):
             rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
             rung.study.ddim_steps = lattice_steps
+            if lattice_steps is not None and solver != "ddim":  # (DDIM rungs keep the settings they were made with)
+                rung.study.lattice_solver = solver
             # the final 3 x 50 comes after the point is stored, so a ladder cut off during it keeps the formal result
             rung.study_name, rung.storage, rung.runs_dir, rung.final_eval = name, storage_url, str(folder), False
             # seeds: the cut of the schedule accepted above and the preset's own (each verified at once), random cuts
@@ -256,8 +265,11 @@ def rung_formal(summary: dict, best, evaluate) -> float:
 
 
 def rung_study(cfg, lattice_steps: int | None, m: int) -> str:
-    """The study name of a ladder's rung M (EVO on the DDIM lattice of ``lattice_steps``, else on the policy's own)."""
-    return f"{cfg.study_name}-M{m}" if lattice_steps is None else f"{cfg.study_name}-ddim{lattice_steps}-M{m}"
+    """The study name of a ladder's rung M (EVO on the lattice of ``lattice_steps`` of ``frontier.lattice_solver``,
+    DDIM by default, else on the policy's own)."""
+    if lattice_steps is None:
+        return f"{cfg.study_name}-M{m}"
+    return f"{cfg.study_name}-{cfg.frontier.get('lattice_solver', 'ddim')}{lattice_steps}-M{m}"
 
 
 def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:
@@ -306,7 +318,7 @@ def _schedule_of(point: dict, study: optuna.Study | None):
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:
     """A rung of a ladder: accepted when its search accepted, with :func:`rung_formal`'s score."""
     return {"key": f"{method}:M{m}", "method": method, "m": m, "n": lattice_steps, "k": summary["k"],
-            "lattice": f"{3 * best.n_layers} x {best.n_steps}", "gflops": summary["gflops_cached"], "formal": formal,
+            "lattice": f"{3 * best.n_layers} x {best.n_steps}" + (f" ({best.solver})" if best.solver else ""), "gflops": summary["gflops_cached"], "formal": formal,
             "evaluations": summary["evaluated_schedules"], "stop": summary["stop"], "study": study.study_name,
             "schedule_signature": best.signature(), "schedule": best.to_dict(), "final": summary.get("final"),
             "search_wall_time_s": summary["search_wall_time_s"],

@@ -186,6 +186,9 @@ class DiffusionPolicy(nn.Module):
         self.action_normalizer = MinMaxNormalizer(config.action_dim)
         self.noise_scheduler = SCHEDULERS[config.scheduler_class](**config.scheduler)
         self.cache = None  # set by evo_opt.cache.apply_schedule
+        # what a schedule on this policy's lattice names as its solver: None for its own sampler or DDIM (a schedule
+        # on a shorter lattice naming none is DDIM's), else the with_solver peer's
+        self.schedule_solver = None
 
     @classmethod
     def build(cls, config: PolicyConfig) -> "DiffusionPolicy":
@@ -201,6 +204,7 @@ class DiffusionPolicy(nn.Module):
         for name, module in self.named_children():  # the same modules, not copies
             setattr(peer, name, module)
         peer.noise_scheduler = solver_scheduler(self.noise_scheduler, solver)
+        peer.schedule_solver = None if solver == "ddim" else solver
         return peer.train(self.training)
 
     def lattice_scheduler(self, schedule):

@@ -72,19 +72,27 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     raise ValueError(f"unknown sampler {algorithm!r}")
 
 
-def seed_schedules(specs, policy_cfg, m: int, k: int) -> list[tuple]:
+def seed_schedules(specs, policy, m: int, k: int) -> list[tuple]:
     """The preset's seed schedules, as (spec, Schedule): ``uniform`` is the EfficientVLA schedule at the study's M;
-    ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``.
-    Each must have the study's K."""
+    ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``, a generated one on
+    the search's lattice. Each must have the study's K and lattice."""
     from evo_opt.schedule import Schedule
 
+    pc, solver = policy.config, policy.schedule_solver
+    n_steps = pc.num_inference_steps
     schedules = []
-    for spec in specs:
-        schedule = Schedule.from_spec(f"uniform:{m}" if spec == "uniform" else str(spec), policy_cfg.n_layer,
-                                      policy_cfg.num_inference_steps)
+    for spec in map(str, specs):
+        text = f"uniform:{m}" if spec == "uniform" else spec
+        if solver and text.partition(":")[0] in ("uniform", "random", "steps", "full") and "@" not in text:
+            text += f"@{solver}:{n_steps}"
+        schedule = Schedule.from_spec(text, pc.n_layer, n_steps)
         if schedule.k != k:
             raise ValueError(f"seed schedule {spec!r} has K={schedule.k}, the study has K={k}")
-        schedules.append((str(spec), schedule))
+        if (schedule.n_layers, schedule.n_steps, schedule.solver) != (pc.n_layer, n_steps, solver):
+            raise ValueError(f"seed schedule {spec!r} is on the lattice {schedule.n_layers} layers x "
+                             f"{schedule.lattice_name()}, the search on {pc.n_layer} layers x "
+                             f"{Schedule.full(1, n_steps, solver).lattice_name()}")
+        schedules.append((spec, schedule))
     return schedules
 
 
@@ -205,7 +213,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     from evo_opt.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
                                  wait_for_running)
     from evo_opt.study_report import publish_files, write_study_report
-    from evo_opt.schedule import unit_name
+    from evo_opt.schedule import SOLVERS, unit_name
     from evo_opt.workers import threads_setting, use_threads
     from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
     from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedAcceptance, PairedScreen, PairedSettings
@@ -226,18 +234,20 @@ def search(cfg: DictConfig, log=print) -> dict:
     use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     check_policy_fits(get_task(cfg.study.task), policy.config)
-    ddim_steps = cfg.study.get("ddim_steps")
+    ddim_steps, lattice_solver = cfg.study.get("ddim_steps"), cfg.study.get("lattice_solver", "ddim")
+    if lattice_solver not in SOLVERS:
+        raise ValueError(f"study.lattice_solver={lattice_solver!r}: expected one of {', '.join(SOLVERS)}")
     if ddim_steps is not None:
         if not isinstance(ddim_steps, int) or not 1 <= ddim_steps <= policy.config.num_inference_steps:
             raise ValueError(f"study.ddim_steps={ddim_steps} is outside its valid range [1, {policy.config.num_inference_steps}]")
-        policy = policy.with_ddim(ddim_steps)
+        policy = policy.with_solver(lattice_solver, ddim_steps)  # the search's lattice: that solver in fewer steps
     pc = policy.config
     n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps
     m = cfg.study.refreshes_per_unit
     if not isinstance(m, int) or not 1 <= m <= n_steps:
         raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
     k = m * n_units
-    seeds = seed_schedules(cfg.study.get("seed_schedules") or [], pc, m, k)  # errors before anything is written
+    seeds = seed_schedules(cfg.study.get("seed_schedules") or [], policy, m, k)  # errors before anything is written
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     full_result = None
     if cfg.full_result:

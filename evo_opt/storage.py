@@ -130,7 +130,7 @@ def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0, unclai
 # what a study computes of the uncached policy alone, keyed by what it depends on (paths in the settings):
 # q_base and the uncached final are the policy as trained (its own sampler), the prior is of the lattice
 UNCACHED_SETTINGS = (("weights_sha256",), ("study", "task"), ("study", "protocol"), ("acceptance",))
-_PRIOR = (("weights_sha256",), ("study", "task"), ("study", "ddim_steps"), ("study", "prior"))
+_PRIOR = (("weights_sha256",), ("study", "task"), ("study", "ddim_steps"), ("study", "lattice_solver"), ("study", "prior"))
 SHARED_EVALUATIONS = {"q_base": UNCACHED_SETTINGS, "q_base_eval": UNCACHED_SETTINGS, "final_uncached": UNCACHED_SETTINGS, "prior": _PRIOR}
 
 

@@ -1,7 +1,7 @@
 """The sampler–objective contract of a schedule search, in one place, on Optuna's public APIs.
 
 A trial's schedule is the user attribute ``evo_opt:items`` (its sorted lattice positions) with
-``evo_opt:lattice`` (``[n_layers, n_steps]``), so :func:`schedule_of` reads it from the trial alone;
+``evo_opt:lattice`` (``[n_layers, n_steps]``, and its solver third where it names one), so :func:`schedule_of` reads it from the trial alone;
 ``evo_opt:origin`` says where it came from (a seed, the GA's operators, a retry). Keys are prefixed as
 Optuna prefixes its own (``NSGAIISampler:generation``). Positions are one attribute, not Optuna params:
 a schedule has hundreds of them and each param is a storage row.
@@ -47,15 +47,20 @@ def proposed_items(trial: optuna.Trial) -> list[int] | None:
     return trial.user_attrs.get(ITEMS_KEY) if propose is None else propose(trial)
 
 
+def lattice_attr(schedule: Schedule) -> list:
+    """``evo_opt:lattice`` of ``schedule``: ``[n_layers, n_steps]``, its solver third where it names one."""
+    return [schedule.n_layers, schedule.n_steps, *([schedule.solver] if schedule.solver else [])]
+
+
 def record_schedule(trial: optuna.Trial, schedule: Schedule) -> None:
     """Record the schedule ``trial`` evaluates, whoever proposed it."""
     trial.set_user_attr(ITEMS_KEY, schedule.items())
-    trial.set_user_attr(LATTICE_KEY, [schedule.n_layers, schedule.n_steps])
+    trial.set_user_attr(LATTICE_KEY, lattice_attr(schedule))
 
 
 def seed_attrs(schedule: Schedule, origin: str, **extra) -> dict:
     """User attributes of an enqueued trial that evaluates ``schedule`` (``study.enqueue_trial({}, user_attrs=...)``)."""
-    return {ITEMS_KEY: schedule.items(), LATTICE_KEY: [schedule.n_layers, schedule.n_steps], ORIGIN_KEY: origin, **extra}
+    return {ITEMS_KEY: schedule.items(), LATTICE_KEY: lattice_attr(schedule), ORIGIN_KEY: origin, **extra}
 
 
 def schedule_of(trial: FrozenTrial | optuna.Trial) -> Schedule | None:
@@ -63,5 +68,5 @@ def schedule_of(trial: FrozenTrial | optuna.Trial) -> Schedule | None:
     attrs = trial.user_attrs
     if ITEMS_KEY not in attrs or LATTICE_KEY not in attrs:
         return None
-    n_layers, n_steps = attrs[LATTICE_KEY]
-    return Schedule.from_items(attrs[ITEMS_KEY], n_layers, n_steps)
+    n_layers, n_steps, *solver = attrs[LATTICE_KEY]
+    return Schedule.from_items(attrs[ITEMS_KEY], n_layers, n_steps, solver=solver[0] if solver else None)

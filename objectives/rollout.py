@@ -79,6 +79,7 @@ class RolloutObjective:
         self.policy, self.task, self.k, self.protocol, self.fidelity = policy, task, k, protocol, fidelity
         cfg = policy.config
         self.n_layers, self.n_steps = cfg.n_layer, cfg.num_inference_steps
+        self.solver = policy.schedule_solver  # what the schedules on the policy's lattice name as their solver
         self.encoding = encoding
         self.screen = None  # acceptance=paired: (trial, schedule) -> the trial's value (objectives.paired_acceptance)
         self._local = threading.local()  # n_jobs > 1: each thread rolls out its own policy copy and envs
@@ -98,13 +99,13 @@ class RolloutObjective:
             if self.encoding is None:
                 raise RuntimeError("the sampler proposed no schedule and no encoding is configured")
             items = self.encoding.suggest(trial)
-        return Schedule.from_items(items, self.n_layers, self.n_steps, k=self.k)
+        return Schedule.from_items(items, self.n_layers, self.n_steps, k=self.k, solver=self.solver)
 
     def __call__(self, trial: optuna.Trial) -> float:
         try:  # Ctrl-C at any point of the trial marks it, so a resumed search evaluates its schedule again
             trial.set_user_attr(WORKER_KEY, this_process())
             # the lattice before the sampler records the positions: a trial killed in between is retried on resume
-            trial.set_user_attr(LATTICE_KEY, [self.n_layers, self.n_steps])
+            trial.set_user_attr(LATTICE_KEY, [self.n_layers, self.n_steps, *([self.solver] if self.solver else [])])
             schedule = self.schedule_of(trial)
             record_schedule(trial, schedule)
             return self._evaluate(trial, schedule)

@@ -293,6 +293,7 @@ def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_ch
                             ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
                             ("frontier.descent_seeds=0", "frontier.descent_seeds=0: expected a positive integer"),
                             ("frontier.descent=half", "frontier.descent='half': choose thin or prior"),
+                            ("frontier.lattice_solver=euler", "frontier.lattice_solver='euler': choose one of ddpm, ddim, dpm++2m, dpm++3m, unipc"),
                             ("frontier.resume_from=nowhere.json", "frontier.resume_from=nowhere.json: [Errno 2] No such file or directory: 'nowhere.json'"),
                             ("frontier.resume_from=studies/pusht_m8.yaml", "frontier.resume_from=studies/pusht_m8.yaml: Expecting value: line 1 column 1 (char 0)")):
         proc = frontier_cli(tmp_path, tiny_checkpoint, option)

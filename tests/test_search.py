@@ -372,6 +372,38 @@ def test_the_open_loop_screen_seeds_the_search_with_its_lowest_errors_once(tmp_p
     assert bad.returncode == 2 and bad.stderr.startswith("error: openloop.screen=-1") and not (tmp_path / "bad").exists()
 
 
+def test_a_search_on_a_solvers_lattice_gives_schedules_that_carry_it(tmp_path, tiny_checkpoint):
+    """study.ddim_steps with study.lattice_solver: the search runs on DPM-Solver++'s 5 steps; every trial's schedule
+    and best_schedule.json name the solver, so the schedule runs as searched on the policy as loaded."""
+    import torch
+
+    from evo_opt.cache import apply_schedule
+    from evo_opt.checkpoint import load_policy
+
+    options = (*EVO_SMALL, "final_eval=false", "study.ddim_steps=5", "+study.lattice_solver=dpm++2m",
+               "study.refreshes_per_unit=3", "study.seed_schedules=[uniform]")
+    proc = run_cli(tmp_path, tiny_checkpoint, *options)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    study = study_of(tmp_path / "pusht_m8-evo", "pusht_m8-evo")
+    schedules = [schedule_of(t) for t in study.trials]
+    assert all(s.solver == "dpm++2m" and s.n_steps == 5 and s.k == 18 for s in schedules)
+    assert schedules[0] == Schedule.uniform(2, 5, 3, solver="dpm++2m")  # the preset's seed, on the search's lattice
+    best = Schedule.load(tmp_path / "pusht_m8-evo" / "best_schedule.json")
+    assert best.solver == "dpm++2m" and best in schedules
+    policy, obs = load_policy(tiny_checkpoint), {"obs": torch.randn(2, 2, 18)}
+    peer = policy.with_solver("dpm++2m", 5)
+
+    def act(p):
+        return p.predict_action(obs, generator=torch.Generator().manual_seed(0))["action"]
+
+    with apply_schedule(peer, best):
+        searched = act(peer)
+    with apply_schedule(policy, best):
+        assert (act(policy) - searched).abs().max().item() <= 1e-6
+    bad = run_cli(tmp_path / "bad", tiny_checkpoint, "study.ddim_steps=5", "+study.lattice_solver=euler")
+    assert bad.returncode == 2 and bad.stderr.startswith("error: study.lattice_solver='euler'") and not (tmp_path / "bad").exists()
+
+
 def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, tiny_checkpoint):
     from evo_opt.evaluate import main as evaluate_main
 

@@ -27,6 +27,8 @@ frontier:
   # EVO on a DDIM lattice: the policy sampled with DDIM at lattice_steps, searched at M in lattice_rungs
   # (K = B * M there costs about as much as DDIM with M steps)
   lattice_steps: 16
+  # the lattice's solver (ddim, dpm++2m, dpm++3m, unipc, ddpm); the points' schedules carry it
+  lattice_solver: ddim
   lattice_rungs: [12, 10, 8]
   # BAC's bubbling union on the most volatile units, as in the methods table
   bubble_units: 3
