@@ -23,6 +23,12 @@ import sys
 from pathlib import Path
 
 
+# A frontier's points were accepted by the paper's rule on the formal seeds (from 200000): deciding them on those
+# episodes again would count the episodes they were selected on (the winner's curse), so decisions take seeds that
+# no protocol uses (quick 300000, formal 200000, bank 400000, prior 500000, confirmation 600000, test 100000).
+DECISION_SEED_START = 700000
+
+
 def _unpaired_fixed_episodes(cand, full, margin: float, alpha: float, power: float = 0.8) -> int | None:
     """Episodes (both arms together) a fixed-size unpaired one-sided z-test of ``mean(c) >= (1 - margin) mean(f)``
     (or of ``<``, for a schedule below the margin) needs at level ``alpha`` and ``power`` at the effect and spreads
@@ -228,7 +234,8 @@ def main(argv=None) -> int:
     parser.add_argument("--confidence", type=float, default=0.9, help="across all planned decisions (default 0.9)")
     parser.add_argument("--chunk", type=positive_int, default=25, help="paired episodes per look")
     parser.add_argument("--cap", type=positive_int, default=600, help="paired episodes per decision at most")
-    parser.add_argument("--seed-start", type=count, default=200000, help="first formal seed of the decisions")
+    parser.add_argument("--seed-start", type=count, default=DECISION_SEED_START,
+                        help=f"first seed of the decisions (default {DECISION_SEED_START}: seeds no protocol selects on)")
     parser.add_argument("--held-out", type=count, default=150, help="paired episodes of each certified point's held-out check (0: none)")
     parser.add_argument("--batch-size", type=positive_int, default=None, help="envs in lockstep (default: the task's)")
     parser.add_argument("--workers", type=count, default=0, help="env worker processes")

@@ -71,8 +71,9 @@ class EpisodeStore:
         self.put = put or study.set_user_attr
 
     def key(self, objective, schedule, first_seed: int) -> str:
-        who = "uncached" if schedule is None else schedule.signature()
-        return f"{self.prefix}:{objective.n_steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
+        # the lattice's steps: the uncached policy's, or the schedule's own (whichever policy it is applied to)
+        steps, who = (objective.n_steps, "uncached") if schedule is None else (schedule.n_steps, schedule.signature())
+        return f"{self.prefix}:{steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
 
     def chunk_scores(self, objective, schedule, first_seed: int, desc: str) -> list[float]:
         """One chunk's scores from ``first_seed`` on, played (and kept) if not kept yet."""

@@ -31,7 +31,8 @@ def test_a_schedule_is_certified_checked_on_held_out_episodes_and_not_played_aga
     assert r["held_out"]["episodes"] == 8 and r["held_out"]["seed_start"] == 100000
     assert result["alpha_per_decision"] == pytest.approx(0.1) and result["weights_sha256"] == weights_digest(tiny_checkpoint)
     kept = json.loads(store.read_text())
-    assert any(":uncached:200000:8" in k for k in kept) and any(":uncached:100000:8" in k for k in kept)
+    assert any(":uncached:700000:8" in k for k in kept)  # decisions on seeds no protocol selects on
+    assert any(":uncached:100000:8" in k for k in kept)
     again = certify("--checkpoint", str(tiny_checkpoint), "--schedule", "uniform:2", "--store", str(store), "--out", str(out))
     assert again.returncode == 0 and json.loads(store.read_text()) == kept  # nothing played again
     assert json.loads(out.read_text())["decisions"] == result["decisions"]
