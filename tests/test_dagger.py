@@ -7,9 +7,10 @@ from evo_opt.tasks.pusht import copy_state, make_env
 
 
 def run_twice_alike(args, tmp_path) -> dict:
-    """Run ``python -m evo_opt.dagger args`` twice; check both files hold the same arrays; return one."""
-    assert main(args + ["--out", str(tmp_path / "a.npz")]) == 0
-    assert main(args + ["--out", str(tmp_path / "b.npz")]) == 0
+    """Run ``python -m evo_opt.dagger args`` twice; check both files hold the same arrays; return one. At one torch
+    thread: rollouts repeat bit for bit at a fixed thread count, and ``auto`` counts the test workers running."""
+    assert main(args + ["--threads", "1", "--out", str(tmp_path / "a.npz")]) == 0
+    assert main(args + ["--threads", "1", "--out", str(tmp_path / "b.npz")]) == 0
     a, b = load_demos(tmp_path / "a.npz"), load_demos(tmp_path / "b.npz")
     for key in ("obs", "action", "episode_ends", "seeds"):
         np.testing.assert_array_equal(a[key], b[key])
