@@ -180,11 +180,11 @@ def latency_ratio(folder: Path, record: dict) -> float | None:
 def certified_table(paths) -> str:
     """The Markdown table of certified.json files: every decided point, per policy and method from the cheapest (the
     first certified one is its method's answer), with its FLOPs and latency ratios, decision, retained % [bounds],
-    paired episodes and held-out check."""
+    paired episodes, the decisions' first seed and held-out check."""
     from evo_opt.paired import percent_bounds
 
     rows = ["| policy | method | point | FLOPs ratio | latency ratio | decision | retained % [bounds] | paired episodes "
-            "| held-out retained % [95% CI] (episodes) |", "|---|---|---|---|---|---|---|---|---|"]
+            "| seeds from | held-out retained % [95% CI] (episodes) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for path in paths:
         data = json.loads(Path(path).read_text())
         folder = Path(path).parent
@@ -194,7 +194,7 @@ def certified_table(paths) -> str:
             held = f"{percent_bounds(h['retained'], h['lo'], h['hi'])} ({h['episodes']})" if h else "-"
             rows.append(f"| `{data['checkpoint']}` | {r['method']} | {r['key']} | {r['flops_ratio']:.2f}× | "
                         f"{f'{latency:.2f}×' if latency else '-'} | {d['verdict']} at {100 * (1 - d['alpha']):.4g}% | "
-                        f"{percent_bounds(d['retained'], d['lo'], d['hi'])} | {d['episodes']} | {held} |")
+                        f"{percent_bounds(d['retained'], d['lo'], d['hi'])} | {d['episodes']} | {data['seed_start']} | {held} |")
     return "\n".join(rows)
 
 

@@ -62,5 +62,5 @@ def test_a_frontier_s_plan_spends_alpha_equally_and_stops_a_method_at_its_first_
     assert table.returncode == 0, table.stderr
     text = document.read_text()
     assert "old" not in text and text.endswith("rest\n") and "| efficientvla | efficientvla:M2 |" in text
-    assert "accept at 96.67%" in text
+    assert "accept at 96.67%" in text and "| 700000 |" in text
     assert (tmp_path / "certified.html").exists()  # the figure, drawn with the JSON and again with the table
