@@ -127,7 +127,7 @@ def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int,
     from evo_opt.samplers.encodings import StepSetEncoding, StepWarpEncoding
     from evo_opt.schedule import Schedule
 
-    pc = policy.config
+    pc, solver = policy.config, policy.schedule_solver  # the search's lattice
     n_layers, n_steps = pc.n_layer, pc.num_inference_steps
     stored = study.user_attrs.get(SCREEN_KEY)
     if stored is None:
@@ -142,7 +142,7 @@ def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int,
             drawn.setdefault(tuple(items), None)
         log(f"open-loop screen: {len(drawn)} distinct schedules of {n} drawn, ranked by their open-loop error ...")
         start = time.perf_counter()
-        errors = [bank.error(policy, Schedule.from_items(items, n_layers, n_steps))
+        errors = [bank.error(policy, Schedule.from_items(items, n_layers, n_steps, solver=solver))
                   for items in tqdm(drawn, desc="open-loop screen", disable=None)]
         order = np.argsort(errors, kind="stable")[:keep]
         ranked = list(drawn)
@@ -151,7 +151,7 @@ def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int,
         study.set_user_attr(SCREEN_KEY, stored)
         log(f"open-loop screen: {stored['seconds']:.0f} s; the {len(order)} best errors "
             f"{errors[order[0]]:.3g} .. {errors[order[-1]]:.3g} are enqueued")
-    return [(f"openloop screen #{i} (error {e:.3g})", Schedule.from_items(items, n_layers, n_steps))
+    return [(f"openloop screen #{i} (error {e:.3g})", Schedule.from_items(items, n_layers, n_steps, solver=solver))
             for i, (e, items) in enumerate(stored["best"])]
 
 
