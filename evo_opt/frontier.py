@@ -68,7 +68,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
     from evo_opt.schedule import SOLVERS
 
-    if f.get("lattice_solver", "ddim") not in SOLVERS:
+    if f.lattice_solver not in SOLVERS:
         raise ValueError(f"frontier.lattice_solver={f.lattice_solver!r}: choose one of {', '.join(SOLVERS)}")
     check_study_settings(cfg.study)
     from evo_opt.checkpoint import load_any_policy, weights_digest
@@ -184,7 +184,7 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     from evo_opt.schedule import Schedule
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
-    solver = cfg.frontier.get("lattice_solver", "ddim")
+    solver = cfg.frontier.lattice_solver
     peer = policy if lattice_steps is None else policy.with_solver(solver, lattice_steps)
     pc, storage = policy.config, open_storage(storage_url)
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
@@ -269,7 +269,7 @@ def rung_study(cfg, lattice_steps: int | None, m: int) -> str:
     DDIM by default, else on the policy's own)."""
     if lattice_steps is None:
         return f"{cfg.study_name}-M{m}"
-    return f"{cfg.study_name}-{cfg.frontier.get('lattice_solver', 'ddim')}{lattice_steps}-M{m}"
+    return f"{cfg.study_name}-{cfg.frontier.lattice_solver}{lattice_steps}-M{m}"
 
 
 def descended_seeds(schedule, prior, f, m: int, folder: Path) -> list[str]:

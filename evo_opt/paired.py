@@ -167,11 +167,16 @@ def held_out(candidate, full) -> dict:
             "method": "paired delta method, fixed sample"}
 
 
+def check_fraction(name: str, value, *, zero_ok: bool = False, hint: str = "") -> None:
+    """Raise unless ``value`` is a number in ``[0, 1)`` (``zero_ok``) or ``(0, 1)``; the message names it ``name``."""
+    low_ok = isinstance(value, (int, float)) and not isinstance(value, bool) and (value >= 0 if zero_ok else value > 0)
+    if not (low_ok and value < 1):
+        raise ValueError(f"{name}={value!r}: expected a number in {'[0, 1)' if zero_ok else '(0, 1)'}{hint}")
+
+
 def check_margin(margin: float, alpha: float) -> None:
-    if not (isinstance(margin, (int, float)) and 0 <= margin < 1):
-        raise ValueError(f"margin={margin!r}: expected a number in [0, 1) (0.03 = keeps 97% of full precision)")
-    if not (isinstance(alpha, (int, float)) and 0 < alpha < 1):
-        raise ValueError(f"alpha={alpha!r}: expected a number in (0, 1) (0.1 = 90% confidence)")
+    check_fraction("margin", margin, zero_ok=True, hint=" (0.03 = keeps 97% of full precision)")
+    check_fraction("alpha", alpha, hint=" (0.1 = 90% confidence)")
 
 
 def study_alpha(alpha: float, index: int) -> float:

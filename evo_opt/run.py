@@ -76,22 +76,21 @@ def seed_schedules(specs, policy, m: int, k: int) -> list[tuple]:
     """The preset's seed schedules, as (spec, Schedule): ``uniform`` is the EfficientVLA schedule at the study's M;
     ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``, a generated one on
     the search's lattice. Each must have the study's K and lattice."""
-    from evo_opt.schedule import Schedule
+    from evo_opt.schedule import GENERATED, Schedule, lattice_name
 
     pc, solver = policy.config, policy.schedule_solver
     n_steps = pc.num_inference_steps
     schedules = []
     for spec in map(str, specs):
         text = f"uniform:{m}" if spec == "uniform" else spec
-        if solver and text.partition(":")[0] in ("uniform", "random", "steps", "full") and "@" not in text:
+        if solver and text.partition(":")[0] in GENERATED and "@" not in text:
             text += f"@{solver}:{n_steps}"
         schedule = Schedule.from_spec(text, pc.n_layer, n_steps)
         if schedule.k != k:
             raise ValueError(f"seed schedule {spec!r} has K={schedule.k}, the study has K={k}")
         if (schedule.n_layers, schedule.n_steps, schedule.solver) != (pc.n_layer, n_steps, solver):
             raise ValueError(f"seed schedule {spec!r} is on the lattice {schedule.n_layers} layers x "
-                             f"{schedule.lattice_name()}, the search on {pc.n_layer} layers x "
-                             f"{Schedule.full(1, n_steps, solver).lattice_name()}")
+                             f"{schedule.lattice_name()}, the search on {pc.n_layer} layers x {lattice_name(n_steps, solver)}")
         schedules.append((spec, schedule))
     return schedules
 
@@ -135,19 +134,16 @@ def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int,
         warp, steps = StepWarpEncoding(*lattice), StepSetEncoding(*lattice)
         rng = np.random.default_rng([seed, 43])
         low, high = np.log(warp.WARP_RANGE)
-        drawn = {}
-        for i in range(n):
-            items = (warp.decode(*np.exp(rng.uniform(low, high, 2))) if i % 2 == 0
-                     else steps.decode(rng.integers(1, n_steps, m - 1)))
-            drawn.setdefault(tuple(items), None)
+        drawn = list(dict.fromkeys(  # the distinct ones, in the order drawn
+            tuple(warp.decode(*np.exp(rng.uniform(low, high, 2))) if i % 2 == 0
+                  else steps.decode(rng.integers(1, n_steps, m - 1))) for i in range(n)))
         log(f"open-loop screen: {len(drawn)} distinct schedules of {n} drawn, ranked by their open-loop error ...")
         start = time.perf_counter()
         errors = [bank.error(policy, Schedule.from_items(items, n_layers, n_steps, solver=solver))
                   for items in tqdm(drawn, desc="open-loop screen", disable=None)]
         order = np.argsort(errors, kind="stable")[:keep]
-        ranked = list(drawn)
         stored = {"drawn": n, "distinct": len(drawn), "seconds": time.perf_counter() - start,
-                  "errors": sorted(map(float, errors)), "best": [[float(errors[i]), list(ranked[i])] for i in order]}
+                  "errors": sorted(map(float, errors)), "best": [[float(errors[i]), list(drawn[i])] for i in order]}
         study.set_user_attr(SCREEN_KEY, stored)
         log(f"open-loop screen: {stored['seconds']:.0f} s; the {len(order)} best errors "
             f"{errors[order[0]]:.3g} .. {errors[order[-1]]:.3g} are enqueued")
@@ -227,7 +223,7 @@ def search(cfg: DictConfig, log=print) -> dict:
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
     pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
-    screen, keep = cfg.openloop.get("screen", 0), cfg.openloop.get("screen_keep", 10)
+    screen, keep = cfg.openloop.screen, cfg.openloop.screen_keep
     if not (isinstance(screen, int) and screen >= 0 and isinstance(keep, int) and keep >= 1):
         raise ValueError(f"openloop.screen={screen}, openloop.screen_keep={keep}: expected an integer >= 0 and one >= 1")
     threads = threads_setting(cfg.threads)

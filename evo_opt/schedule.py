@@ -32,12 +32,18 @@ KINDS = ("SA", "CA", "FFN")
 # the samplers a schedule's lattice may name (diffusers' schedulers, see evo_opt.policy.SOLVER_SCHEDULERS); a schedule
 # naming none samples with the policy's own sampler on its own lattice, or with DDIM on a shorter one
 SOLVERS = ("ddpm", "ddim", "dpm++2m", "dpm++3m", "unipc")
+GENERATED = ("full", "uniform", "steps", "random")  # the schedule specs made on a lattice (Schedule.from_spec)
 FORMAT = "evo_opt.schedule/1"
 _UNIT_NAME = re.compile(r"^layers\.(\d+)\.(SA|CA|FFN)$")
 
 
 class ScheduleError(ValueError):
     """A schedule that breaks the lattice, budget or step-0 rule."""
+
+
+def lattice_name(n_steps: int, solver: str | None) -> str:
+    """E.g. ``100 steps`` (no solver named) or ``dpm++2m 8 steps``."""
+    return f"{solver + ' ' if solver else ''}{n_steps} steps"
 
 
 def unit_name(unit: int) -> str:
@@ -173,8 +179,7 @@ class Schedule:
     def lattice_name(self, policy_steps: int | None = None) -> str:
         """E.g. ``100 steps`` (the policy's own sampler) or ``dpm++2m 8 steps``; given the steps the policy samples, the
         solver it runs with there (``ddim 4 steps``)."""
-        solver = self.solver if policy_steps is None else self.solver_on(self.n_layers, policy_steps)
-        return f"{solver + ' ' if solver else ''}{self.n_steps} steps"
+        return lattice_name(self.n_steps, self.solver if policy_steps is None else self.solver_on(self.n_layers, policy_steps))
 
     def is_full(self) -> bool:
         return self.k == self.n_units * self.n_steps
@@ -328,7 +333,7 @@ class Schedule:
             return cls.from_frontier(path, key)
         kind, _, rest = text.partition(":")
         solver = None
-        if kind.partition("@")[0] in ("full", "uniform", "steps", "random") and "@" in text:
+        if kind.partition("@")[0] in GENERATED and "@" in text:
             text, _, lattice = text.partition("@")
             solver, _, steps = lattice.rpartition(":")
             if not steps.isdigit() or solver not in SOLVERS:

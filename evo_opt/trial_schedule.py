@@ -47,20 +47,20 @@ def proposed_items(trial: optuna.Trial) -> list[int] | None:
     return trial.user_attrs.get(ITEMS_KEY) if propose is None else propose(trial)
 
 
-def lattice_attr(schedule: Schedule) -> list:
-    """``evo_opt:lattice`` of ``schedule``: ``[n_layers, n_steps]``, its solver third where it names one."""
-    return [schedule.n_layers, schedule.n_steps, *([schedule.solver] if schedule.solver else [])]
+def lattice_attr(n_layers: int, n_steps: int, solver: str | None) -> list:
+    """``evo_opt:lattice``: ``[n_layers, n_steps]``, the solver third where the lattice names one."""
+    return [n_layers, n_steps, *([solver] if solver else [])]
 
 
 def record_schedule(trial: optuna.Trial, schedule: Schedule) -> None:
     """Record the schedule ``trial`` evaluates, whoever proposed it."""
     trial.set_user_attr(ITEMS_KEY, schedule.items())
-    trial.set_user_attr(LATTICE_KEY, lattice_attr(schedule))
+    trial.set_user_attr(LATTICE_KEY, lattice_attr(schedule.n_layers, schedule.n_steps, schedule.solver))
 
 
 def seed_attrs(schedule: Schedule, origin: str, **extra) -> dict:
     """User attributes of an enqueued trial that evaluates ``schedule`` (``study.enqueue_trial({}, user_attrs=...)``)."""
-    return {ITEMS_KEY: schedule.items(), LATTICE_KEY: lattice_attr(schedule), ORIGIN_KEY: origin, **extra}
+    return {ITEMS_KEY: schedule.items(), LATTICE_KEY: lattice_attr(schedule.n_layers, schedule.n_steps, schedule.solver), ORIGIN_KEY: origin, **extra}
 
 
 def schedule_of(trial: FrozenTrial | optuna.Trial) -> Schedule | None:

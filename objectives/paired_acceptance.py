@@ -25,7 +25,7 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from evo_opt.paired import Decision, decide, study_alpha
+from evo_opt.paired import Decision, check_fraction, decide, study_alpha
 from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping
 from evo_opt.trial_schedule import schedule_of
 
@@ -44,10 +44,7 @@ class PairedSettings:
 
     def __post_init__(self):
         for name in ("margin", "confidence", "screen_confidence"):
-            value = getattr(self, name)
-            low_ok = value >= 0 if name == "margin" else value > 0
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and low_ok and value < 1):
-                raise ValueError(f"acceptance.{name}={value!r}: expected a number in {'[0, 1)' if name == 'margin' else '(0, 1)'}")
+            check_fraction(f"acceptance.{name}", getattr(self, name), zero_ok=name == "margin")
         for name in ("chunk", "cap", "screen_episodes"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:

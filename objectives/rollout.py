@@ -27,7 +27,7 @@ from evo_opt.schedule import Schedule
 from evo_opt.tasks import get_task
 from evo_opt.workers import this_process
 from evo_opt.objectives.openloop_pruner import ERROR_STEP
-from evo_opt.trial_schedule import LATTICE_KEY, proposed_items, record_schedule
+from evo_opt.trial_schedule import LATTICE_KEY, lattice_attr, proposed_items, record_schedule
 
 
 INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
@@ -105,7 +105,7 @@ class RolloutObjective:
         try:  # Ctrl-C at any point of the trial marks it, so a resumed search evaluates its schedule again
             trial.set_user_attr(WORKER_KEY, this_process())
             # the lattice before the sampler records the positions: a trial killed in between is retried on resume
-            trial.set_user_attr(LATTICE_KEY, [self.n_layers, self.n_steps, *([self.solver] if self.solver else [])])
+            trial.set_user_attr(LATTICE_KEY, lattice_attr(self.n_layers, self.n_steps, self.solver))
             schedule = self.schedule_of(trial)
             record_schedule(trial, schedule)
             return self._evaluate(trial, schedule)

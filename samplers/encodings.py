@@ -134,14 +134,9 @@ class StepSetEncoding(_StepEncoding):
         return self.decode([trial.suggest_int(f"step{j}", 1, self.n_steps - 1) for j in range(self.m - 1)])
 
     def decode(self, steps: Sequence[int]) -> list[int]:
-        taken = np.zeros(self.n_steps, dtype=bool)
-        taken[0] = True
-        for t in steps:
-            t = int(t)
-            while taken[t]:
-                t = t % (self.n_steps - 1) + 1  # the next step, cyclically over 1 .. n_steps - 1
-            taken[t] = True
-        return self._items([np.flatnonzero(taken)] * self.n_units)
+        # one unit's k-of-n choice of its m steps, step 0 required: the index encoding's, over steps 1 .. n_steps - 1
+        shared = IndexEncoding(self.n_steps, self.m, required=[0]).decode([int(t) - 1 for t in steps])
+        return self._items([shared] * self.n_units)
 
     @property
     def n_params(self) -> int:
