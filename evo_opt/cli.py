@@ -1,6 +1,6 @@
 """What every command line of evo_opt checks before any work, and how it writes its results: argparse types
 for counts, thread settings and output files (each failure one line naming the option and the value, exit 2),
-and JSON written strictly (no NaN) and atomically, to a fallback file if the requested one cannot be written."""
+and every output written atomically (JSON strictly, no NaN), to a fallback file if the requested one cannot be written."""
 
 from __future__ import annotations
 
@@ -42,17 +42,52 @@ def threads(text: str):
     return "auto" if text == "auto" else positive_int(text)
 
 
+def device(text: str) -> str:
+    """argparse type of ``--device``: a torch device this machine has (``cpu``, ``cuda``, ``cuda:1``, ``mps``)."""
+    import torch
+
+    try:
+        parsed = torch.device(text)
+    except RuntimeError:
+        raise argparse.ArgumentTypeError(f"expected a torch device such as cpu or cuda, got {text!r}") from None
+    if parsed.type == "cuda" and (not torch.cuda.is_available() or (parsed.index or 0) >= torch.cuda.device_count()):
+        raise argparse.ArgumentTypeError(f"{text}: no such CUDA device here ({torch.cuda.device_count()} visible to torch)")
+    if parsed.type == "mps" and not torch.backends.mps.is_available():
+        raise argparse.ArgumentTypeError(f"{text}: MPS is not available here")
+    return text
+
+
 def output_file(text: str) -> Path:
     """argparse type: a file that can be written, checked before any work (its folder exists and is writable)."""
     path = Path(text)
     folder = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
     if not folder.is_dir():
         raise argparse.ArgumentTypeError(f"folder {folder} does not exist")
+    return _writable_file(path, folder)
+
+
+def output_file_in_new_folder(text: str) -> Path:
+    """argparse type: a file that can be written, its folder made when it is (the nearest existing one writable)."""
+    path = Path(text)
+    folder = next((p for p in path.absolute().parents if p.exists()), Path("/"))
+    if not folder.is_dir():
+        raise argparse.ArgumentTypeError(f"{folder} is a file, not a folder")
+    return _writable_file(path, folder)
+
+
+def _writable_file(path: Path, folder: Path) -> Path:
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{path} is a folder, not a file")
+    if path.exists() and not path.is_file():
+        raise argparse.ArgumentTypeError(f"{path} is not a regular file")  # e.g. /dev/full: it would be replaced
     if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise argparse.ArgumentTypeError(f"{text} cannot be written (permission denied)")
+        # (os.access also says no for a read-only filesystem, root or not)
+        raise argparse.ArgumentTypeError(f"{path} cannot be written ({'read-only filesystem' if _read_only(folder) else 'permission denied'})")
     return path
+
+
+def _read_only(folder: Path) -> bool:
+    return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
 
 
 def output_folder(text: str) -> Path:
@@ -79,21 +114,36 @@ def strict(value):
     return value
 
 
-def write_json(path: Path, data, indent: int = 1) -> Path:
-    """Write ``data`` as strict JSON to ``path`` atomically (a reader never sees half a file). If that fails, write
-    it to a file in the temporary folder instead, say so in one line on stderr, and return where it went."""
-    text = json.dumps(strict(data), indent=indent, allow_nan=False) + "\n"
+def write_atomically(path: str | Path, write) -> Path:
+    """Write one output file through ``write(a path)``: into a temporary file beside ``path`` (with its suffix, which
+    numpy, PIL and plotly read the format from), then moved into place, so a reader never sees half a file. If that
+    fails (a full disk, a folder gone), write it to the temporary folder instead, say so in one line on stderr, and
+    return where it went: a finished result is never lost."""
     path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
-        with tempfile.NamedTemporaryFile("w", dir=path.parent or ".", prefix=f".{path.name}.", delete=False) as tmp:
-            tmp.write(text)
-        os.replace(tmp.name, path)
+        write(tmp)
+        os.replace(tmp, path)
         return path
     except OSError as exc:
-        fallback = Path(tempfile.gettempdir()) / f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}{path.suffix or '.json'}"
-        fallback.write_text(text)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        fallback = Path(tempfile.gettempdir()) / f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}{path.suffix}"
+        write(fallback)
         print(f"warning: cannot write {path} ({exc.strerror or exc}); the result is in {fallback}", file=sys.stderr)
         return fallback
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """``text`` written as by :func:`write_atomically`."""
+    return write_atomically(path, lambda p: Path(p).write_text(text))
+
+
+def write_json(path: str | Path, data, indent: int = 1) -> Path:
+    """``data`` as strict JSON (no NaN), written as by :func:`write_atomically`."""
+    return write_text(path, json.dumps(strict(data), indent=indent, allow_nan=False) + "\n")
 
 
 class Parser(argparse.ArgumentParser):

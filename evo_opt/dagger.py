@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from evo_opt.cli import Parser, count, positive_int, threads
+from evo_opt.cli import Parser, count, output_file_in_new_folder, positive_int, threads
 from evo_opt.demos import SEED_STRIDE, episode_seed, expert_for, save_demos
 from evo_opt.workers import use_threads
 
@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--batch-size", type=positive_int, default=None,
                     help="episodes in lockstep (part of the protocol: one noise stream per batch; default: the task's "
                          "evaluation batch, 10 for robosuite, else 20)")
-    ap.add_argument("--out", default="data/pusht_dagger.npz")
+    ap.add_argument("--out", type=output_file_in_new_folder, default="data/pusht_dagger.npz")
     ap.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     args = ap.parse_args(argv)
 
@@ -152,9 +152,9 @@ def main(argv=None) -> int:
         "wall_s": round(time.time() - t0, 1),
         "episodes": stats,
     }
-    save_demos(args.out, takeovers, meta)
+    out = save_demos(args.out, takeovers, meta)
     print(f"[{task.name} dagger] {args.episodes} policy episodes (mean score {meta['policy_mean_score']:.3f}), "
-          f"{len(takeovers)} expert takeovers, {meta['n_transitions']} steps, {meta['wall_s']:.0f}s -> {args.out}")
+          f"{len(takeovers)} expert takeovers, {meta['n_transitions']} steps, {meta['wall_s']:.0f}s -> {out}")
     return 0
 
 

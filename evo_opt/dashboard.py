@@ -66,13 +66,13 @@ class LiveDashboard:
 
     def note(self, study: optuna.Study, done: list[FrozenTrial]) -> str:
         """The study's note; ``done``: its completed trials."""
-        from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, stop_record
+        from evo_opt.objectives.early_stopping import Q_BASE, stop_record, verifications
 
         p, attrs = self.protocol, study.user_attrs
         q_base = attrs.get(Q_BASE)
         best = max(done, key=lambda t: t.value) if done else None
         checks = [f"trial {v['trial']}: {v['formal']:.3f} ({'accepted' if v['accepted'] else 'rejected'})"
-                  for v in attrs.get(VERIFICATIONS, [])]
+                  for v in verifications(study)]
         stop = stop_record(study)
         if self.paired is not None:
             return self._paired_note(study, done, best, stop)
@@ -91,12 +91,12 @@ class LiveDashboard:
         ]) + "\n"
 
     def _paired_note(self, study: optuna.Study, done: list[FrozenTrial], best, stop) -> str:
-        from evo_opt.objectives.early_stopping import VERIFICATIONS
+        from evo_opt.objectives.early_stopping import verifications
         from evo_opt.paired import percent_bounds
 
         a, p = self.paired, self.protocol
         decisions = [f"trial {v['trial']}: retained {percent_bounds(d['retained'], d['lo'], d['hi'])} over {d['episodes']} "
-                     f"paired episodes, {d['verdict']}" for v in study.user_attrs.get(VERIFICATIONS, []) for d in [v["decision"]]]
+                     f"paired episodes, {d['verdict']}" for v in verifications(study) for d in [v["decision"]]]
         return "\n".join([
             f"## {self.title}",
             f"- policy `{self.policy}` (SHA-256 {self.weights[:12]}…), task {self.task}; lattice "

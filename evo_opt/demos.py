@@ -25,11 +25,12 @@ import os
 import sys
 import time
 from contextlib import nullcontext
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from evo_opt.cli import Parser, count, positive_int
+from evo_opt.cli import Parser, count, output_file_in_new_folder, positive_int, write_atomically
 
 SEED_STRIDE = 100000
 NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second
@@ -39,7 +40,7 @@ def episode_seed(seed: int, i: int) -> int:
     return int(seed) * SEED_STRIDE + int(i)
 
 
-def save_demos(path, episodes, meta: dict) -> None:
+def save_demos(path, episodes, meta: dict) -> Path:
     """Write episodes (dicts with ``obs`` (T,18), ``action`` (T,2), ``seed``) to an npz."""
     obs = [np.asarray(e["obs"], dtype=np.float32) for e in episodes]
     act = [np.asarray(e["action"], dtype=np.float32) for e in episodes]
@@ -51,14 +52,14 @@ def save_demos(path, episodes, meta: dict) -> None:
     act_dim = act[0].shape[1] if act else 2
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
-    np.savez_compressed(
-        path,
+    arrays = dict(
         obs=np.concatenate(obs, axis=0) if obs else np.zeros((0, obs_dim), np.float32),
         action=np.concatenate(act, axis=0) if act else np.zeros((0, act_dim), np.float32),
         episode_ends=np.cumsum(lengths).astype(np.int64),
         seeds=np.array([int(e["seed"]) for e in episodes], dtype=np.int64),
-        meta=np.array(json.dumps(meta)),
+        meta=np.array(json.dumps(meta, default=str)),  # (paths among the arguments as text)
     )
+    return write_atomically(path, lambda p: np.savez_compressed(p, **arrays))
 
 
 def load_demos(path) -> dict:
@@ -175,7 +176,7 @@ def main(argv=None) -> int:
                                                         "can_image", "square_image"])
     ap.add_argument("--episodes", type=positive_int, default=150, help="episodes to attempt")
     ap.add_argument("--seed", type=count, default=0, help="master seed")
-    ap.add_argument("--out", default="data/pusht_demos.npz")
+    ap.add_argument("--out", type=output_file_in_new_folder, default="data/pusht_demos.npz")
     ap.add_argument("--eval-only", action="store_true", help="only report the expert success rate")
     ap.add_argument("--noise", type=float, default=1.0, help="expert randomization scale")
     ap.add_argument("--max-steps", type=count, default=0, help="episode limit (0: the task's, 300 Push-T, 400 robosuite)")
@@ -227,8 +228,8 @@ def main(argv=None) -> int:
         "wall_s": round(wall, 1),
         "episodes": stats,
     }
-    save_demos(args.out, kept, meta)
-    print(summary + f"; kept {len(kept)} episodes, {meta['n_transitions']} steps -> {args.out}")
+    out = save_demos(args.out, kept, meta)
+    print(summary + f"; kept {len(kept)} episodes, {meta['n_transitions']} steps -> {out}")
     return 0
 
 

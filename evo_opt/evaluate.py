@@ -289,7 +289,9 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
             remove_schedule(policy)
         evaluator.close()
     images = [Image.fromarray(f).resize((size, size)) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True)
+    from evo_opt.cli import write_atomically
+
+    write_atomically(path, lambda p: images[0].save(p, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True))
     return len(images)
 
 

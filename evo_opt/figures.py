@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import plotly.graph_objects as go
 
+from evo_opt.cli import write_atomically
 from evo_opt.schedule import Schedule, unit_name
 
 
@@ -74,11 +75,9 @@ def openloop_figure(result: dict) -> go.Figure:
 
 def write_figure(fig: go.Figure, path_stem: Path) -> list[str]:
     """HTML always; PNG too where plotly's image export (kaleido) works on this machine."""
-    written = [str(path_stem.with_suffix(".html"))]
-    fig.write_html(written[0], include_plotlyjs="cdn")
+    written = [str(write_atomically(path_stem.with_suffix(".html"), lambda p: fig.write_html(p, include_plotlyjs="cdn")))]
     try:
-        fig.write_image(str(path_stem.with_suffix(".png")), scale=2)
-        written.append(str(path_stem.with_suffix(".png")))
+        written.append(str(write_atomically(path_stem.with_suffix(".png"), lambda p: fig.write_image(str(p), scale=2))))
     except Exception as exc:  # kaleido or its browser missing: HTML only
         print(f"warning: {path_stem}.png not written ({type(exc).__name__}: {exc}); HTML only")
     return written

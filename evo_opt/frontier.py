@@ -78,6 +78,14 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
 
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     check_policy_fits(get_task(cfg.study.task), policy.config)
+    n = policy.config.num_inference_steps
+    for used, name, values, high, of in (
+            (set(UNCACHED_METHODS) & set(f.methods), "ddim_steps", list(f.ddim_steps), n, "the policy's"),
+            ("evo" in f.methods, "rungs", list(f.rungs), n, "the policy's"),
+            ("evo_ddim" in f.methods, "lattice_steps", [f.lattice_steps], n, "the policy's"),
+            ("evo_ddim" in f.methods, "lattice_rungs", list(f.lattice_rungs), f.lattice_steps, "lattice_steps'")):
+        if used and max(values) > high:
+            raise ValueError(f"frontier.{name}={values if len(values) > 1 else values[0]}: above {of} {high} steps")
     earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
     use_threads(threads_setting(cfg.threads))
     folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"
@@ -305,6 +313,7 @@ def _accepted(point: dict, storage) -> tuple:
 def _schedule_of(point: dict, study: optuna.Study | None):
     """A rung's accepted schedule: in its point, else (points stored before they held it) its study's accepted trial."""
     from evo_opt.schedule import Schedule
+    from evo_opt.objectives.early_stopping import stop_record
     from evo_opt.trial_schedule import schedule_of
 
     if "schedule" in point:
@@ -312,7 +321,7 @@ def _schedule_of(point: dict, study: optuna.Study | None):
     if study is None:
         raise ValueError(f"the point {point['key']} holds no schedule and its study is not here; "
                          "rerun that rung here instead of adopting it")
-    return schedule_of(study.trials[study.user_attrs["stop"]["trial"]])
+    return schedule_of(study.trials[stop_record(study)["trial"]])
 
 
 def _search_record(summary: dict, study: optuna.Study, method: str, m: int, lattice_steps, best, formal: float) -> dict:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import plotly.graph_objects as go
 
+from evo_opt.cli import write_text
+
 FORMAT = "evo_opt.frontier/1"
 # the uncached "fewer steps" peers: each a solver of evo_opt.schedule.SOLVERS, named as it
 UNCACHED_METHODS = ("ddim", "dpm++2m", "dpm++3m", "unipc")
@@ -72,8 +74,8 @@ def write_frontier(result: dict, folder: Path, studies: list) -> None:
     from evo_opt.figures import write_figure
     from evo_opt.run_folder import upload_once
 
-    (folder / "frontier.json").write_text(json.dumps(result, indent=1, allow_nan=False) + "\n")
-    (folder / "frontier.md").write_text(markdown(result))
+    write_text(folder / "frontier.json", json.dumps(result, indent=1, allow_nan=False) + "\n")  # (NaN an error, not null)
+    write_text(folder / "frontier.md", markdown(result))
     written = write_figure(figure(result), folder / "frontier")
     for study in {s.study_name: s for s in studies}.values():
         upload_once(study, folder, written)

@@ -28,7 +28,7 @@ import torch
 
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.checkpoint import CheckpointError, load_policy
-from evo_opt.cli import Parser, count, output_file, positive_int, write_json
+from evo_opt.cli import Parser, count, device, output_file, positive_int, write_json
 from evo_opt.flops import encoder_flops, reference_flops, schedule_flops
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule, ScheduleError
@@ -61,6 +61,8 @@ def _load(args):
                               action_dim=args.action_dim)
         policy = DiffusionPolicy.build(config).eval()
     c = policy.config
+    if args.ddim_steps > c.num_inference_steps:
+        raise ValueError(f"--ddim-steps {args.ddim_steps}: expected 0 to the policy's {c.num_inference_steps} steps")
     if args.schedule:  # a generated one on the DDIM lattice of --ddim-steps; a file or frontier point on its own
         schedule = Schedule.from_spec(args.schedule, c.n_layer, args.ddim_steps or c.num_inference_steps)
         if args.ddim_steps and schedule.n_steps != args.ddim_steps:
@@ -136,7 +138,7 @@ def main(argv=None) -> int:
     parser.add_argument("--warmup", type=count, default=10)
     parser.add_argument("--iters", type=positive_int, default=50)
     parser.add_argument("--threads", type=count, default=0, help="torch threads (0: torch's default)")
-    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--device", type=device, default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--json", type=output_file, help="write the summary here")
     parser.add_argument("--process-index", type=int, default=-1, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

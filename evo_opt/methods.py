@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evo_opt.cli import write_json
+from evo_opt.cli import write_json, write_text
 from evo_opt.figures import correlation_text, schedule_heatmap, stress_figures, write_figure
 from evo_opt.flops import flops_report
 from evo_opt.results import brief
@@ -200,7 +200,7 @@ def write_methods(result: dict, out: Path) -> None:
         markdown += (f"\nSingle-unit stress test ({s['episodes']} episodes, base {s['base']:.3f}): correlation of a unit's "
                      f"mean step similarity with its score drop: Pearson {correlation_text(s['pearson'])}, Spearman {correlation_text(s['spearman'])}\n")
     write_json(out / "methods.json", result)
-    (out / "methods.md").write_text(markdown)
+    write_text(out / "methods.md", markdown)
     print(markdown)
 
 

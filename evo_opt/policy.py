@@ -97,6 +97,14 @@ class PolicyConfig:
     crop_shape: tuple | None = None  # the images' eval-time centre crop (None: uncropped)
 
     def __post_init__(self):
+        for name in ("obs_dim", "action_dim", "horizon", "n_obs_steps", "n_action_steps", "num_inference_steps",
+                     "n_layer", "n_head", "n_emb"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r}: expected a positive integer")
+        trained = self.scheduler.get("num_train_timesteps", DP_SCHEDULER["num_train_timesteps"])
+        if self.num_inference_steps > trained:
+            raise ValueError(f"num_inference_steps={self.num_inference_steps}: above the {trained} steps it was trained on")
         if self.obs_shapes is not None:
             shapes = {str(k): tuple(int(n) for n in v) for k, v in self.obs_shapes.items()}
             object.__setattr__(self, "obs_shapes", shapes)  # JSON gives lists: one canonical form

@@ -158,6 +158,7 @@ def prior_figure(prior: dict, task: str):
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_policy
     from evo_opt.figures import write_figure
+    from evo_opt.tasks import check_policy_fits, get_task
 
     parser = Parser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
     parser.add_argument("--checkpoint", required=True)
@@ -172,7 +173,8 @@ def main(argv=None) -> int:
     try:
         policy = load_policy(args.checkpoint)
         task = args.task or checkpoint_task(args.checkpoint) or "pusht"
-    except CheckpointError as exc:
+        check_policy_fits(get_task(task), policy.config)
+    except (CheckpointError, ValueError) as exc:  # ValueError: an unknown task, or one the policy does not fit
         print(f"error: {exc}", file=sys.stderr)
         return 2
     prior = redundancy_prior(policy, task, n_episodes=args.episodes, max_queries=args.max_queries)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from optuna.trial import TrialState
 
-from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, output_folder, positive_int, threads, write_json
+from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, output_folder, positive_int, threads, write_json, write_text
 from evo_opt.figures import trajectories_figure, write_figure
 from evo_opt.methods import FULL_PRECISION, add_stress, draw_schedules, draw_stress, method_schedules, run_comparison
 from evo_opt.results import matching_evaluation
@@ -273,7 +273,7 @@ def main(argv=None) -> int:
     for name, table in tables.items():
         if table:
             out.mkdir(parents=True, exist_ok=True)
-            (out / name).write_text(table)
+            write_text(out / name, table)
             print(table)
     if args.skip_methods:
         return 0
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
         from evo_opt.methods import time_methods
 
         table = latency_markdown(time_methods(out, args.checkpoint))
-        (out / "latency.md").write_text(table)
+        write_text(out / "latency.md", table)
         print(table)
     return 0
 

@@ -9,6 +9,7 @@ folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study
 from __future__ import annotations
 
 import logging
+import math
 import sys
 import time
 import warnings
@@ -160,7 +161,7 @@ class ProgressPrinter:
         self.first_done: int | None = None  # evaluated schedules when this process finished its first trial
 
     def __call__(self, study: optuna.Study, trial) -> None:
-        from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS
+        from evo_opt.objectives.early_stopping import Q_BASE, verifications
         from evo_opt.samplers.fixed_cardinality import trial_generation
 
         gen = trial_generation(trial)
@@ -178,7 +179,7 @@ class ProgressPrinter:
         if self.cap is not None and done > self.first_done:  # this process's pace so far, up to the cap at most
             left = f", at most {_minutes(elapsed / (done - self.first_done) * max(self.cap - done, 0))} left"
         q_base = study.user_attrs.get(Q_BASE, float("nan"))
-        n_ver = len(study.user_attrs.get(VERIFICATIONS, []))
+        n_ver = len(verifications(study))
         if self.delta_acc is None:  # acceptance=paired: the value is the screen's retained estimate
             screen = trial.user_attrs.get("screen", {})
             where = (f"screen {screen['verdict']} after {screen.get('played', screen['episodes'])} paired episodes  " if screen else "")
@@ -198,8 +199,19 @@ class Interrupted(Exception):
     """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
 
 
+def check_run_settings(cfg: DictConfig) -> None:
+    """The run's own numbers (outside the preset), before any work: ValueError (one line) naming the first bad one."""
+    for name, value, expected, ok in (
+            ("n_jobs", cfg.n_jobs, "a positive integer or -1 (one thread per core)",
+             isinstance(cfg.n_jobs, int) and not isinstance(cfg.n_jobs, bool) and (cfg.n_jobs >= 1 or cfg.n_jobs == -1)),
+            ("seed", cfg.seed, "an integer >= 0", isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and cfg.seed >= 0)):
+        if not ok:
+            raise ValueError(f"{name}={value!r}: expected {expected}")
+
+
 def search(cfg: DictConfig, log=print) -> dict:
     check_study_settings(cfg.study)  # before the imports: bad input is told in seconds, not after torch loads
+    check_run_settings(cfg)
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.tasks import check_policy_fits, get_task
     from evo_opt.dashboard import LiveDashboard
@@ -244,6 +256,11 @@ def search(cfg: DictConfig, log=print) -> dict:
         raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
     k = m * n_units
     seeds = seed_schedules(cfg.study.get("seed_schedules") or [], policy, m, k)  # errors before anything is written
+    # the sampler's options, checked by its own constructor (on a flat prior) before anything is written
+    try:
+        make_sampler(cfg, k, pc.n_layer, n_steps, np.ones((n_units, n_steps)))
+    except ValueError as exc:
+        raise ValueError(f"sampler={cfg.sampler.name}: {exc}") from None
     protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
     full_result = None
     if cfg.full_result:
@@ -340,9 +357,17 @@ def check_study_settings(study: DictConfig) -> None:
 
     checks = [("max_evaluations", study.max_evaluations, "a positive integer or null",
                study.max_evaluations is None or integer(study.max_evaluations, 1)),
-              ("delta_acc", study.delta_acc, "a number",
-               isinstance(study.delta_acc, (int, float)) and not isinstance(study.delta_acc, bool)),
+              ("delta_acc", study.delta_acc, "a finite number",
+               isinstance(study.delta_acc, (int, float)) and not isinstance(study.delta_acc, bool) and math.isfinite(study.delta_acc)),
               ("verify_seeds", study.get("verify_seeds", 0), "an integer >= 0", integer(study.get("verify_seeds", 0), 0))]
+    prior = study.get("prior") or {}
+    for name in ("episodes", "max_queries"):
+        if name in prior:
+            checks.append((f"prior.{name}", prior[name], "a positive integer", integer(prior[name], 1)))
+    if "metric" in prior:
+        from evo_opt.redundancy import METRICS
+
+        checks.append(("prior.metric", prior["metric"], f"one of {', '.join(METRICS)}", prior["metric"] in METRICS))
     p = study.protocol
     for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
         checks.append((f"protocol.{name}", p[name], "a positive integer", integer(p[name], 1)))

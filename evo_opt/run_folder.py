@@ -17,8 +17,15 @@ RUN_RECORD = "run.json"
 
 
 def default_storage(folder: str | Path) -> str:
-    """The storage URL of a folder's study when none is given: a SQLite file in the folder."""
-    return f"sqlite:///{Path(folder) / 'study.db'}"
+    """The storage URL of a folder's study when none is given: a SQLite file in the folder, its path quoted (a ``?`` or
+    ``#`` of a folder's name is part of the path, not the URL's query).
+
+    >>> default_storage("runs/a?b")
+    'sqlite:///runs/a%3Fb/study.db'
+    """
+    from sqlalchemy.engine import URL
+
+    return URL.create("sqlite", database=str(Path(folder) / "study.db")).render_as_string()
 
 
 def write_run_record(run_dir: Path, *, study: str, storage: str, preset: str, sampler: str, checkpoint: str,

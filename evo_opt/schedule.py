@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from evo_opt.cli import write_text
+
 KINDS = ("SA", "CA", "FFN")
 # the samplers a schedule's lattice may name (diffusers' schedulers, see evo_opt.policy.SOLVER_SCHEDULERS); a schedule
 # naming none samples with the policy's own sampler on its own lattice, or with DDIM on a shorter one
@@ -39,6 +41,36 @@ _UNIT_NAME = re.compile(r"^layers\.(\d+)\.(SA|CA|FFN)$")
 
 class ScheduleError(ValueError):
     """A schedule that breaks the lattice, budget or step-0 rule."""
+
+
+MAX_LAYERS, MAX_STEPS = 256, 10_000  # a lattice larger than any policy's is refused before anything is allocated
+
+
+def _whole(value, what: str) -> int:
+    """``value`` as an int, if it is one: a step ``7.9`` (or ``True``) is an error, not step 7."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ScheduleError(f"{what}: expected an integer, got {value!r}")
+    return int(value)
+
+
+def _check_fields(data: dict) -> None:
+    """The schema of a schedule JSON in this project's format: field names, types and lattice bounds."""
+    for field, high in (("n_layers", MAX_LAYERS), ("n_steps", MAX_STEPS)):
+        if field not in data:
+            raise ScheduleError(f"schedule JSON has no {field!r}")
+        if not 1 <= _whole(data[field], field) <= high:
+            raise ScheduleError(f"{field}={data[field]}: expected 1 to {high}")
+    if not isinstance(data["units"], dict):
+        raise ScheduleError(f"'units': expected an object of unit name -> list of steps, got {type(data['units']).__name__}")
+    for name, steps in data["units"].items():
+        if not isinstance(steps, list):
+            raise ScheduleError(f"unit {name}: expected a list of steps, got {steps!r}")
+        for t in steps:
+            _whole(t, f"unit {name} step")
+    if data.get("k") is not None:
+        _whole(data["k"], "k")
+    if data.get("solver") is not None and not isinstance(data["solver"], str):
+        raise ScheduleError(f"solver: expected a name, got {data['solver']!r}")
 
 
 def lattice_name(n_steps: int, solver: str | None) -> str:
@@ -70,11 +102,12 @@ class Schedule:
     solver: str | None = None  # the lattice's sampler, a name of SOLVERS (None: see solver_on)
 
     def __init__(self, positions, n_layers: int = 8, n_steps: int = 100, k: int | None = None, solver: str | None = None):
-        if n_layers < 1 or n_steps < 1:
-            raise ScheduleError(f"lattice must be at least 1x1, got n_layers={n_layers}, n_steps={n_steps}")
+        n_layers, n_steps = _whole(n_layers, "n_layers"), _whole(n_steps, "n_steps")
+        if not (1 <= n_layers <= MAX_LAYERS and 1 <= n_steps <= MAX_STEPS):
+            raise ScheduleError(f"lattice must be 1x1 to {MAX_LAYERS}x{MAX_STEPS}, got n_layers={n_layers}, n_steps={n_steps}")
         if solver is not None and solver not in SOLVERS:
             raise ScheduleError(f"unknown solver {solver!r}: expected one of {', '.join(SOLVERS)}")
-        pairs = [(int(b), int(t)) for b, t in positions]
+        pairs = [(_whole(b, "unit"), _whole(t, "step")) for b, t in positions]
         n_units = 3 * n_layers
         for b, t in pairs:
             if not 0 <= b < n_units:
@@ -269,14 +302,12 @@ class Schedule:
         if not isinstance(data, dict):
             raise ScheduleError(f"schedule must be a JSON object, got {type(data).__name__}")
         if "selected_block_timestep_pairs" in data:
-            return cls.from_reference_pairs(
-                data["selected_block_timestep_pairs"],
-                n_layers=int(data.get("n_layers", 8)),
-                n_steps=int(data.get("n_steps", data.get("num_inference_steps", 100))),
-            )
+            return cls.from_reference_pairs(data["selected_block_timestep_pairs"], n_layers=data.get("n_layers", 8),
+                                            n_steps=data.get("n_steps", data.get("num_inference_steps", 100)))
         if data.get("format") != FORMAT or "units" not in data:
             raise ScheduleError(f"not a schedule: expected format {FORMAT!r} with 'units', or 'selected_block_timestep_pairs'")
-        n_layers, n_steps = int(data["n_layers"]), int(data["n_steps"])
+        _check_fields(data)
+        n_layers, n_steps = data["n_layers"], data["n_steps"]
         positions = [(unit_index(name, n_layers), t) for name, steps in data["units"].items() for t in steps]
         schedule = cls(positions, n_layers, n_steps, k=data.get("k"), solver=data.get("solver"))
         if "signature" in data and data["signature"] != schedule.signature():
@@ -286,10 +317,9 @@ class Schedule:
     @classmethod
     def from_reference_pairs(cls, pairs, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
         """``[[block_idx, step], ...]`` with block = 3 * layer + {0 SA, 1 CA, 2 FFN}."""
-        try:
-            positions = [(int(b), int(t)) for b, t in pairs]
-        except (TypeError, ValueError) as exc:
-            raise ScheduleError(f"selected_block_timestep_pairs must be [block, step] pairs: {exc}") from None
+        if not isinstance(pairs, list) or not all(isinstance(p, list) and len(p) == 2 for p in pairs):
+            raise ScheduleError("selected_block_timestep_pairs: expected a list of [block, step] pairs")
+        positions = [(_whole(b, "block"), _whole(t, "step")) for b, t in pairs]
         return cls(positions, n_layers, n_steps)
 
     @classmethod
@@ -316,7 +346,7 @@ class Schedule:
         return "\n".join(f"{unit_name(b)}: " + ", ".join(map(str, self.steps_of(b))) for b in range(self.n_units))
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        write_text(path, json.dumps(self.to_dict(), indent=1) + "\n")
 
     @classmethod
     def from_spec(cls, text: str, n_layers: int = 8, n_steps: int = 100) -> "Schedule":
@@ -390,7 +420,10 @@ class Schedule:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ScheduleError(f"{path}: malformed JSON ({exc.msg} at line {exc.lineno})") from None
-        return cls.from_dict(data)
+        try:
+            return cls.from_dict(data)
+        except ScheduleError as exc:
+            raise ScheduleError(f"{path}: {exc}") from None
 
 
 SPEC_HELP = "schedule file, a frontier point (frontier.json#evo:M8), or generated: full, uniform:M, steps:t1,t2,... (every unit at these steps), random:K[:seed]"

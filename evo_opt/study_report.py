@@ -17,13 +17,13 @@ import plotly.graph_objects as go
 import torch
 from optuna.trial import TrialState
 
-from evo_opt.cli import write_json
+from evo_opt.cli import write_atomically, write_json, write_text
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
 from evo_opt.paired import held_out, percent_bounds
 from evo_opt.results import brief
 from evo_opt.run_folder import upload_once
-from evo_opt.objectives.early_stopping import CONFIRMATIONS, Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
+from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, confirmations, stop_record, verifications
 from evo_opt.objectives.paired_acceptance import SCREEN_KEY
 from evo_opt.trial_schedule import schedule_of
 
@@ -38,7 +38,7 @@ def trajectory_figure(study: optuna.Study) -> go.Figure:
     fig.add_scatter(x=xs, y=[t.value for t in done], mode="markers", name="trial value",
                     marker=dict(size=4, color="#9aa"))
     fig.add_scatter(x=xs, y=list(best), mode="lines", name="best so far")
-    ver = study.user_attrs.get(VERIFICATIONS, [])
+    ver = verifications(study)
     paired = any("decision" in v for v in ver)  # acceptance=paired: values and certificates are retained fractions
     if ver:
         fig.add_scatter(x=[position.get(v["trial"]) for v in ver],
@@ -64,7 +64,7 @@ def publish_files(study: optuna.Study, run_dir: Path, files: dict) -> None:
     artifact of the study (``optuna-dashboard ... --artifact-dir <run_dir>/artifacts`` lists them)."""
     for name, content in files.items():
         if isinstance(content, go.Figure):
-            content.write_html(run_dir / name, include_plotlyjs="cdn")
+            write_atomically(run_dir / name, lambda p, c=content: c.write_html(p, include_plotlyjs="cdn"))
         else:
             write_json(run_dir / name, content, indent=None)
     upload_once(study, run_dir, [run_dir / name for name in files])
@@ -101,11 +101,11 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
     trial = best_trial(study, objective, log, stopper)
     schedule = schedule_of(trial)
     schedule.save(run_dir / "best_schedule.json")
-    (run_dir / "best_schedule.txt").write_text(schedule.to_table() + "\n")
+    write_text(run_dir / "best_schedule.txt", schedule.to_table() + "\n")
     evaluated = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     summary = {
         "study": study.study_name, "task": objective.task, "k": schedule.k, "stop": stop_record(study),
-        "q_base": study.user_attrs.get(Q_BASE), "verifications": study.user_attrs.get(VERIFICATIONS, []),
+        "q_base": study.user_attrs.get(Q_BASE), "verifications": verifications(study),
         "evaluated_schedules": len(evaluated), "best_trial": trial.number, "best_quick": trial.value,
         "search_wall_time_s": sum((t.duration.total_seconds() for t in evaluated if t.duration), 0.0),
         "threads": torch.get_num_threads(),
@@ -119,7 +119,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         summary["screen_episodes"] = sum(s.get("played", s["episodes"]) for s in screens)
         summary["screens_passed"] = sum(s["verdict"] == "pass" for s in screens)
         summary["best_screen"] = trial.user_attrs.get(SCREEN_KEY)
-    confirmed = study.user_attrs.get(CONFIRMATIONS, {}).get(schedule.signature())
+    confirmed = confirmations(study).get(schedule.signature())
     if confirmed is not None:  # honest selection: the score over quick and fresh episodes
         summary["best_confirmed"] = confirmed["pooled"]
     if final_eval:
@@ -143,7 +143,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         if held is not None:
             summary["held_out"] = held
     write_json(run_dir / "summary.json", summary)
-    (run_dir / "summary.md").write_text(_markdown(summary))
+    write_text(run_dir / "summary.md", _markdown(summary))
     publish_files(study, run_dir, {
         "schedule.html": schedule_heatmap(schedule, f"Best schedule (trial {trial.number}, K={schedule.k})"),
         "trajectory.html": trajectory_figure(study)})

@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import pickle
 import shutil
 import sys
 import time
@@ -31,7 +32,7 @@ from diffusers.training_utils import EMAModel
 from tqdm.auto import tqdm
 
 from evo_opt.checkpoint import load_policy, save_policy
-from evo_opt.cli import Parser, count, positive_int, threads
+from evo_opt.cli import Parser, count, device, positive_int, threads
 from evo_opt.data import EpisodeWindows
 from evo_opt.demos import load_many
 from evo_opt.policy import PREDICTION_TYPES, DiffusionPolicy, PolicyConfig
@@ -63,12 +64,7 @@ def optim_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
 
 def train(args) -> Path:
     use_threads(args.threads)
-    try:
-        device = torch.device(args.device)
-    except RuntimeError:
-        raise ValueError(f"--device {args.device}: not a torch device (e.g. cpu, cuda, cuda:1)") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {args.device}: torch sees no CUDA device here")
+    device = torch.device(args.device)  # checked by parse_args (evo_opt.cli.device)
     cuda = device.type == "cuda"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -104,7 +100,11 @@ def train(args) -> Path:
     step = 0
     state_path = out / "state.pt"
     if state_path.exists():
-        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(state_path, map_location="cpu", weights_only=True)
+        except (RuntimeError, EOFError, pickle.UnpicklingError) as exc:  # e.g. a copy cut short
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ValueError(f"{state_path}: unreadable training state ({reason}); move it away to start over") from None
         policy.load_state_dict(state["policy"])
         optimizer.load_state_dict(state["optimizer"])
         lr_schedule.load_state_dict(state["lr_schedule"])
@@ -213,7 +213,7 @@ def parse_args(argv=None):
                              "with --init-from, the policy's own unless given")
     parser.add_argument("--seed", type=count, default=0)
     parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
-    parser.add_argument("--device", default="cpu", help="torch device to train on, e.g. cuda (the EMA policy is exported for the CPU)")
+    parser.add_argument("--device", type=device, default="cpu", help="torch device to train on, e.g. cuda (the EMA policy is exported for the CPU)")
     parser.add_argument("--log-every", type=positive_int, default=50)
     parser.add_argument("--eval-every", type=count, default=2000)
     parser.add_argument("--eval-episodes", type=count, default=20)

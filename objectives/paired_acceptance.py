@@ -26,7 +26,7 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from evo_opt.paired import Decision, check_fraction, decide, study_alpha
-from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping
+from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, decision_index, record_verification, verifications
 from evo_opt.trial_schedule import schedule_of
 
 SCREEN_KEY = "screen"  # trial user attribute: the screen's decision (a Decision's dict, verdict pass / drop)
@@ -145,7 +145,7 @@ class PairedAcceptance(TargetEarlyStopping):
 
     def honest_best(self, study: optuna.Study) -> FrozenTrial:
         """Nothing accepted: the decided schedule with the highest lower bound, else the best screen estimate."""
-        decided = study.user_attrs.get(VERIFICATIONS, [])
+        decided = verifications(study)
         if decided:
             return study.trials[max(decided, key=lambda v: (v["decision"]["lo"], v["decision"]["retained"]))["trial"]]
         return study.best_trial
@@ -160,10 +160,9 @@ class PairedAcceptance(TargetEarlyStopping):
         return study.user_attrs[Q_BASE]
 
     def _verify(self, study: optuna.Study, trial: FrozenTrial) -> None:
-        verified = study.user_attrs.get(VERIFICATIONS, [])
-        if any(v["signature"] == trial.user_attrs.get("signature") for v in verified):
+        if any(v["signature"] == trial.user_attrs.get("signature") for v in verifications(study)):
             return
-        index = len(verified) + 1
+        index = decision_index(study, trial.number)
         alpha = study_alpha(self.settings.alpha, index)
         why = f"screen retained {trial.value:.3f}"
         self.log(f"trial {trial.number}: {why} -> paired certificate (decision {index} of the study, alpha {alpha:.4f})")
@@ -175,7 +174,4 @@ class PairedAcceptance(TargetEarlyStopping):
                   "formal": d.candidate_mean, "q_base": d.full_mean, "delta_acc": None, "accepted": d.verdict == "accept",
                   "decision": d.to_dict(), "decision_index": index,
                   "evaluations_before": len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))}
-        study.set_user_attr(VERIFICATIONS, study.user_attrs.get(VERIFICATIONS, []) + [record])
-        if d.verdict == "accept":
-            self._stop(study, {"reason": "accepted", "trial": trial.number, "formal": d.candidate_mean,
-                               "retained": d.retained, "lo": d.lo, "hi": d.hi, "episodes": d.episodes})
+        record_verification(study, record)

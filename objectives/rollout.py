@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import threading
+import time
 from dataclasses import asdict, dataclass
 
 import optuna
@@ -34,6 +35,7 @@ INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evalua
 RETRY_OF_KEY = "retry_of"  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
 REFRESHES_PARAM = "refreshes"  # the params every sampler's trials report: refreshes per unit
 WORKER_KEY = "worker"  # host:pid:start of the process evaluating the trial (evo_opt.workers.this_process)
+CLAIM_KEY = "claimed"  # the trial has been evaluated and now decides whether it counts (claimed_by_other)
 OPENLOOP_KEY = "openloop_error"  # the schedule's open-loop error, where the objective has a fidelity bank
 
 
@@ -134,15 +136,17 @@ class RolloutObjective:
             if trial.should_prune():
                 raise optuna.TrialPruned(f"open-loop error {error:.3g}: clearly worse than the parents'")
         if self.screen is not None:  # acceptance=paired: the paired screen's retained estimate
-            return self.screen(trial, schedule)
-        result = self.quick(schedule)
-        duplicate = self._earlier_with(trial, signature)  # two workers that drew it at the same moment: the lower number's counts
+            value = self.screen(trial, schedule)
+        else:
+            result = self.quick(schedule)
+            trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
+            trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
+            value = result["mean_score"]
+        duplicate = claimed_by_other(trial, signature)  # two workers that drew it at the same moment
         if duplicate is not None:
             trial.set_user_attr("duplicate_of", duplicate)
             raise optuna.TrialPruned(f"schedule also evaluated by trial {duplicate}")
-        trial.set_user_attr("episode_scores", [round(e["score"], 4) for e in result["per_episode"]])
-        trial.set_user_attr("quick_wall_time_s", round(result["wall_time_s"], 2))
-        return result["mean_score"]
+        return value
 
     def play(self, schedule, seed_start: int, episodes: int, desc: str) -> list[float]:
         """Per-episode scores of ``schedule`` (None: this objective's policy uncached) on consecutive seeds."""
@@ -219,3 +223,22 @@ def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:
                      "`evo_opt.evaluate --schedule`):\n\n"
                      "```\n" + "\n".join(f"{line}  # {count}" for line, count in
                                          zip(schedule.to_table().splitlines(), schedule.unit_counts().values())) + "\n```\n")
+
+
+def claimed_by_other(trial: optuna.Trial, signature: str, poll_s: float = 0.05, wait_s: float = 120.0) -> int | None:
+    """Which other trial's evaluation of ``signature`` counts instead of ``trial``'s, both evaluated.
+
+    Each trial marks its claim and only then reads the others' (so of two trials the later reader sees the other's
+    claim): it yields to a complete one and to a lower-numbered one, and waits for a claimed higher-numbered one that
+    is still running to end (that one has decided already: it completes, or yields to this one)."""
+    trial.set_user_attr(CLAIM_KEY, True)
+    deadline = time.monotonic() + wait_s
+    while True:
+        rivals = [o for o in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING))
+                  if o.number != trial.number and o.user_attrs.get("signature") == signature]
+        for o in rivals:
+            if o.state == TrialState.COMPLETE or o.number < trial.number:
+                return o.number
+        if not any(CLAIM_KEY in o.user_attrs for o in rivals) or time.monotonic() > deadline:
+            return None  # (past the deadline: a claimed rival that died before its tell; its heartbeat fails it)
+        time.sleep(poll_s)

@@ -24,15 +24,19 @@ def _train_args(tmp_path, demos, device, steps):
 
 
 def test_train_refuses_a_bad_device(tmp_path, toy_demos, capsys):
-    assert train_main(_train_args(tmp_path, toy_demos, "tpu-ish", 5)) == 2
-    assert "not a torch device" in capsys.readouterr().err
-    assert not (tmp_path / "run" / "state.pt").exists()
+    with pytest.raises(SystemExit) as stop:  # the argument's check, before the demos are read
+        train_main(_train_args(tmp_path, toy_demos, "tpu-ish", 5))
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == "error: argument --device: expected a torch device such as cpu or cuda, got 'tpu-ish'\n"
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message given where torch sees no GPU")
 def test_train_on_cuda_without_a_gpu_says_so(tmp_path, toy_demos, capsys):
-    assert train_main(_train_args(tmp_path, toy_demos, "cuda", 5)) == 2
-    assert "sees no CUDA device" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        train_main(_train_args(tmp_path, toy_demos, "cuda", 5))
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == "error: argument --device: cuda: no such CUDA device here (0 visible to torch)\n"
 
 
 @needs_cuda

@@ -17,6 +17,7 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
+from evo_opt.objectives.early_stopping import stop_record
 from evo_opt.trial_schedule import ITEMS_KEY
 from conftest import SERVERS, SHORT_EPISODES, server_url
 
@@ -41,7 +42,7 @@ def test_three_workers_share_one_study(db_url, study_name):
     procs = [subprocess.Popen([sys.executable, WORKER, db_url, study_name, "search"]) for _ in range(3)]
     assert [p.wait(timeout=600) for p in procs] == [0, 0, 0]  # every worker stopped by the storage flag
     study = optuna.load_study(study_name=study_name, storage=db_url)
-    assert study.user_attrs["stop"]["reason"] == "cap"
+    assert stop_record(study)["reason"] == "cap"
     done = study.get_trials(states=(TrialState.COMPLETE,))
     assert 30 <= len(done) <= 30 + 2  # at most the other workers' in-flight trials finish after the cap
     signatures = [t.user_attrs["signature"] for t in done]

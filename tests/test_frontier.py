@@ -15,6 +15,8 @@ from optuna.trial import TrialState
 
 from conftest import SHORT_EPISODES, SHORT_STEPS
 from evo_opt.frontier import FORMAT, METHODS
+from evo_opt.objectives.early_stopping import stop_record, verifications
+from evo_opt.objectives.rollout import INTERRUPTED_KEY
 from evo_opt.schedule import Schedule, ScheduleError
 from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY
 
@@ -97,12 +99,12 @@ def test_frontier_end_to_end_resume_and_schema(tmp_path, tiny_checkpoint):
     for name, above, k, uniform in (("pusht_m8-evo-M2", "pusht_m8-evo-M4", 12, False), ("pusht_m8-evo-ddim5-M2", "pusht_m8-evo-ddim5-M3", 12, True)):
         study, upper = (optuna.load_study(study_name=n, storage=storage) for n in (name, above))
         # the descended seed is the first trial, verified at once and accepted (the preset's uniform seed never ran)
-        assert upper.user_attrs["stop"] == {"reason": "accepted", "trial": 0, "formal": upper.user_attrs["verifications"][0]["formal"]}
+        assert stop_record(upper) == {"reason": "accepted", "trial": 0, "formal": verifications(upper)[0]["formal"]}
         assert [t.number for t in upper.trials if t.state == optuna.trial.TrialState.COMPLETE] == [0]
         assert upper.trials[0].user_attrs[ORIGIN_KEY].endswith("descended_thin.json")
         # the rung is seeded with the accepted schedule above, cut down to its K
         lattice = (2, 10) if "ddim" not in name else (2, 5)
-        accepted = Schedule.from_items(upper.trials[upper.user_attrs["stop"]["trial"]].user_attrs[ITEMS_KEY], *lattice)
+        accepted = Schedule.from_items(upper.trials[stop_record(upper)["trial"]].user_attrs[ITEMS_KEY], *lattice)
         seeded = [t for t in study.trials if "descended" in t.user_attrs.get(ORIGIN_KEY, "")]
         assert [t.number for t in seeded] == ([0, 2] if uniform else [0, 1]) and seeded[0].user_attrs[ITEMS_KEY] == accepted.cut_to(k).items()
         assert [t.user_attrs[ORIGIN_KEY] == "seed uniform" for t in study.trials[1:2]] == [uniform]  # the preset's seed, also verified at once
@@ -250,13 +252,22 @@ def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating
     given_q_base(folder, tiny_checkpoint, 2.0, quick_episodes=20)  # nothing triggers: the rung searches to its cap
     options = ("frontier.methods=[evo]", "frontier.rungs=[4]", "frontier.cap=4", "study.protocol.quick_episodes=20")
     storage_a = f"sqlite:///{folder / 'study.db'}"
-    # machine A: cut off (Ctrl-C) while its rung's third schedule is being evaluated; its outputs written afterwards
-    rc, out, err = interrupt_when(frontier_args(tmp_path, tiny_checkpoint, *options),
-                                  lambda out: trial_running(storage_a, "pusht_m8-evo-M4", after=2), delay=0.2)
-    assert rc == 130 and "Traceback" not in out + err, err
-    a = optuna.load_study(study_name="pusht_m8-evo-M4", storage=storage_a)
+    # machine A: cut off (Ctrl-C) while its rung's third or a later schedule is being evaluated (the one interrupted
+    # is read from its storage: a trial may end between the poll that saw it running and the signal); its outputs
+    # written afterwards. Should all four have ended before the signal came, machine A runs again from scratch.
+    for _ in range(3):
+        rc, out, err = interrupt_when(frontier_args(tmp_path, tiny_checkpoint, *options),
+                                      lambda out: trial_running(storage_a, "pusht_m8-evo-M4", after=2))
+        assert rc == 130 and "Traceback" not in out + err, err
+        a = optuna.load_study(study_name="pusht_m8-evo-M4", storage=storage_a)
+        interrupted = [t.number for t in a.trials if INTERRUPTED_KEY in t.user_attrs]
+        if interrupted:
+            break
+        shutil.rmtree(folder)
+        given_q_base(folder, tiny_checkpoint, 2.0, quick_episodes=20)
+    [k] = interrupted
     done = {t.number: (t.user_attrs[ITEMS_KEY], t.value) for t in a.trials if t.state == optuna.trial.TrialState.COMPLETE}
-    assert sorted(done) == [0, 1]
+    assert k in (2, 3) and sorted(done) == list(range(k))
     report = frontier_cli(tmp_path, tiny_checkpoint, *options, "frontier.report_only=true")
     assert report.returncode == 0, report.stderr[-3000:]
     # what a session commits: frontier.json and, beside it, the unfinished search
@@ -268,13 +279,13 @@ def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating
     b = frontier_cli(tmp_path, tiny_checkpoint, *options, f"storage=sqlite:///{tmp_path / 'b.db'}",
                      f"frontier.resume_from={committed / 'frontier.json'}")
     assert b.returncode == 0, b.stderr[-3000:]
-    assert f"adopted from {committed / 'searches.journal'}: the search pusht_m8-evo-M4 (3 trials), to go on with" in b.stdout
-    assert "trial 2 was interrupted: its schedule is evaluated again" in b.stdout
+    assert f"adopted from {committed / 'searches.journal'}: the search pusht_m8-evo-M4 ({k + 1} trials), to go on with" in b.stdout
+    assert f"trial {k} was interrupted: its schedule is evaluated again" in b.stdout
     resumed = optuna.load_study(study_name="pusht_m8-evo-M4", storage=f"sqlite:///{tmp_path / 'b.db'}")
     complete = [t for t in resumed.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert {t.number: (t.user_attrs[ITEMS_KEY], t.value) for t in complete if t.number < 2} == done  # taken over as they were
-    assert len(complete) == 4 and complete[2].user_attrs["retry_of"] == 2  # the cap: 2 more evaluated here
-    assert resumed.user_attrs["stop"] == {"reason": "cap", "evaluations": 4}
+    assert {t.number: (t.user_attrs[ITEMS_KEY], t.value) for t in complete if t.number < k} == done  # taken over as they were
+    assert len(complete) == 4 and complete[k].user_attrs["retry_of"] == k  # the cap: 4 - k more evaluated here
+    assert stop_record(resumed) == {"reason": "cap", "evaluations": 4}
     # the rung stopped at its cap: its search travels on, so a raised frontier.cap reopens it on a third machine
     for name in ("frontier.json", "searches.journal"):
         shutil.copy(folder / name, committed / name)

@@ -15,7 +15,7 @@ import pytest
 from conftest import SHORT_EPISODES, SHORT_STEPS, interrupt_when, trial_running
 from evo_opt.redundancy import study_prior
 from evo_opt.schedule import Schedule
-from evo_opt.objectives.early_stopping import Q_BASE, VERIFICATIONS, TargetEarlyStopping, stop_record
+from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, stop_record, verifications
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
 from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
 
@@ -78,7 +78,7 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
     stopper(study, t_low)  # below q_base: no formal evaluation
     assert study.user_attrs[Q_BASE] == 0.8 and objective.formal_calls == [None]
     stopper(study, t_hit)  # triggers, formal 0.70 < 0.78: rejected, search goes on
-    assert [v["accepted"] for v in study.user_attrs[VERIFICATIONS]] == [False] and stop_record(study) is None
+    assert [v["accepted"] for v in verifications(study)] == [False] and stop_record(study) is None
     stopper(study, t_hit)  # never verified twice
     assert objective.formal_calls.count(sig_hit) == 1
     stopper(study, t_ok)  # formal 0.79 >= 0.78: accepted
@@ -89,7 +89,7 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
     other.optimize(lambda t: calls.append(t.number) or 0.0, n_trials=5,
                    callbacks=[TargetEarlyStopping(StandInObjective({}), 0.02)])
     assert len(calls) == 1  # the one trial already running when the flag was seen
-    assert len(study.user_attrs[VERIFICATIONS]) == 2
+    assert len(verifications(study)) == 2
 
 
 def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_path):
@@ -115,7 +115,7 @@ def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_p
     stopper = TargetEarlyStopping(objective, delta_acc=0.02)
     stopper(scored, scored.trials[1])  # the paper's rule for an unmarked seed: 0.1 < q_base, no check
     stopper(scored, low)
-    assert objective.formal_calls == [None] and VERIFICATIONS not in scored.user_attrs
+    assert objective.formal_calls == [None] and not verifications(scored)
     stopper.verify_pending(scored)  # the marked seed is verified (formal 0.79 >= 0.78) and accepted
     assert objective.formal_calls == [None, marked.signature()] and stop_record(scored)["trial"] == 0
 
@@ -132,7 +132,7 @@ def test_crash_during_formal_evaluation_is_verified_again_and_cap(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         TargetEarlyStopping(Crashing({None: 0.8}), 0.02)(study, trial)
-    assert stop_record(study) is None and VERIFICATIONS not in study.user_attrs  # not counted as accepted
+    assert stop_record(study) is None and not verifications(study)  # not counted as accepted
     TargetEarlyStopping(StandInObjective({None: 0.8, sig: 0.81}), 0.02).verify_pending(study)
     assert stop_record(study)["reason"] == "accepted"
     capped = optuna.create_study(direction="maximize")
@@ -154,10 +154,10 @@ def test_honest_selection_confirms_a_high_quick_score_on_fresh_episodes(tmp_path
                                  Protocol(quick_episodes=20, confirm_episodes=20, confirm_top=3))
     stopper = TargetEarlyStopping(objective, delta_acc=0.02)
     stopper(study, lucky)  # (0.9 + 0.6) / 2 = 0.75 < q_base 0.8: no formal evaluation
-    assert objective.formal_calls == [None] and VERIFICATIONS not in study.user_attrs
+    assert objective.formal_calls == [None] and not verifications(study)
     stopper(study, good)  # 0.85 holds: formal 0.70 < 0.78, rejected
     assert objective.formal_calls == [None, sig_good]
-    assert study.user_attrs[VERIFICATIONS][0]["confirmed"] == pytest.approx(0.85)
+    assert verifications(study)[0]["confirmed"] == pytest.approx(0.85)
     stopper(study, low)  # below q_base: not even confirmed
     stopper.verify_pending(study)  # nothing played again
     assert objective.confirm_calls == [sig_lucky, sig_good] and objective.formal_calls == [None, sig_good]
@@ -240,7 +240,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     study = optuna.load_study(study_name="pusht_m8-evo", storage=f"sqlite:///{run_dir}/study.db")
     assert [t.user_attrs["signature"] for t in study.trials[:6]] == signatures and len(study.trials) == 7
     assert len({t.user_attrs["signature"] for t in study.trials}) == 7
-    assert study.user_attrs["stop"] == {"reason": "cap", "evaluations": 7}
+    assert stop_record(study) == {"reason": "cap", "evaluations": 7}
     summary = json.loads((run_dir / "summary.json").read_text())
     # the method comparison at the search's budget, on its checkpoint, its best schedule as EVO (report --run)
     from evo_opt.report import main as report_main
@@ -692,7 +692,7 @@ def test_ctrl_c_says_one_line_and_the_interrupted_schedule_is_evaluated_on_resum
     assert [t.state for t in trials[1:]] == [optuna.trial.TrialState.COMPLETE]
     assert trials[1].user_attrs["retry_of"] == 0 and trials[1].user_attrs[ITEMS_KEY] == interrupted.user_attrs[ITEMS_KEY]
     assert trials[1].user_attrs[ORIGIN_KEY] == "seed uniform"  # still the preset's seed: verified at once (verify_seeds=1)
-    assert [v["trial"] for v in optuna.load_study(study_name="pusht_m8-evo", storage=storage).user_attrs[VERIFICATIONS]] == [1]
+    assert [v["trial"] for v in verifications(optuna.load_study(study_name="pusht_m8-evo", storage=storage))] == [1]
 
 
 def test_a_second_sampler_in_the_same_storage_reuses_q_base_and_the_uncached_final(tmp_path, tiny_checkpoint):
@@ -843,7 +843,7 @@ def test_the_certificate_accepts_rejects_spends_alpha_and_keeps_its_episodes():
         stopper = PairedAcceptance(objective, full, settings, store, log=lambda *_: None)
         assert stopper._triggers(study, study.trials[-1], 0.0)
         stopper._verify(study, study.trials[-1])
-    first, second = study.user_attrs[VERIFICATIONS]
+    first, second = verifications(study)
     assert first["decision"]["verdict"] == "reject" and first["decision_index"] == 1
     assert first["decision"]["alpha"] == pytest.approx(0.05) and first["decision"]["hi"] < 0.9
     assert second["decision"]["verdict"] == "accept" and second["decision_index"] == 2
