@@ -37,6 +37,17 @@ def count(text: str) -> int:
     return _integer_at_least(text, 0, "an integer >= 0")
 
 
+MAX_EPISODES = 100_000  # per command: days of rollouts on any machine, and far below what exhausts memory
+
+
+def episodes(text: str) -> int:
+    """argparse type of an episode count: 1 to MAX_EPISODES."""
+    value = positive_int(text)
+    if value > MAX_EPISODES:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_EPISODES} episodes, got {value}")
+    return value
+
+
 def threads(text: str):
     """argparse type of ``--threads``: a positive integer or ``auto`` (evo_opt.workers.use_threads)."""
     return "auto" if text == "auto" else positive_int(text)
@@ -73,6 +84,18 @@ def output_file_in_new_folder(text: str) -> Path:
     if not folder.is_dir():
         raise argparse.ArgumentTypeError(f"{folder} is a file, not a folder")
     return _writable_file(path, folder)
+
+
+def folder_to_make(text: str) -> Path:
+    """argparse type: a folder to write into, made with its parents where missing (the nearest existing one must be a
+    writable folder), checked before any work."""
+    path = Path(text)
+    existing = next((p for p in (path.absolute(), *path.absolute().parents) if p.exists()), Path("/"))
+    if not existing.is_dir():
+        raise argparse.ArgumentTypeError(f"{existing} is a file, not a folder")
+    if not os.access(existing, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{existing} cannot be written ({'read-only filesystem' if _read_only(existing) else 'permission denied'})")
+    return path
 
 
 def _writable_file(path: Path, folder: Path) -> Path:

@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
-from evo_opt.cli import Parser, count, output_file_in_new_folder, positive_int, threads
+from evo_opt.cli import Parser, count, episodes, output_file_in_new_folder, positive_int, threads
 from evo_opt.demos import SEED_STRIDE, episode_seed, expert_for, save_demos
 from evo_opt.workers import use_threads
 
@@ -104,7 +104,7 @@ def main(argv=None) -> int:
     ap = Parser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", default="checkpoints/pusht", help="policy folder that drives the episodes")
     ap.add_argument("--task", default=None, help="task (default: the checkpoint's, else pusht)")
-    ap.add_argument("--episodes", type=positive_int, default=150)
+    ap.add_argument("--episodes", type=episodes, default=150)
     ap.add_argument("--seed", type=count, default=7, help="master seed (reset seeds seed*100000 + i)")
     ap.add_argument("--label-every", type=positive_int, default=1, help="label every n-th action chunk")
     ap.add_argument("--label-steps", type=positive_int, default=20, help="expert steps per takeover")

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from evo_opt.cli import Parser, count, output_file_in_new_folder, positive_int, write_atomically
+from evo_opt.cli import Parser, count, episodes, output_file_in_new_folder, write_atomically
 
 SEED_STRIDE = 100000
 NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
     ap = Parser(description=__doc__.split("\n")[0])
     ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square", "pusht_image", "lift_image",
                                                         "can_image", "square_image"])
-    ap.add_argument("--episodes", type=positive_int, default=150, help="episodes to attempt")
+    ap.add_argument("--episodes", type=episodes, default=150, help="episodes to attempt")
     ap.add_argument("--seed", type=count, default=0, help="master seed")
     ap.add_argument("--out", type=output_file_in_new_folder, default="data/pusht_demos.npz")
     ap.add_argument("--eval-only", action="store_true", help="only report the expert success rate")

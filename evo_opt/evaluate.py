@@ -38,6 +38,7 @@ import torch
 from tqdm.auto import tqdm
 
 from evo_opt.cache import apply_schedule, remove_schedule
+from evo_opt.cli import write_atomically
 from evo_opt.env_groups import EnvGroup, WorkerEnvGroup, check_episode_steps
 from evo_opt.tasks import check_policy_fits, get_task
 
@@ -270,10 +271,10 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
     return result
 
 
-def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> int:
+def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> tuple[int, Path]:
     """Play ``seeds`` one after another on one env (as the evaluator does at batch 1) and write the
     rendered frames (the reset's, then one per step) as an animated GIF at the task's control rate.
-    Returns the frame count."""
+    Returns the frame count and where the GIF went (``path``, or a fallback: evo_opt.cli.write_atomically)."""
     from gymnasium.wrappers import RenderCollection
     from PIL import Image
 
@@ -289,15 +290,13 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
             remove_schedule(policy)
         evaluator.close()
     images = [Image.fromarray(f).resize((size, size)) for f in frames]
-    from evo_opt.cli import write_atomically
-
-    write_atomically(path, lambda p: images[0].save(p, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True))
-    return len(images)
+    return len(images), write_atomically(path, lambda p: images[0].save(p, save_all=True, append_images=images[1:],
+                                                                        duration=100, loop=0, optimize=True))
 
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
-    from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, output_file, positive_int, threads, write_json
+    from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_file, positive_int, threads, write_json
     from evo_opt.schedule import SPEC_HELP, Schedule, ScheduleError
     from evo_opt.workers import use_threads
 
@@ -306,8 +305,8 @@ def main(argv=None) -> int:
     parser.add_argument("--trust-pickle", action="store_true", help="allow loading a pickled .ckpt (runs code from the file)")
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
     parser.add_argument("--schedule", help=SPEC_HELP)
-    parser.add_argument("--episodes", type=positive_int, default=50, help="episodes per seed group")
-    parser.add_argument("--groups", type=positive_int, default=3, help="seed groups (mean ± std across groups)")
+    parser.add_argument("--episodes", type=episodes, default=50, help="episodes per seed group")
+    parser.add_argument("--groups", type=episodes, default=3, help="seed groups (mean ± std across groups)")
     parser.add_argument("--seed-start", type=count, default=None, help="first reset seed (default: task's test seeds)")
     parser.add_argument("--noise-seed", type=count, default=0)
     parser.add_argument("--noise", choices=NOISE_KINDS, default="batch",
@@ -347,8 +346,8 @@ def main(argv=None) -> int:
         write_json(args.out, result)
     if args.gif:
         seeds = [e["seed"] for e in result["per_episode"][: args.gif_episodes]]
-        n = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)
-        print(f"wrote {args.gif} ({n} frames, seeds {seeds})")
+        n, gif = record_gif(policy, task, seeds, args.gif, schedule, args.noise_seed)
+        print(f"wrote {gif} ({n} frames, seeds {seeds})")
     return 0
 
 

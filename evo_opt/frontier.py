@@ -43,7 +43,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief
-from evo_opt.run import _check_groups, check_study_settings, run_job, search
+from evo_opt.run import _check_groups, check_runs_dir, check_study_settings, run_job, search
 from evo_opt.run_folder import default_storage
 from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_as_now, settings_key
 from evo_opt.workers import threads_setting, use_threads
@@ -71,6 +71,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     if f.lattice_solver not in SOLVERS:
         raise ValueError(f"frontier.lattice_solver={f.lattice_solver!r}: choose one of {', '.join(SOLVERS)}")
     check_study_settings(cfg.study)
+    check_runs_dir(cfg.runs_dir)
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.tasks import check_policy_fits, get_task
     from evo_opt.objectives.early_stopping import TargetEarlyStopping

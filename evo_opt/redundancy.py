@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from evo_opt.cli import Parser, output_file, positive_int, threads, write_json
+from evo_opt.cli import Parser, episodes, output_file, positive_int, threads, write_json
 from evo_opt.workers import use_threads
 
 METRICS = ("cosine", "mse", "l1", "wasserstein")
@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     parser = Parser(description="Redundancy prior of a policy (paper Eq. 7) and its heatmap.")
     parser.add_argument("--checkpoint", required=True)
     parser.add_argument("--task", default=None, help="task name (default: the checkpoint's)")
-    parser.add_argument("--episodes", type=positive_int, default=2)
+    parser.add_argument("--episodes", type=episodes, default=2)
     parser.add_argument("--max-queries", type=positive_int, default=16)
     parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--out", required=True, type=output_file, help="JSON with the normalised prior per metric")

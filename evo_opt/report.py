@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from optuna.trial import TrialState
 
-from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, output_folder, positive_int, threads, write_json, write_text
+from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_folder, positive_int, threads, write_json, write_text
 from evo_opt.figures import trajectories_figure, write_figure
 from evo_opt.methods import FULL_PRECISION, add_stress, draw_schedules, draw_stress, method_schedules, run_comparison
 from evo_opt.results import matching_evaluation
@@ -199,8 +199,8 @@ def main(argv=None) -> int:
                              "with its best schedule as EVO")
     parser.add_argument("--schedule", action="append", default=[], metavar="NAME=FILE",
                         help="a searched schedule to compare (e.g. 'EVO=runs/pusht_m8-evo/best_schedule.json'); repeatable")
-    parser.add_argument("--episodes", type=positive_int, default=50)
-    parser.add_argument("--groups", type=positive_int, default=3)
+    parser.add_argument("--episodes", type=episodes, default=50)
+    parser.add_argument("--groups", type=episodes, default=3)
     parser.add_argument("--max-episode-steps", type=positive_int, default=None, help=MAX_EPISODE_STEPS_HELP)
     parser.add_argument("--bubble-units", type=positive_int, default=3)
     parser.add_argument("--stress-episodes", type=count, default=0, help="run the single-unit stress test with this many episodes")

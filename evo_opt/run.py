@@ -207,6 +207,19 @@ def check_run_settings(cfg: DictConfig) -> None:
             ("seed", cfg.seed, "an integer >= 0", isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and cfg.seed >= 0)):
         if not ok:
             raise ValueError(f"{name}={value!r}: expected {expected}")
+    check_runs_dir(cfg.runs_dir)
+
+
+def check_runs_dir(runs_dir) -> None:
+    """``runs_dir`` can hold the run's folder (made where missing): ValueError (one line) if not."""
+    from argparse import ArgumentTypeError
+
+    from evo_opt.cli import folder_to_make
+
+    try:
+        folder_to_make(str(runs_dir))
+    except ArgumentTypeError as exc:
+        raise ValueError(f"runs_dir={runs_dir}: {exc}") from None
 
 
 def search(cfg: DictConfig, log=print) -> dict:
@@ -369,8 +382,11 @@ def check_study_settings(study: DictConfig) -> None:
 
         checks.append(("prior.metric", prior["metric"], f"one of {', '.join(METRICS)}", prior["metric"] in METRICS))
     p = study.protocol
+    from evo_opt.cli import MAX_EPISODES
+
     for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
-        checks.append((f"protocol.{name}", p[name], "a positive integer", integer(p[name], 1)))
+        checks.append((f"protocol.{name}", p[name], f"a positive integer up to {MAX_EPISODES}",
+                       integer(p[name], 1) and p[name] <= MAX_EPISODES))
     for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers", "confirm_episodes", "confirm_seed_start"):
         value = p.get(name, 0)
         checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-from evo_opt.cli import Parser, count, output_file, positive_int, write_json
+from evo_opt.cli import Parser, count, episodes, output_file, positive_int, write_json
 
 
 def schedule_for(spec: str, config):
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     parser.add_argument("--checkpoint", action="append", required=True, help="policy folder; repeatable (a column each)")
     parser.add_argument("--schedule", action="append", required=True,
                         help="full, uniform:M, steps:t1,t2,..., random:K[:seed] or a schedule file; repeatable (a row each)")
-    parser.add_argument("--episodes", type=positive_int, default=50)
+    parser.add_argument("--episodes", type=episodes, default=50)
     parser.add_argument("--seed-start", type=count, default=200000, help="first reset seed (default: the formal seeds)")
     parser.add_argument("--jobs", type=positive_int, default=1, help="evaluations at a time, each its own process")
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads per evaluation")

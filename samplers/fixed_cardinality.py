@@ -93,7 +93,8 @@ class FixedCardinalityGASampler(BaseGASampler):
             if not 0 <= self._need[g] <= len(self._free[g]):
                 raise ValueError(f"group {g}: quota {quota} impossible with {len(members)} items, {n_req} required")
         if not 1 <= n_elites <= population_size or tournament_size < 1:
-            raise ValueError("need 1 <= n_elites <= population_size and tournament_size >= 1")
+            raise ValueError(f"population_size={population_size}, n_elites={n_elites}, tournament_size={tournament_size}: "
+                             "need 1 <= n_elites <= population_size and tournament_size >= 1")
         for name, p in (("crossover_prob", crossover_prob), ("mutation_prob", mutation_prob), ("random_fraction", random_fraction),
                         ("aligned_rate", aligned_rate), ("aligned_fraction", aligned_fraction)):
             if not 0.0 <= p <= 1.0:

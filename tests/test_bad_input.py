@@ -14,6 +14,7 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -22,10 +23,51 @@ from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule
 
 ROOT = Path(__file__).resolve().parents[1]  # commands run from the project root, as in the docs
+# small filesystems the cases write to (tmpfs, mounted by the `filesystems` fixture where this machine allows it):
+# "ro" read-only, "full" with no space left; a case that needs one is skipped where it could not be mounted
+MOUNTS: dict[str, Path] = {}
 
 
 @pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
+def filesystems(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mounts")
+    for name, options in (("ro", "ro,size=64k"), ("full", "size=64k")):
+        (root / name).mkdir()
+        if subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(root / name)], capture_output=True).returncode == 0:
+            MOUNTS[name] = root / name
+    if "full" in MOUNTS:
+        subprocess.run(["dd", "if=/dev/zero", f"of={MOUNTS['full'] / 'fill'}", "bs=4k", "count=64"], capture_output=True)
+    yield MOUNTS
+    for path in list(MOUNTS.values()):
+        subprocess.run(["umount", str(path)], capture_output=True)
+    MOUNTS.clear()
+
+
+def on(mount: str, name: str) -> str:
+    """``name`` on the small filesystem ``mount`` (the case is skipped where it is not mounted)."""
+    if mount not in MOUNTS:
+        pytest.skip(f"no {mount} tmpfs here (mount needs root)")
+    return str(MOUNTS[mount] / name)
+
+
+def schedule_json(root: Path, name: str, edit) -> None:
+    """A schedule file written by hand: the good one's fields edited by ``edit(fields)`` (its signature dropped)."""
+    data = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2).to_dict()
+    data.pop("signature")
+    edit(data)
+    (root / name).write_text(json.dumps(data))
+
+
+def policy_config(root: Path, name: str, **policy) -> None:
+    """A copy of the workspace's policy whose config.json says ``policy``."""
+    shutil.copytree(root / "ckpt", root / name)
+    cfg = json.loads((root / name / "config.json").read_text())
+    cfg["policy"].update(policy)
+    (root / name / "config.json").write_text(json.dumps(cfg))
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory, filesystems):
     root = tmp_path_factory.mktemp("bad")
     torch.manual_seed(0)
     policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10))
@@ -63,6 +105,23 @@ def workspace(tmp_path_factory):
     Schedule.uniform(n_layers=2, n_steps=20).save(root / "long_lattice.json")
     torch.save({"cfg": {}, "state_dicts": {}}, root / "dp.ckpt")
     (root / "runs").mkdir()
+    schedule_json(root, "no_layers.json", lambda d: d.pop("n_layers"))
+    schedule_json(root, "units_list.json", lambda d: d.update(units=list(d["units"].values())))
+    schedule_json(root, "steps_number.json", lambda d: d["units"].update({"layers.0.SA": 0}))
+    schedule_json(root, "fractional_step.json", lambda d: d["units"].update({"layers.0.SA": [0, 7.9]}))
+    schedule_json(root, "huge_lattice.json", lambda d: d.update(n_steps=10 ** 9))
+    (root / "pairs.json").write_text(json.dumps({"selected_block_timestep_pairs": [[0], [1, 0]]}))
+    Schedule.uniform(n_layers=2, n_steps=20, refreshes_per_unit=2).save(root / "same_k_other_lattice.json")
+    policy_config(root, "zero_steps", num_inference_steps=0)
+    policy_config(root, "untrained_steps", num_inference_steps=1000)
+    rng = np.random.default_rng(0)  # a demonstration file, and a training run whose state file was cut short
+    np.savez(root / "demos.npz", obs=rng.uniform(0, 512, (60, 18)).astype(np.float32),
+             action=rng.uniform(0, 512, (60, 2)).astype(np.float32), episode_ends=np.array([30, 60]), seeds=np.arange(2),
+             meta=json.dumps({"task": "pusht"}))
+    (root / "trainrun").mkdir()
+    torch.save({"step": 3, "policy": policy.state_dict()}, root / "trainrun" / "state.pt")
+    state = (root / "trainrun" / "state.pt").read_bytes()
+    (root / "trainrun" / "state.pt").write_bytes(state[: len(state) // 2])
     return root
 
 
@@ -175,6 +234,93 @@ CASES = [
     ("run threads not a number", lambda ws: run_cli(ws, "threads=abc"), "threads='abc': expected a positive integer or auto"),
     ("frontier negative cap", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}", "study.max_evaluations=-1"],
      "study.max_evaluations=-1: expected a positive integer or null"),
+    # schedule files: one schema (fields, types, integer steps, lattice bounds) before any use
+    ("schedule JSON without n_layers", lambda ws: evaluate_cli(ws, "no_layers.json"), "no_layers.json: schedule JSON has no 'n_layers'"),
+    ("schedule units as a list", lambda ws: ["-m", "evo_opt.score_table", "--checkpoint", str(ws / "ckpt"), "--schedule",
+                                             str(ws / "units_list.json"), "--episodes", "1"],
+     "units_list.json: 'units': expected an object of unit name -> list of steps, got list"),
+    ("a unit's steps as a number", lambda ws: evaluate_cli(ws, "steps_number.json"), "unit layers.0.SA: expected a list of steps, got 0"),
+    ("fractional schedule step", lambda ws: evaluate_cli(ws, "fractional_step.json"), "unit layers.0.SA step: expected an integer, got 7.9"),
+    ("schedule lattice of a billion steps", lambda ws: evaluate_cli(ws, "huge_lattice.json"), "n_steps=1000000000: expected 1 to 10000"),
+    ("reference pairs that are not pairs", lambda ws: evaluate_cli(ws, "pairs.json"),
+     "selected_block_timestep_pairs: expected a list of [block, step] pairs"),
+    ("fractional step in a flops schedule", lambda ws: ["-m", "evo_opt.flops", "--checkpoint", str(ws / "ckpt"), "--schedule",
+                                                        str(ws / "fractional_step.json")], "expected an integer, got 7.9"),
+    # policy configs and devices
+    ("policy config with no inference steps", lambda ws: evaluate_cli(ws, None, "zero_steps"),
+     "invalid policy config (num_inference_steps=0: expected a positive integer)"),
+    ("policy config sampling more steps than it was trained on", lambda ws: evaluate_cli(ws, None, "untrained_steps"),
+     "num_inference_steps=1000: above the 100 steps it was trained on"),
+    ("latency on a CUDA device not here", lambda ws: ["-m", "evo_opt.latency", "--device", "cuda:99"],
+     "argument --device: cuda:99: no such CUDA device here"),
+    ("latency on a device torch does not know", lambda ws: ["-m", "evo_opt.latency", "--device", "tpu-ish"],
+     "argument --device: expected a torch device such as cpu or cuda, got 'tpu-ish'"),
+    ("latency DDIM steps above the policy's", lambda ws: ["-m", "evo_opt.latency", "--checkpoint", str(ws / "ckpt"), "--ddim-steps", "50"],
+     "--ddim-steps 50: expected 0 to the policy's 10 steps"),
+    ("train on a device torch does not know", lambda ws: ["-m", "evo_opt.train", "--demos", str(ws / "demos.npz"), "--out",
+                                                           str(ws / "newrun"), "--device", "gpu0"],
+     "argument --device: expected a torch device such as cpu or cuda, got 'gpu0'"),
+    ("train resumed from a truncated state file", lambda ws: ["-m", "evo_opt.train", "--demos", str(ws / "demos.npz"), "--out",
+                                                               str(ws / "trainrun"), "--preset", "tiny", "--steps", "5"],
+     "trainrun/state.pt: unreadable training state ("),
+    ("redundancy of an unknown task", lambda ws: ["-m", "evo_opt.redundancy", "--checkpoint", str(ws / "ckpt"), "--task", "nosuch",
+                                                   "--out", str(ws / "p.json")], "unknown task 'nosuch'; known: can,"),
+    ("redundancy of a task the policy does not fit", lambda ws: ["-m", "evo_opt.redundancy", "--checkpoint", str(ws / "ckpt"),
+                                                                  "--task", "lift", "--out", str(ws / "p.json")],
+     "the policy observes 18 numbers and acts with 2; task 'lift'"),
+    # run and frontier options refused before q_base, the prior or study.db are written
+    ("run zero parallel jobs", lambda ws: run_cli(ws, "n_jobs=0"), "n_jobs=0: expected a positive integer or -1"),
+    ("run negative seed", lambda ws: run_cli(ws, "seed=-1"), "seed=-1: expected an integer >= 0"),
+    ("run GA population of zero", lambda ws: run_cli(ws, "sampler.population_size=0"),
+     "sampler=evo: population_size=0, n_elites=10, tournament_size=3: need 1 <= n_elites <= population_size"),
+    ("run prior of zero episodes", lambda ws: run_cli(ws, "study.prior.episodes=0"), "study.prior.episodes=0: expected a positive integer"),
+    ("run unknown prior metric", lambda ws: run_cli(ws, "study.prior.metric=nosuch"),
+     "study.prior.metric='nosuch': expected one of cosine, mse, l1, wasserstein"),
+    ("run NaN acceptance margin", lambda ws: run_cli(ws, "study.delta_acc=nan"), "study.delta_acc=nan: expected a finite number"),
+    ("run a million quick episodes", lambda ws: run_cli(ws, "study.protocol.quick_episodes=1000000"),
+     "study.protocol.quick_episodes=1000000: expected a positive integer up to 100000"),
+    ("seed schedule of another lattice with the same K", lambda ws: run_cli(ws, "study.refreshes_per_unit=2",
+                                                                             f"study.seed_schedules=[{ws / 'same_k_other_lattice.json'}]"),
+     "is on the lattice 2 layers x 20 steps, the search on 2 layers x 10 steps"),
+    ("run in a read-only folder", lambda ws: run_cli(ws, f"runs_dir={on('ro', 'runs')}"), "cannot be written (read-only filesystem)"),
+    ("frontier DDIM steps above the policy's", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}",
+                                                           f"study.checkpoint={ws / 'ckpt'}", "frontier.methods=[ddim]",
+                                                           "frontier.ddim_steps=[20,8]"],
+     "frontier.ddim_steps=[20, 8]: above the policy's 10 steps"),
+    ("frontier DDIM lattice above the policy's steps", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}",
+                                                                   f"study.checkpoint={ws / 'ckpt'}", "frontier.methods=[evo_ddim]",
+                                                                   "frontier.lattice_steps=16"],
+     "frontier.lattice_steps=16: above the policy's 10 steps"),
+    ("frontier rung above the policy's steps", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}",
+                                                           f"study.checkpoint={ws / 'ckpt'}", "frontier.methods=[evo]", "frontier.rungs=[12,4]"],
+     "frontier.rungs=[12, 4]: above the policy's 10 steps"),
+    ("frontier in a read-only folder", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={on('ro', 'runs')}",
+                                                   f"study.checkpoint={ws / 'ckpt'}"], "cannot be written (read-only filesystem)"),
+    # sizes and output places
+    ("evaluate a hundred million episodes", lambda ws: evaluate_cli(ws, None, "ckpt", "--episodes", "100000000"),
+     "argument --episodes: expected at most 100000 episodes, got 100000000"),
+    ("evaluate zero seed groups", lambda ws: evaluate_cli(ws, None, "ckpt", "--groups", "0"), "argument --groups: expected a positive integer, got 0"),
+    ("demos of a million episodes", lambda ws: ["-m", "evo_opt.demos", "--episodes", "1000000", "--out", str(ws / "d.npz")],
+     "argument --episodes: expected at most 100000 episodes"),
+    ("evaluate output onto a device file", lambda ws: evaluate_cli(ws, None, "ckpt", "--out", "/dev/full"),
+     "argument --out: /dev/full is not a regular file"),
+    ("demos into a read-only folder", lambda ws: ["-m", "evo_opt.demos", "--episodes", "1", "--out", on("ro", "d.npz")],
+     "argument --out: "),
+    ("dagger into a read-only folder", lambda ws: ["-m", "evo_opt.dagger", "--episodes", "1", "--out", on("ro", "d.npz")],
+     "argument --out: "),
+    ("demos into a folder below a file", lambda ws: ["-m", "evo_opt.demos", "--episodes", "1", "--out", str(ws / "good.json" / "d.npz")],
+     "good.json is a file, not a folder"),
+    ("evaluate GIF into a read-only folder", lambda ws: evaluate_cli(ws, None, "ckpt", "--gif", on("ro", "e.gif")),
+     "argument --gif: "),
+]
+
+# a finished result the target cannot take (a full disk): kept in the temporary folder, said in one warning line
+KEPT = [
+    ("demos onto a full disk", lambda ws: ["-m", "evo_opt.demos", "--episodes", "1", "--out", on("full", "d.npz")], "d.npz"),
+    ("evaluate GIF onto a full disk", lambda ws: evaluate_cli(ws, None, "ckpt", "--max-episode-steps", "10", "--gif", on("full", "e.gif")),
+     "e.gif"),
+    ("evaluate result onto a full disk", lambda ws: evaluate_cli(ws, None, "ckpt", "--max-episode-steps", "10", "--out",
+                                                                on("full", "r.json")), "r.json"),
 ]
 
 
@@ -191,30 +337,44 @@ def run_case(workspace: Path, folder: Path, argv):
 def outcomes(request, workspace, tmp_path_factory):
     """The selected cases, started at once (each is mostly interpreter start-up): name -> future of run_case."""
     selected = {item.callspec.params["name"] for item in request.session.items
-                if getattr(item, "originalname", None) == "test_bad_input_one_line_error"}
+                if getattr(item, "originalname", None) in ("test_bad_input_one_line_error", "test_a_result_the_target_cannot_take_is_kept")}
     root = tmp_path_factory.mktemp("cases")
     with ThreadPoolExecutor(max_workers=2 * (os.cpu_count() or 1)) as pool:
         futures = {name: pool.submit(run_case, workspace, root / f"case{i}", argv)
-                   for i, (name, argv, _) in enumerate(CASES) if name in selected}
+                   for i, (name, argv, _) in enumerate(CASES + KEPT) if name in selected}
         yield futures
     table = request.config.getoption("--bad-input-table")
-    if table:
+    if table:  # (a case skipped here, e.g. without its tmpfs, is left out)
         Path(table).write_text(bad_input_table({name: (root / f"case{i}", futures[name].result()[0])
-                                                for i, (name, _, _) in enumerate(CASES) if name in futures}))
+                                                for i, (name, _, _) in enumerate(CASES + KEPT)
+                                                if name in futures and futures[name].exception() is None}))
 
 
 def bad_input_table(runs: dict) -> str:
     """docs/bad_input.md: per case, the command (work folder as <ws>), exit code and message."""
     lines = ["# Bad input and the error it gets", "",
              "Each row is a case of `tests/test_bad_input.py` (the test checks the exit code, that stderr is",
-             "exactly one line, and that no file in the work folder changed). Regenerate with",
+             "exactly one line, and that no file in the work folder changed). A finished result its target cannot",
+             "take (a full disk) is kept in the temporary folder instead, exit 0, with one warning line (the last rows).",
+             "The read-only and full folders are 64 KiB tmpfs mounts (`<ro>`, `<full>`). Regenerate with",
              "`python -m pytest tests/test_bad_input.py --bad-input-table docs/bad_input.md`.", "",
              "| bad input | command | exit | message |", "|---|---|---|---|"]
     for name, (folder, proc) in runs.items():
-        message = proc.stderr.strip().splitlines()[-1].replace(str(folder), "<ws>").replace("|", "\\|")
-        command = "python " + " ".join(map(str, proc.args[1:])).replace(str(folder), "<ws>")
+        message = _placeholders(proc.stderr.strip().splitlines()[-1], folder).replace("|", "\\|")
+        command = _placeholders("python " + " ".join(map(str, proc.args[1:])), folder)
         lines.append(f"| {name} | `{command}` | {proc.returncode} | `{message}` |")
     return "\n".join(lines) + "\n"
+
+
+def _placeholders(text: str, folder: Path) -> str:
+    """``text`` with the case's work folder, the mounts and a fallback file's time stamp as placeholders."""
+    import re
+    import tempfile
+
+    text = text.replace(str(folder), "<ws>")
+    for name, path in MOUNTS.items():
+        text = text.replace(str(path), f"<{name}>")
+    return re.sub(rf"{re.escape(tempfile.gettempdir())}/(\w+)-\d{{8}}-\d{{6}}-\d+", r"<tmp>/\1-<time>-<pid>", text)
 
 
 @pytest.mark.parametrize("name, argv, message", CASES, ids=[c[0] for c in CASES])
@@ -270,3 +430,37 @@ def test_a_study_of_the_former_evo_preset_resumes_as_evo_paper_and_is_told_apart
                                          r"sampler.aligned_fraction: 0.0 then, 0.3 now\)"):
         check_resumable(made, now, "study s", "ckpt")
     check_resumable(now, now, "study s", "ckpt")  # a study of today's evo resumes as itself
+
+
+@pytest.mark.parametrize("name, argv, kept", KEPT, ids=[c[0] for c in KEPT])
+def test_a_result_the_target_cannot_take_is_kept(outcomes, name, argv, kept):
+    """The work done, its output is written to the temporary folder, said in one warning line naming both places."""
+    import re
+
+    proc, changed = outcomes[name].result()
+    assert proc.returncode == 0, proc.stderr
+    lines = [l for l in proc.stderr.strip().splitlines() if l.strip() and not l.startswith(" ")]
+    warnings = [l for l in lines if l.startswith("warning: ")]
+    assert len(warnings) == 1, proc.stderr
+    match = re.fullmatch(rf"warning: cannot write (\S+/{re.escape(kept)}) \(No space left on device\); the result is in (\S+)", warnings[0])
+    assert match, warnings[0]
+    fallback = Path(match.group(2))
+    assert fallback.is_file() and fallback.stat().st_size > 0 and fallback.suffix == Path(kept).suffix
+    assert not Path(match.group(1)).exists() and not changed
+    fallback.unlink()
+
+
+def test_a_run_folder_whose_name_has_url_characters_keeps_its_study_in_it(tmp_path):
+    """A ``?`` or ``#`` in a folder's name is part of the SQLite file's path, not the URL's query or fragment: the
+    study lands in that folder's study.db, and a second folder does not resume it."""
+    import optuna
+
+    from evo_opt.run_folder import default_storage
+    from evo_opt.storage import open_storage
+
+    for name in ("runs?mode=ro", "runs#1"):
+        folder = tmp_path / name
+        folder.mkdir()
+        optuna.create_study(study_name="s", storage=open_storage(default_storage(folder)))
+        assert (folder / "study.db").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs#1", "runs?mode=ro"]  # nothing spliced elsewhere

@@ -181,7 +181,8 @@ def test_gif_of_an_episode(tiny_policy, tmp_path):
     from evo_opt.evaluate import record_gif
 
     schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
-    n = record_gif(tiny_policy, "pusht", [100000], tmp_path / "ep.gif", schedule=schedule, size=64)
+    n, written = record_gif(tiny_policy, "pusht", [100000], tmp_path / "ep.gif", schedule=schedule, size=64)
+    assert written == tmp_path / "ep.gif"
     with Image.open(tmp_path / "ep.gif") as gif:
         assert 1 < gif.n_frames <= n and gif.size == (64, 64)  # PIL merges identical consecutive frames
     assert 2 <= n <= 301 and tiny_policy.cache is None  # reset frame + one per step; schedule removed
