@@ -22,6 +22,8 @@ import os
 import sys
 from pathlib import Path
 
+from evo_opt.cli import write_text
+
 
 # A frontier's points were accepted by the paper's rule on the formal seeds (from 200000): deciding them on those
 # episodes again would count the episodes they were selected on (the winner's curse), so decisions take seeds that
@@ -205,7 +207,7 @@ def write_table(paths, document: Path) -> None:
         raise ValueError(f"{document}: no {TABLE_BEGIN} ... {TABLE_END} block to fill")
     head, rest = text.split(TABLE_BEGIN, 1)
     _, tail = rest.split(TABLE_END, 1)
-    document.write_text(f"{head}{TABLE_BEGIN}\n{certified_table(paths)}\n{TABLE_END}{tail}")
+    write_text(document, f"{head}{TABLE_BEGIN}\n{certified_table(paths)}\n{TABLE_END}{tail}")
 
 
 def main(argv=None) -> int:

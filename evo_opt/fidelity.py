@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from evo_opt.cache import apply_schedule
+from evo_opt.cli import write_atomically
 
 BANK_SEED_START = 400000  # rollouts of the bank: seeds none of the protocols use
 
@@ -59,7 +60,7 @@ class ObservationBank:
         return float(((cached - self._reference[id(policy)]) ** 2).mean())
 
     def to_npz(self, path) -> None:
-        np.savez_compressed(path, obs=self.obs.numpy(), noise_seed=self.noise_seed)
+        write_atomically(path, lambda p: np.savez_compressed(p, obs=self.obs.numpy(), noise_seed=self.noise_seed))
 
     @classmethod
     def from_npz(cls, path) -> "ObservationBank":

@@ -40,6 +40,7 @@ import numpy as np
 import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from evo_opt.cli import write_atomically
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief
@@ -379,7 +380,8 @@ def _step_similarity(policy, task, path: Path, log) -> np.ndarray:
 
     if not path.exists():
         log("recording each unit's step similarity for BAC (uncached rollouts) ...")
-        np.save(path, step_similarity(policy, task))
+        similarity = step_similarity(policy, task)
+        return np.load(write_atomically(path, lambda p: np.save(p, similarity)))
     return np.load(path)
 
 

@@ -15,9 +15,12 @@ from optuna.trial import TrialState
 
 def open_storage(url: str) -> optuna.storages.BaseStorage:
     """An RDB storage with heartbeats (a worker that dies mid-trial has its trial re-queued once),
-    or ``journal:<file>``: Optuna's journal file, for many processes on one machine (no heartbeat)."""
+    ``journal:<file>``: Optuna's journal file, for many processes on one machine (no heartbeat), or
+    ``grpc://<host>:<port>``: Optuna's gRPC storage proxy in front of one (no heartbeat either; docs/search.md)."""
     import sqlalchemy.exc
 
+    if url.startswith("grpc://"):
+        return _grpc_proxy(url)
     if url.startswith("journal:"):
         from optuna.storages.journal import JournalFileBackend
 
@@ -40,6 +43,22 @@ def open_storage(url: str) -> optuna.storages.BaseStorage:
             if isinstance(exc, ImportError) and extra:
                 detail += f" (the {extra} extra installs its driver: pip install 'evo_opt[{extra}]')"
             raise ValueError(f"cannot open storage {url!r}: {detail}") from None
+
+
+def _grpc_proxy(url: str) -> optuna.storages.BaseStorage:
+    host, _, port = url[len("grpc://"):].rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"cannot open storage {url!r}: expected grpc://<host>:<port>")
+    try:
+        proxy = optuna.storages.GrpcStorageProxy(host=host, port=int(port))
+    except ImportError:
+        raise ValueError(f"cannot open storage {url!r}: no grpcio here (the grpc extra installs it: "
+                         "pip install 'evo_opt[grpc]')") from None
+    try:
+        proxy.wait_server_ready(timeout=30)
+    except ConnectionError:
+        raise ValueError(f"cannot open storage {url!r}: no gRPC storage proxy answers there in 30 s") from None
+    return proxy
 
 
 class SQLiteStorage(optuna.storages.RDBStorage):
@@ -85,13 +104,16 @@ def recover_trials(study: optuna.Study, log=print, unclaimed_after_s: float = UN
     storage, now = study._storage, datetime.datetime.now()
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         worker = t.user_attrs.get(WORKER_KEY)
-        if worker is not None and worker_alive(worker) is False:
-            storage.set_trial_user_attr(t._trial_id, INTERRUPTED_KEY, True)
-            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-            log(f"trial {t.number} was left running by a process that has ended ({worker})")
-        elif worker is None and (now - t.datetime_start).total_seconds() > unclaimed_after_s:
-            storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
-            log(f"trial {t.number} was never evaluated (asked {t.datetime_start:%H:%M:%S}, never claimed by a worker)")
+        try:  # another worker may fail it first: then it is done
+            if worker is not None and worker_alive(worker) is False:
+                storage.set_trial_user_attr(t._trial_id, INTERRUPTED_KEY, True)
+                storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+                log(f"trial {t.number} was left running by a process that has ended ({worker})")
+            elif worker is None and (now - t.datetime_start).total_seconds() > unclaimed_after_s:
+                storage.set_trial_state_values(t._trial_id, TrialState.FAIL)
+                log(f"trial {t.number} was never evaluated (asked {t.datetime_start:%H:%M:%S}, never claimed by a worker)")
+        except optuna.exceptions.UpdateFinishedTrialError:
+            pass
     trials = study.get_trials(deepcopy=False)
     retried = {t.user_attrs.get(RETRY_OF_KEY) for t in trials}
     for t in trials:

@@ -189,6 +189,8 @@ CASES = [
                                              "--margin", "1"], "acceptance.margin=1.0: expected a number in [0, 1)"),
     ("unreachable storage URL", lambda ws: run_cli(ws, "storage=postgresql://postgres@127.0.0.1:1/test"), "cannot open storage 'postgresql://postgres@127.0.0.1:1/test': connection failed"),
     ("unknown storage scheme", lambda ws: run_cli(ws, "storage=nosuchdb://x"), "cannot open storage 'nosuchdb://x'"),
+    ("gRPC proxy URL without a port", lambda ws: run_cli(ws, "storage=grpc://localhost"),
+     "cannot open storage 'grpc://localhost': expected grpc://<host>:<port>"),
     ("refreshes per unit out of range", lambda ws: run_cli(ws, "study.refreshes_per_unit=11"), "study.refreshes_per_unit=11 is outside its valid range [1, 10]"),
     ("seed schedule with another K", lambda ws: run_cli(ws, "study.seed_schedules=[uniform:3]"), "seed schedule 'uniform:3' has K=18, the study has K=48"),
     ("run checkpoint missing", lambda ws: run_cli(ws, f"study.checkpoint={ws / 'nowhere'}"), "no config.json"),

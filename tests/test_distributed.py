@@ -54,6 +54,21 @@ def test_three_workers_share_one_study(db_url, study_name):
     assert all(generations.count(g) >= 6 for g in range(last))  # every finished generation has its population
 
 
+def until(condition, what: str, timeout: float = 60.0, poll_s: float = 0.1) -> None:
+    """Wait, polling, until ``condition()`` holds; fail naming ``what`` after ``timeout`` s (no fixed sleeps)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"no {what} in {timeout:.0f} s"
+        time.sleep(poll_s)
+
+
+def has_beaten(storage: optuna.storages.RDBStorage, trial_id: int) -> bool:
+    from optuna.storages._rdb import models
+
+    with storage.scoped_session() as session:
+        return session.query(models.TrialHeartbeatModel).filter_by(trial_id=trial_id).count() > 0
+
+
 def test_killed_worker_trial_is_retried(db_url, study_name):
     hung = subprocess.Popen([sys.executable, WORKER, db_url, study_name, "hang"])
     deadline = time.time() + 120
@@ -65,10 +80,13 @@ def test_killed_worker_trial_is_retried(db_url, study_name):
         time.sleep(0.2)
     assert running, "the worker never started its trial"
     victim = running[0]
-    time.sleep(1.5)  # let it beat at least once
+    beating = optuna.storages.RDBStorage(db_url, heartbeat_interval=1, grace_period=2)  # the worker's own settings
+    until(lambda: beating.get_trial(victim._trial_id).state == TrialState.RUNNING and has_beaten(beating, victim._trial_id),
+          "the worker's first heartbeat")
     hung.send_signal(signal.SIGKILL)
     hung.wait()
-    time.sleep(3)  # past the grace period: the trial is now stale
+    study_id = beating.get_study_id_from_name(study_name)
+    until(lambda: victim._trial_id in beating._get_stale_trial_ids(study_id), "its trial going stale")
     survivor = subprocess.run([sys.executable, WORKER, db_url, study_name, "fast-heartbeat"], timeout=600)
     assert survivor.returncode == 0
     study = optuna.load_study(study_name=study_name, storage=db_url)

@@ -1,4 +1,6 @@
 import json
+import math
+import statistics
 
 import gymnasium as gym
 
@@ -145,7 +147,9 @@ def test_evaluation_under_schedule_and_json_fields(tiny_policy, evaluator):
     res = evaluate(tiny_policy, "pusht", n_episodes=3, n_groups=2, schedule=schedule, progress=False, evaluator=evaluator)
     assert res["schedule_k"] == 12 and tiny_policy.cache is None
     assert res["n_groups"] == 2 and len(res["group_mean_scores"]) == 2
-    assert res["ci95"][0] <= res["mean_score"] <= res["ci95"][1]
+    scores = [e["score"] for e in res["per_episode"]]  # the normal 95% interval, from the episodes by hand
+    half = statistics.NormalDist().inv_cdf(0.975) * statistics.stdev(scores) / math.sqrt(len(scores))
+    assert res["ci95"] == pytest.approx([statistics.mean(scores) - half, statistics.mean(scores) + half], abs=1e-4 * half)  # (its z is 1.96)
     assert json.loads(json.dumps(res)) == res
 
 

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import optuna
 import pytest
 
 from evo_opt.cli import write_json
@@ -86,3 +87,76 @@ def test_a_storage_whose_driver_is_missing_names_the_extra(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_psycopg)
     with pytest.raises(ValueError, match=r"pip install 'evo_opt\[postgres\]'\)$"):
         open_storage("postgresql://postgres@127.0.0.1:1/none")
+
+
+def test_shared_evaluations_are_taken_only_from_a_study_of_the_same_weights_task_protocol_and_acceptance(tmp_path):
+    """q_base, its evaluation and the uncached final come from another study of the storage only where all four
+    match; the prior only where the weights, task, lattice and prior settings do. A study of other weights, another
+    task, protocol or acceptance keeps its own (None: computed), never a silently wrong target."""
+    import copy
+
+    from evo_opt.redundancy import PRIOR_ATTR
+    from evo_opt.storage import adopt_shared_evaluations, open_storage
+
+    storage = open_storage(f"sqlite:///{tmp_path}/s.db")
+    settings = {"weights_sha256": "a" * 64, "acceptance": {"name": "paired", "margin": 0.03},
+                "study": {"task": "pusht", "ddim_steps": None, "lattice_solver": "ddim",
+                          "protocol": {"quick_episodes": 20, "formal_episodes": 50, "noise": "episode"},
+                          "prior": {"metric": "cosine", "episodes": 2}}}
+    donor = optuna.create_study(study_name="donor", storage=storage)
+    donor.set_user_attr("settings", settings)
+    for name, value in (("q_base", 0.7), ("q_base_eval", {"mean_score": 0.7}), ("final_uncached", {"mean_score": 0.69})):
+        donor.set_user_attr(name, value)
+    storage.set_study_system_attr(donor._study_id, PRIOR_ATTR, {"metric": "cosine", "weights": [[1.0]]})
+
+    def adopted(change) -> dict:
+        mine = copy.deepcopy(settings)
+        change(mine)
+        study = optuna.create_study(study_name=f"s{len(optuna.get_all_study_names(storage))}", storage=storage)
+        study.set_user_attr("settings", mine)
+        adopt_shared_evaluations(study, storage, mine, log=lambda *_: None)
+        attrs = storage.get_study_user_attrs(study._study_id)
+        return {"q_base": attrs.get("q_base"), "q_base_eval": attrs.get("q_base_eval"), "final_uncached": attrs.get("final_uncached"),
+                "prior": storage.get_study_system_attrs(study._study_id).get(PRIOR_ATTR)}
+
+    shared = {"q_base": 0.7, "q_base_eval": {"mean_score": 0.7}, "final_uncached": {"mean_score": 0.69},
+              "prior": {"metric": "cosine", "weights": [[1.0]]}}
+    assert adopted(lambda s: None) == shared
+    nothing = dict.fromkeys(shared)
+    assert adopted(lambda s: s.update(weights_sha256="b" * 64)) == nothing
+    assert adopted(lambda s: s["study"].update(task="lift")) == nothing
+    assert adopted(lambda s: s["study"]["protocol"].update(quick_episodes=30)) == {**nothing, "prior": shared["prior"]}
+    assert adopted(lambda s: s["acceptance"].update(margin=0.05)) == {**nothing, "prior": shared["prior"]}
+    assert adopted(lambda s: s["study"]["prior"].update(metric="mse")) == {**shared, "prior": None}
+    assert adopted(lambda s: s["study"].update(ddim_steps=8)) == {**shared, "prior": None}
+
+
+def test_two_workers_recovering_one_dead_trial_at_once_both_go_on_and_queue_it_once(tmp_path, monkeypatch):
+    """Every worker looks for dead workers' trials after each of its own: of two that find the same one, the later
+    one's write meets a finished trial. It must go on (32 workers on PostgreSQL: it was an UpdateFinishedTrialError
+    that killed the worker, 2026-12-24, scripts/bench_workers.py) and the schedule be queued once. The interleaving
+    is forced: worker B recovers the trial while worker A is checking that its process has ended."""
+    import evo_opt.workers
+    from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
+    from evo_opt.schedule import Schedule
+    from evo_opt.storage import open_storage, recover_trials
+    from evo_opt.trial_schedule import record_schedule
+
+    url = f"sqlite:///{tmp_path}/s.db"
+    a = optuna.create_study(study_name="s", storage=open_storage(url))
+    b = optuna.load_study(study_name="s", storage=open_storage(url))
+    dead = a.ask()
+    record_schedule(dead, Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2))
+    dead.set_user_attr(WORKER_KEY, "host:1:0")
+    first = []
+
+    def ended(worker):  # A's check; B recovers the trial in between, once
+        if not first:
+            first.append(worker)
+            recover_trials(b, log=lambda *_: None)
+        return False
+    monkeypatch.setattr(evo_opt.workers, "worker_alive", ended)
+    recover_trials(a, log=lambda *_: None)
+    trials = a.get_trials()
+    assert trials[0].state == optuna.trial.TrialState.FAIL and trials[0].user_attrs[INTERRUPTED_KEY]
+    assert [t.user_attrs.get(RETRY_OF_KEY) for t in trials[1:]] == [0]  # one retry queued
