@@ -27,6 +27,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_model
 
+from evo_opt.cli import write_atomically
 from evo_opt.policy import SCHEDULERS, DiffusionPolicy, PolicyConfig
 from evo_opt.vision import encoder_output_dim
 
@@ -40,8 +41,11 @@ class CheckpointError(ValueError):
 def save_policy(policy: DiffusionPolicy, folder: str | Path, metadata: dict | None = None) -> None:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    save_model(policy, str(folder / WEIGHTS), force_contiguous=True)  # a tensor held under two names is written once
-    (folder / CONFIG).write_text(json.dumps({"policy": policy.config.to_dict(), "metadata": metadata or {}}, indent=1) + "\n")
+    # each file whole or not at all (a kill mid-write leaves the folder's earlier file); no fallback: they are a pair;
+    # save_model writes a tensor held under two names once
+    write_atomically(folder / WEIGHTS, lambda p: save_model(policy, str(p), force_contiguous=True), fallback=False)
+    config = json.dumps({"policy": policy.config.to_dict(), "metadata": metadata or {}}, indent=1) + "\n"
+    write_atomically(folder / CONFIG, lambda p: p.write_text(config), fallback=False)
 
 
 def load_policy(folder: str | Path) -> DiffusionPolicy:

@@ -137,11 +137,12 @@ def strict(value):
     return value
 
 
-def write_atomically(path: str | Path, write) -> Path:
+def write_atomically(path: str | Path, write, fallback: bool = True) -> Path:
     """Write one output file through ``write(a path)``: into a temporary file beside ``path`` (with its suffix, which
     numpy, PIL and plotly read the format from), then moved into place, so a reader never sees half a file. If that
     fails (a full disk, a folder gone), write it to the temporary folder instead, say so in one line on stderr, and
-    return where it went: a finished result is never lost."""
+    return where it went: a finished result is never lost (``fallback=False``: raise instead, for a file that is
+    one of a set, such as a policy folder's)."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
@@ -153,10 +154,12 @@ def write_atomically(path: str | Path, write) -> Path:
             tmp.unlink(missing_ok=True)
         except OSError:
             pass
-        fallback = Path(tempfile.gettempdir()) / f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}{path.suffix}"
-        write(fallback)
-        print(f"warning: cannot write {path} ({exc.strerror or exc}); the result is in {fallback}", file=sys.stderr)
-        return fallback
+        if not fallback:
+            raise
+        elsewhere = Path(tempfile.gettempdir()) / f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}{path.suffix}"
+        write(elsewhere)
+        print(f"warning: cannot write {path} ({exc.strerror or exc}); the result is in {elsewhere}", file=sys.stderr)
+        return elsewhere
 
 
 def write_text(path: str | Path, text: str) -> Path:
