@@ -852,3 +852,29 @@ def test_the_certificate_accepts_rejects_spends_alpha_and_keeps_its_episodes():
     # full precision's episodes were played once, for both decisions
     played_full = [first_seed for is_full, first_seed in full.played if is_full]
     assert len(played_full) == len(set(played_full)) and played_full[0] == Protocol().formal_seed_start
+
+
+def test_the_acceptance_threshold_on_real_rollouts_of_a_trained_policy():
+    """The paper's rule on the shipped Push-T policy's own rollouts, no stand-in score: the full schedule plays what
+    the uncached policy plays (the cache is exact), so its formal score is q_base's and it is accepted at a margin
+    below q_base and rejected at a target above it; a schedule that computes each unit at step 0 only falls far
+    below and is rejected."""
+    from evo_opt.checkpoint import load_policy
+
+    policy = load_policy("checkpoints/pusht_v")
+    c = policy.config
+    protocol = Protocol(quick_episodes=2, formal_episodes=2, max_episode_steps=150)  # (48 steps: too short to tell)
+    full, once = Schedule.full(c.n_layer, c.num_inference_steps), Schedule.uniform(c.n_layer, c.num_inference_steps, 1)
+    decided = {}
+    for delta_acc in (0.01, -0.01):
+        objective = RolloutObjective(policy, "pusht", k=None, protocol=protocol)
+        study = optuna.create_study(direction="maximize")
+        for schedule in (once, full):  # (an acceptance stops the study: the full schedule last)
+            study.enqueue_trial({}, user_attrs={ITEMS_KEY: schedule.items(), VERIFY_KEY: True})
+        study.optimize(objective, n_trials=2, callbacks=[TargetEarlyStopping(objective, delta_acc=delta_acc, log=lambda *_: None)])
+        decided[delta_acc] = [(v["formal"], v["accepted"]) for v in verifications(study)]
+        q_base = study.user_attrs[Q_BASE]
+        assert q_base > 0.05  # a trained policy: real scores, not zeros
+        assert decided[delta_acc][1][0] == pytest.approx(q_base, abs=1e-3)  # the full schedule plays q_base's episodes
+        assert decided[delta_acc][0][0] < q_base - 0.01 and not decided[delta_acc][0][1]  # step 0 only: far below
+    assert decided[0.01][1][1] and not decided[-0.01][1][1]  # the full schedule: accepted below q_base, not above
