@@ -121,10 +121,31 @@ def recover_trials(study: optuna.Study, log=print, unclaimed_after_s: float = UN
             schedule = schedule_of(t)
             if schedule is None:  # stopped before its schedule was drawn: nothing to evaluate again
                 continue
+            if not _claim_retry(study, t.number):
+                continue  # another worker found it at the same moment and queues it
             origin = t.user_attrs.get(ORIGIN_KEY, f"trial {t.number}, interrupted")  # a seed stays a seed
             verify = {VERIFY_KEY: True} if t.user_attrs.get(VERIFY_KEY) else {}  # and one verified at once stays so
             study.enqueue_trial({}, user_attrs=seed_attrs(schedule, origin, **{RETRY_OF_KEY: t.number}, **verify))
             log(f"trial {t.number} was interrupted: its schedule is evaluated again")
+
+
+RETRY_SETTLE_S = 1.0  # how long a claim to queue a retry waits for a rival claim written at the same moment
+
+
+def _claim_retry(study: optuna.Study, number: int, settle_s: float = RETRY_SETTLE_S) -> bool:
+    """Whether this process queues the retry of interrupted trial ``number``: of the workers that find it at the same
+    moment (32 workers: up to 13 queued it, 2026-12-24), the one whose claim stands after ``settle_s``. A storage
+    offers no compare-and-set, but the last claim written wins and every claim written within ``settle_s`` of another
+    is read by it; a claim whose process has ended is taken over."""
+    from evo_opt.workers import this_process, worker_alive
+
+    key, me = f"retry_claim:{number}", this_process()
+    held = study.user_attrs.get(key)
+    if held is not None and held != me and worker_alive(held) is not False:
+        return False
+    study.set_user_attr(key, me)
+    time.sleep(settle_s)
+    return study.user_attrs.get(key) == me
 
 
 def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0, unclaimed_after_s: float = UNCLAIMED_AFTER_S) -> None:

@@ -77,3 +77,17 @@ def decision_rounds(storage_url: str, study_name: str, rounds: int, barrier, see
         time.sleep(rng.uniform(0, 0.01))
         study.set_user_attr(f"drawn:{trial.number}", decision_index(study, trial.number, poll_s=0.005))
         stopper(study, study.trials[trial.number])
+
+
+def retry_claim_rounds(storage_url: str, study_name: str, rounds: int, barrier, seed: int) -> None:
+    """Each round every worker finds the same interrupted trial (number ``round``) at once and claims its retry, as the
+    workers that recover one dead worker's trial do; each one's answer is kept as ``won:<round>:<worker>``."""
+    from evo_opt.storage import _claim_retry
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    rng = random.Random(seed)
+    study = optuna.load_study(study_name=study_name, storage=open_storage(storage_url))
+    for r in range(rounds):
+        barrier.wait()
+        time.sleep(rng.uniform(0, 0.05))
+        study.set_user_attr(f"won:{r}:{seed}", _claim_retry(study, r, settle_s=0.3))

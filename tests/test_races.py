@@ -10,7 +10,7 @@ import pytest
 from optuna.trial import TrialState
 
 from conftest import fresh_database
-from race_worker import claim_rounds, decision_rounds
+from race_worker import claim_rounds, decision_rounds, retry_claim_rounds
 
 WORKERS, ROUNDS = 4, 16
 
@@ -71,3 +71,14 @@ def test_decisions_made_at_once_are_all_kept_and_an_acceptance_outlives_a_cap_st
         assert sorted(v for k, v in study.user_attrs.items() if k.startswith("drawn:")) == list(range(1, WORKERS + 1))
         [accepting] = [t.number for t in study.trials if t.user_attrs["signature"] == "w0"]
         assert stop_record(study) == {"reason": "accepted", "trial": accepting, "formal": 1.0}
+
+
+def test_of_workers_that_find_one_interrupted_trial_at_once_exactly_one_queues_its_retry(storage_url):
+    """Every round four workers claim the retry of one interrupted trial at the same moment: exactly one wins."""
+    from evo_opt.storage import open_storage
+
+    name = f"race-{uuid.uuid4().hex[:8]}"
+    optuna.create_study(study_name=name, storage=open_storage(storage_url))
+    race(retry_claim_rounds, storage_url, name)
+    attrs = optuna.load_study(study_name=name, storage=open_storage(storage_url)).user_attrs
+    assert [sum(attrs[f"won:{r}:{w}"] for w in range(WORKERS)) for r in range(ROUNDS)] == [1] * ROUNDS
