@@ -80,22 +80,24 @@ def output_file(text: str) -> Path:
 def output_file_in_new_folder(text: str) -> Path:
     """argparse type: a file that can be written, its folder made when it is (the nearest existing one writable)."""
     path = Path(text)
-    folder = next((p for p in path.absolute().parents if p.exists()), Path("/"))
-    if not folder.is_dir():
-        raise argparse.ArgumentTypeError(f"{folder} is a file, not a folder")
-    return _writable_file(path, folder)
+    return _writable_file(path, _nearest_folder(path.absolute().parents))
 
 
 def folder_to_make(text: str) -> Path:
     """argparse type: a folder to write into, made with its parents where missing (the nearest existing one must be a
     writable folder), checked before any work."""
     path = Path(text)
-    existing = next((p for p in (path.absolute(), *path.absolute().parents) if p.exists()), Path("/"))
+    existing = _nearest_folder((path.absolute(), *path.absolute().parents))
+    _check_writable(existing, existing)
+    return path
+
+
+def _nearest_folder(candidates) -> Path:
+    """The first of ``candidates`` (a path and its parents) that exists, which must be a folder."""
+    existing = next((p for p in candidates if p.exists()), Path("/"))
     if not existing.is_dir():
         raise argparse.ArgumentTypeError(f"{existing} is a file, not a folder")
-    if not os.access(existing, os.W_OK):
-        raise argparse.ArgumentTypeError(f"{existing} cannot be written ({'read-only filesystem' if _read_only(existing) else 'permission denied'})")
-    return path
+    return existing
 
 
 def _writable_file(path: Path, folder: Path) -> Path:
@@ -103,14 +105,16 @@ def _writable_file(path: Path, folder: Path) -> Path:
         raise argparse.ArgumentTypeError(f"{path} is a folder, not a file")
     if path.exists() and not path.is_file():
         raise argparse.ArgumentTypeError(f"{path} is not a regular file")  # e.g. /dev/full: it would be replaced
-    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        # (os.access also says no for a read-only filesystem, root or not)
-        raise argparse.ArgumentTypeError(f"{path} cannot be written ({'read-only filesystem' if _read_only(folder) else 'permission denied'})")
+    _check_writable(folder, path, *([path] if path.exists() else []))
     return path
 
 
-def _read_only(folder: Path) -> bool:
-    return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+def _check_writable(folder: Path, shown: Path, *existing: Path) -> None:
+    """``folder`` (and the ``existing`` files) writable, else one line naming ``shown`` and why: os.access also says
+    no for a read-only filesystem, root or not."""
+    if not all(os.access(p, os.W_OK) for p in (folder, *existing)):
+        why = "read-only filesystem" if os.statvfs(folder).f_flag & os.ST_RDONLY else "permission denied"
+        raise argparse.ArgumentTypeError(f"{shown} cannot be written ({why})")
 
 
 def output_folder(text: str) -> Path:

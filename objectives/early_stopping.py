@@ -41,7 +41,10 @@ VERIFICATIONS, CONFIRMATIONS, STOP = "verifications", "confirmations", "stop"
 
 def verifications(study: optuna.Study) -> list[dict]:
     """The study's finished verifications in the order they were decided (decision index, then trial)."""
-    attrs = study.user_attrs
+    return _verifications(study.user_attrs)
+
+
+def _verifications(attrs: dict) -> list[dict]:
     records = list(attrs.get(VERIFICATIONS, [])) + [v for k, v in attrs.items() if k.startswith(VERIFICATION)]
     return sorted(records, key=lambda v: (v.get("decision_index") or 0, v["trial"]))
 
@@ -54,14 +57,14 @@ def confirmations(study: optuna.Study) -> dict[str, dict]:
 
 def stop_record(study: optuna.Study) -> dict | None:
     """Why the search stopped (None: it goes on): its first accepted verification, else its cap."""
-    accepted = [v for v in verifications(study) if v["accepted"]]
+    attrs = study.user_attrs  # (one read of the storage)
+    accepted = [v for v in _verifications(attrs) if v["accepted"]]
     if accepted:
         v = accepted[0]
         record = {"reason": "accepted", "trial": v["trial"], "formal": v["formal"]}
         if "decision" in v:  # a paired certificate: its bounds too
             record.update({k: v["decision"][k] for k in ("retained", "lo", "hi", "episodes")})
         return record
-    attrs = study.user_attrs
     legacy = attrs.get(STOP)
     return attrs.get(CAP_STOP) or (legacy if legacy and legacy["reason"] == "cap" else None)
 

@@ -118,7 +118,7 @@ class RolloutObjective:
     def _evaluate(self, trial: optuna.Trial, schedule: Schedule) -> float:
         signature = schedule.signature()
         trial.set_user_attr("signature", signature)
-        duplicate = self._earlier_with(trial, signature)
+        duplicate = _yields_to(trial, _rivals(trial, signature))  # before the rollouts: one already evaluated or earlier
         if duplicate is not None:
             trial.set_user_attr("duplicate_of", duplicate)
             raise optuna.TrialPruned(f"schedule already evaluated by trial {duplicate}")
@@ -153,12 +153,6 @@ class RolloutObjective:
         result = self._run(schedule, episodes, seed_start, desc, evaluator=self._worker.evaluator)
         return [e["score"] for e in result["per_episode"]]
 
-    def _earlier_with(self, trial: optuna.Trial, signature: str) -> int | None:
-        for other in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING)):
-            if other.number != trial.number and other.user_attrs.get("signature") == signature:
-                if other.state == TrialState.COMPLETE or other.number < trial.number:
-                    return other.number
-        return None
 
     def _run(self, schedule, episodes: int, seed_start: int, desc: str, groups: int = 1, evaluator=None, **kw) -> dict:
         desc = f"{desc} ({'uncached' if schedule is None else f'K={schedule.k}'})"  # the bar: a terminal only
@@ -234,11 +228,20 @@ def claimed_by_other(trial: optuna.Trial, signature: str, poll_s: float = 0.05, 
     trial.set_user_attr(CLAIM_KEY, True)
     deadline = time.monotonic() + wait_s
     while True:
-        rivals = [o for o in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING))
-                  if o.number != trial.number and o.user_attrs.get("signature") == signature]
-        for o in rivals:
-            if o.state == TrialState.COMPLETE or o.number < trial.number:
-                return o.number
+        rivals = _rivals(trial, signature)
+        if (winner := _yields_to(trial, rivals)) is not None:
+            return winner
         if not any(CLAIM_KEY in o.user_attrs for o in rivals) or time.monotonic() > deadline:
             return None  # (past the deadline: a claimed rival that died before its tell; its heartbeat fails it)
         time.sleep(poll_s)
+
+
+def _rivals(trial: optuna.Trial, signature: str) -> list:
+    """The other complete or running trials of ``signature``."""
+    return [o for o in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.RUNNING))
+            if o.number != trial.number and o.user_attrs.get("signature") == signature]
+
+
+def _yields_to(trial: optuna.Trial, rivals: list) -> int | None:
+    """The rival whose evaluation counts instead of ``trial``'s: a complete one, else a lower-numbered one."""
+    return next((o.number for o in rivals if o.state == TrialState.COMPLETE or o.number < trial.number), None)
