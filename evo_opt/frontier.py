@@ -44,7 +44,7 @@ from evo_opt.cli import write_atomically
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief
-from evo_opt.run import _check_groups, check_runs_dir, check_study_settings, run_job, search
+from evo_opt.run import SCREEN_KEY, _check_groups, check_runs_dir, check_study_settings, run_job, search
 from evo_opt.run_folder import default_storage
 from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_as_now, settings_key
 from evo_opt.workers import threads_setting, use_threads
@@ -58,15 +58,23 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     unknown = sorted(set(f.methods) - set(METHODS))
     if unknown:
         raise ValueError(f"frontier.methods: unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
-    for name in ("rungs", "ddim_steps", "lattice_rungs"):
-        if not f[name] or any(not isinstance(m, int) or m < 1 for m in f[name]):
-            raise ValueError(f"frontier.{name}={list(f[name])}: expected a list of positive integers")
+    for name in ("rungs", "ddim_steps", "lattice_rungs", "auto.steps"):
+        if not OmegaConf.select(f, name) or any(not isinstance(m, int) or m < 1 for m in OmegaConf.select(f, name)):
+            raise ValueError(f"frontier.{name}={list(OmegaConf.select(f, name))}: expected a list of positive integers")
     if not isinstance(f.cap, int) or f.cap < 1:
         raise ValueError(f"frontier.cap={f.cap}: expected a positive integer")
     if not isinstance(f.descent_seeds, int) or f.descent_seeds < 1:
         raise ValueError(f"frontier.descent_seeds={f.descent_seeds}: expected a positive integer")
     if f.descent not in ("thin", "prior"):
         raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
+    a = f.auto
+    if not a.speedups or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not x > 1 for x in a.speedups):
+        raise ValueError(f"frontier.auto.speedups={list(a.speedups)}: expected a list of numbers above 1")
+    if not set(a.solvers) <= set(UNCACHED_METHODS):
+        raise ValueError(f"frontier.auto.solvers={list(a.solvers)}: choose from {', '.join(UNCACHED_METHODS)}")
+    for name in ("lattices", "screen"):
+        if not isinstance(a[name], int) or a[name] < 1:
+            raise ValueError(f"frontier.auto.{name}={a[name]}: expected a positive integer")
     from evo_opt.schedule import SOLVERS
 
     if f.lattice_solver not in SOLVERS:
@@ -85,7 +93,8 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
             (set(UNCACHED_METHODS) & set(f.methods), "ddim_steps", list(f.ddim_steps), n, "the policy's"),
             ("evo" in f.methods, "rungs", list(f.rungs), n, "the policy's"),
             ("evo_ddim" in f.methods, "lattice_steps", [f.lattice_steps], n, "the policy's"),
-            ("evo_ddim" in f.methods, "lattice_rungs", list(f.lattice_rungs), f.lattice_steps, "lattice_steps'")):
+            ("evo_ddim" in f.methods, "lattice_rungs", list(f.lattice_rungs), f.lattice_steps, "lattice_steps'"),
+            ("evo_auto" in f.methods, "auto.steps", list(f.auto.steps), n, "the policy's")):
         if used and max(values) > high:
             raise ValueError(f"frontier.{name}={values if len(values) > 1 else values[0]}: above {of} {high} steps")
     earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
@@ -130,6 +139,9 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         points += ladder(cfg, policy, "evo", None, f.rungs, storage_url, folder, point, log)
     if "evo_ddim" in f.methods:
         points += ladder(cfg, policy, "evo_ddim", f.lattice_steps, f.lattice_rungs, storage_url, folder, point, log)
+    if "evo_auto" in f.methods:
+        points += auto_ladder(cfg, policy, storage_url, folder, point, log)
+    points = list({p["key"]: p for p in points}.values())  # (evo_auto's peer solvers may be the methods' own points)
 
     cheapest = {}
     for method in f.methods:
@@ -249,6 +261,127 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     reported = {p["key"] for p in points}
     return points + [point(key, None) for m in sorted(set(rungs), reverse=True)
                      if (key := f"{method}:M{m}") not in reported and key in point]
+
+
+def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log) -> list[dict]:
+    """``evo_auto``: per budget (``frontier.auto.speedups``, the smallest first) the lattice, its M and the schedule
+    chosen together. An accepted uncached solver inside the budget is the budget's point; otherwise every lattice whose
+    uncached solver is accepted (``auto.solvers`` at ``auto.steps``, evaluated as peer points where missing), and the
+    policy's own, at the largest M whose schedule fits the budget, is ranked by its open-loop screen's best error
+    (``auto.screen`` candidates against that lattice's own uncached sampling) and searched in that order, at most
+    ``auto.lattices`` of them; the first accepted is the point. Stops at the first budget nothing meets."""
+    from evo_opt.fidelity import BANK_SEED_START, ObservationBank
+    from evo_opt.flops import reference_flops, schedule_flops
+    from evo_opt.objectives.rollout import RolloutObjective
+    from evo_opt.schedule import Schedule
+
+    a, pc, task = cfg.frontier.auto, policy.config, cfg.study.task
+    full_gflops = reference_flops(pc) / 1e9
+    lattices, points, above = [(None, pc.num_inference_steps)], [], None  # the policy's own sampler first
+    for solver in a.solvers:
+        for n in sorted(set(a.steps), reverse=True):
+            peer = point(f"{solver}:N{n}", lambda s=solver, n=n: _uncached_record(policy, task, _protocol(cfg), s, n))
+            points += [peer] if peer else []  # in the report as the peers they are
+            if peer is not None and peer["accepted"]:
+                lattices.append((solver, n))
+    bank_file = folder / f"openloop_bank_{cfg.openloop.bank_episodes}.npz"  # one bank, copied into every rung's folder
+    for speedup in sorted(set(a.speedups)):
+        budget, key = full_gflops / speedup, f"evo_auto:x{speedup:g}"
+        if key in point or point.report_only:
+            done = point(key, None)
+            if done is None or not done["accepted"]:
+                points += [done] if done else []
+                break
+            points.append(done if done.get("final") is not None or point.report_only else
+                          _with_final(done, policy, task, _protocol(cfg), point, log))
+            above = Schedule.from_dict(done["schedule"])
+            continue
+        solvers = [p for p in point.study.user_attrs.values() if isinstance(p, dict) and p.get("accepted")
+                   and p.get("method") in UNCACHED_METHODS and (p["method"], p["n"]) in lattices and p["gflops"] <= budget]
+        if solvers:  # the cheapest accepted solver that fits: the full schedule on its lattice
+            peer = min(solvers, key=lambda p: p["gflops"])
+            schedule = Schedule.full(pc.n_layer, peer["n"], peer["method"] if peer["method"] != "ddim" else None)
+            record = point(key, lambda: {**{k: peer[k] for k in ("m", "n", "k", "gflops", "formal", "accepted")},
+                                         "key": key, "method": "evo_auto", "lattice": f"{schedule.n_units} x {peer['n']} ({peer['method']})",
+                                         "budget_gflops": budget, "chosen": peer["key"], "schedule": schedule.to_dict(), "final": None})
+            points.append(_with_final(record, policy, task, _protocol(cfg), point, log))
+            above = schedule
+            continue
+        if not bank_file.exists():
+            log(f"recording the open-loop bank of the lattice choice: {cfg.openloop.bank_episodes} uncached rollouts ...")
+            ObservationBank.record(policy, task, cfg.openloop.bank_episodes, BANK_SEED_START).to_npz(bank_file)
+        ranked = []
+        for solver, n in lattices:
+            peer = policy if solver is None else policy.with_solver(solver, n)
+            fits = [m for m in range(1, n) if schedule_flops(peer.config, Schedule.uniform(pc.n_layer, n, m)) / 1e9 <= budget]
+            if not fits:
+                continue
+            rung = _auto_rung(cfg, solver, n, max(fits), above, folder, storage_url, bank_file)
+            search(rung, log=log)  # init_only: the study, its q_base, the screen's ranking
+            screen = optuna.load_study(study_name=rung.study_name, storage=storage_url).user_attrs[SCREEN_KEY]
+            ranked.append((screen["best"][0][0], solver, n, peer, rung))
+        ranked.sort(key=lambda r: r[0])
+        choice = [{"lattice": f"{solver or 'own'}:N{n}", "m": rung.study.refreshes_per_unit, "study": rung.study_name,
+                   "screen_error": error} for error, solver, n, _, rung in ranked]
+        log(f"{key}: lattices by their screen's best error: " +
+            ", ".join(f"{c['lattice']} M={c['m']} {c['screen_error']:.3g}" for c in choice))
+        searched = []
+        for error, solver, n, peer, rung in ranked[:a.lattices]:
+            with open_dict(rung):
+                rung.init_only = False
+            log(f"--- EVO, lattice chosen: {key} on {rung.study_name} ---")
+            summary = search(rung, log=log)
+            study = optuna.load_study(study_name=rung.study_name, storage=storage_url)
+            best = Schedule.load(folder / rung.study_name / "best_schedule.json")
+            formal = rung_formal(summary, best, lambda: RolloutObjective(peer, task, best.k, _protocol(cfg)).formal(best)["mean_score"])
+            searched.append(_search_record(summary, study, "evo_auto", rung.study.refreshes_per_unit, rung.study.ddim_steps,
+                                           best, formal) | {"key": key, "budget_gflops": budget, "lattice_choice": choice})
+            if searched[-1]["accepted"]:
+                break
+        if not searched:
+            log(f"{key}: no lattice has a schedule within {budget:.4f} GFLOP")
+            break
+        # the accepted one, else the best formal score of the lattices searched
+        record = max(searched, key=lambda r: (r["accepted"], r["formal"]))
+        record["searched"] = [r["study"] for r in searched]
+        points.append(point(key, lambda: record))
+        if not points[-1]["accepted"]:
+            break
+        points[-1] = _with_final(points[-1], policy, task, _protocol(cfg), point, log)
+        above = Schedule.from_dict(points[-1]["schedule"])
+    return points
+
+
+def _auto_rung(cfg, solver, n: int, m: int, above, folder: Path, storage_url: str, bank_file: Path) -> DictConfig:
+    """The search of ``evo_auto`` on one lattice at M = ``m`` (``init_only``: the study and its screen first), seeded
+    with the thin cut of the budget above's accepted schedule where that was on the same lattice."""
+    import shutil
+
+    own = solver is None
+    name = f"{cfg.study_name}-auto-M{m}" if own else f"{cfg.study_name}-auto-{solver}{n}-M{m}"
+    rung = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    seeds = []  # the thin cut verified at once, then random cuts, as a ladder's rung
+    if above is not None and above.n_steps == n and above.solver == (None if solver == "ddim" else solver) and above.k > 3 * above.n_layers * m:
+        seeds = descended_seeds(above, None, cfg.frontier, m, folder / name)
+    with open_dict(rung):
+        rung.study.refreshes_per_unit, rung.study.max_evaluations = m, cfg.frontier.cap
+        rung.study.ddim_steps = None if own else n
+        if not own and solver != "ddim":
+            rung.study.lattice_solver = solver
+        rung.study_name, rung.storage, rung.runs_dir, rung.final_eval, rung.init_only = name, storage_url, str(folder), False, True
+        preset = list(cfg.study.seed_schedules or [])
+        rung.study.seed_schedules, rung.study.verify_seeds = [*seeds[:1], *preset, *seeds[1:]], len(seeds[:1]) + len(preset)
+        rung.openloop.screen = cfg.frontier.auto.screen
+    (folder / name).mkdir(parents=True, exist_ok=True)
+    if not (folder / name / bank_file.name).exists():
+        shutil.copyfile(bank_file, folder / name / bank_file.name)
+    return rung
+
+
+def _protocol(cfg):
+    from evo_opt.objectives.rollout import Protocol
+
+    return Protocol(**OmegaConf.to_container(cfg.study.protocol))
 
 
 def _raised_cap(done: dict, cap: int, storage, log) -> bool:

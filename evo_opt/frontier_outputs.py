@@ -13,11 +13,12 @@ from evo_opt.cli import write_text
 FORMAT = "evo_opt.frontier/1"
 # the uncached "fewer steps" peers: each a solver of evo_opt.schedule.SOLVERS, named as it
 UNCACHED_METHODS = ("ddim", "dpm++2m", "dpm++3m", "unipc")
-METHODS = ("evo", "efficientvla", "bac", *UNCACHED_METHODS, "evo_ddim")
-COLORS = dict(zip(METHODS, ("#d62728", "#2ca02c", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f", "#9467bd")))
+METHODS = ("evo", "efficientvla", "bac", *UNCACHED_METHODS, "evo_ddim", "evo_auto")
+COLORS = dict(zip(METHODS, ("#d62728", "#2ca02c", "#ff7f0e", "#17becf", "#8c564b", "#e377c2", "#7f7f7f", "#9467bd", "#1f77b4")))
 LABELS = {"evo": "EVO", "efficientvla": "EfficientVLA", "bac": "BAC", "ddim": "DDIM (fewer steps)",
           "dpm++2m": "DPM-Solver++ 2M (fewer steps)", "dpm++3m": "DPM-Solver++ 3M (fewer steps)",
-          "unipc": "UniPC (fewer steps)", "evo_ddim": "EVO on a DDIM lattice", "full": "Full precision"}
+          "unipc": "UniPC (fewer steps)", "evo_ddim": "EVO on a DDIM lattice",
+          "evo_auto": "EVO, lattice chosen by the search", "full": "Full precision"}
 
 
 def figure(result: dict) -> go.Figure:

@@ -310,3 +310,40 @@ def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_ch
         proc = frontier_cli(tmp_path, tiny_checkpoint, option)
         assert proc.returncode == 2 and proc.stderr.strip() == f"error: {message}"
         assert not (tmp_path / "pusht_m8-evo-frontier").exists()
+
+
+def test_the_lattice_chosen_by_the_search_per_budget(tmp_path, tiny_checkpoint):
+    # q_base 0, delta_acc 1: every point is accepted, so each budget's choice is what the mode picked, not noise
+    folder = tmp_path / "pusht_m8-evo-frontier"
+    given_q_base(folder, tiny_checkpoint, 0.0)
+    auto = ("study.delta_acc=1", "frontier.methods=[evo_auto]", "frontier.auto.speedups=[1.5,4]", "frontier.auto.solvers=[ddim,unipc]",
+            "frontier.auto.steps=[5]", "frontier.auto.lattices=1", "frontier.auto.screen=4", "openloop.bank_episodes=1")
+    proc = frontier_cli(tmp_path, tiny_checkpoint, *auto)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((folder / "frontier.json").read_text(), parse_constant=no_nan)
+    points = {p["key"]: p for p in result["points"]}
+    # the uncached solvers at N = 5 are peer points; at 1.5x the cheapest accepted one fits: the full schedule on its lattice
+    assert {"ddim:N5", "unipc:N5"} <= set(points)
+    x15 = points["evo_auto:x1.5"]
+    assert x15["chosen"] in ("ddim:N5", "unipc:N5") and x15["gflops"] <= result["full"]["gflops"] / 1.5
+    assert Schedule.from_dict(x15["schedule"]).k == 6 * 5 and x15["final"]["n_episodes"] == 2
+    # at 4x no solver fits: every accepted lattice at its largest M within the budget, ranked by the screen's best error
+    x4 = points["evo_auto:x4"]
+    choice = x4["lattice_choice"]
+    assert sorted(c["lattice"] for c in choice) == ["ddim:N5", "own:N10", "unipc:N5"]
+    assert [c["screen_error"] for c in choice] == sorted(c["screen_error"] for c in choice)
+    storage = f"sqlite:///{folder / 'study.db'}"
+    for c in choice:  # each error is its study's screen's best
+        study = optuna.load_study(study_name=c["study"], storage=storage)
+        assert study.user_attrs["openloop_screen"]["best"][0][0] == c["screen_error"]
+    assert x4["searched"] == [choice[0]["study"]] and x4["study"] == choice[0]["study"]  # auto.lattices=1: the best only
+    schedule = Schedule.from_dict(x4["schedule"])
+    solver, n = choice[0]["lattice"].split(":N")
+    assert (schedule.n_steps, schedule.solver) == (int(n), {"own": None, "ddim": None}.get(solver, solver))
+    assert schedule.k == 6 * choice[0]["m"] and x4["gflops"] <= result["full"]["gflops"] / 4 and x4["accepted"]
+    assert result["cheapest_accepted"] == {"evo_auto": "evo_auto:x4"}
+    # once more: nothing is evaluated again
+    again = frontier_cli(tmp_path, tiny_checkpoint, *auto)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert ": formal " not in again.stdout and "final evaluation" not in again.stdout and "open-loop screen:" not in again.stdout
+    assert json.loads((folder / "frontier.json").read_text())["points"] == result["points"]

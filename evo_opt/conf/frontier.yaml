@@ -9,7 +9,8 @@ defaults:
 
 frontier:
   # the methods to run: evo (the ladder of searches), efficientvla, bac, the uncached solvers in fewer steps
-  # (ddim, dpm++2m, dpm++3m: DPM-Solver++ multistep of order 2 / 3, unipc: UniPC), evo_ddim (EVO on a DDIM lattice)
+  # (ddim, dpm++2m, dpm++3m: DPM-Solver++ multistep of order 2 / 3, unipc: UniPC), evo_ddim (EVO on a DDIM lattice),
+  # evo_auto (EVO with the lattice chosen per budget, below; not in the default list)
   methods: [efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo, evo_ddim]
   # budgets M (refreshes per unit on average, K = B * M), searched from the most expensive down
   rungs: [32, 24, 16, 12, 10, 8]
@@ -30,6 +31,16 @@ frontier:
   # the lattice's solver (ddim, dpm++2m, dpm++3m, unipc, ddpm); the points' schedules carry it
   lattice_solver: ddim
   lattice_rungs: [12, 10, 8]
+  # evo_auto: per budget (full precision's GFLOP / speedup, the smallest speed-up first) the solver, N and schedule
+  # chosen together: the cheapest accepted uncached solver that fits, else each lattice whose uncached solver is accepted
+  # (solvers at steps; evaluated as peer points where missing) and the policy's own, at the largest M that fits, ranked
+  # by the best open-loop error of `screen` candidates on it, the best `lattices` of them searched (frontier.cap each)
+  auto:
+    speedups: [4, 8, 16, 32, 50]
+    solvers: [ddim, dpm++2m, unipc]
+    steps: [16, 8, 4]
+    lattices: 2
+    screen: 100
   # BAC's bubbling union on the most volatile units, as in the methods table
   bubble_units: 3
   # write frontier.json and the figure from the points already in the storage, evaluating nothing
