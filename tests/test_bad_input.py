@@ -296,6 +296,9 @@ CASES = [
     ("frontier rung above the policy's steps", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}",
                                                            f"study.checkpoint={ws / 'ckpt'}", "frontier.methods=[evo]", "frontier.rungs=[12,4]"],
      "frontier.rungs=[12, 4]: above the policy's 10 steps"),
+    ("frontier lattice choice's steps above the policy's", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={ws / 'runs'}",
+                                                                      f"study.checkpoint={ws / 'ckpt'}", "frontier.methods=[evo_auto]"],
+     "frontier.auto.steps=[16, 8, 4]: above the policy's 10 steps"),
     ("frontier in a read-only folder", lambda ws: ["-m", "evo_opt.frontier", "study=pusht_m8", f"runs_dir={on('ro', 'runs')}",
                                                    f"study.checkpoint={ws / 'ckpt'}"], "cannot be written (read-only filesystem)"),
     # sizes and output places

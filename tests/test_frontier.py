@@ -299,12 +299,16 @@ def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating
 
 
 def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
-    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo_ddim"),
+    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo_ddim, evo_auto"),
                             ("frontier.rungs=[8,0]", "frontier.rungs=[8, 0]: expected a list of positive integers"),
                             ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
                             ("frontier.descent_seeds=0", "frontier.descent_seeds=0: expected a positive integer"),
                             ("frontier.descent=half", "frontier.descent='half': choose thin or prior"),
                             ("frontier.lattice_solver=euler", "frontier.lattice_solver='euler': choose one of ddpm, ddim, dpm++2m, dpm++3m, unipc"),
+                            ("frontier.auto.speedups=[8,1]", "frontier.auto.speedups=[8, 1]: expected a list of numbers above 1"),
+                            ("frontier.auto.solvers=[ddpm]", "frontier.auto.solvers=['ddpm']: choose from ddim, dpm++2m, dpm++3m, unipc"),
+                            ("frontier.auto.steps=[0]", "frontier.auto.steps=[0]: expected a list of positive integers"),
+                            ("frontier.auto.screen=0", "frontier.auto.screen=0: expected a positive integer"),
                             ("frontier.resume_from=nowhere.json", "frontier.resume_from=nowhere.json: [Errno 2] No such file or directory: 'nowhere.json'"),
                             ("frontier.resume_from=studies/pusht_m8.yaml", "frontier.resume_from=studies/pusht_m8.yaml: Expecting value: line 1 column 1 (char 0)")):
         proc = frontier_cli(tmp_path, tiny_checkpoint, option)
