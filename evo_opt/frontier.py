@@ -169,6 +169,10 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     going_on = [name for method, lattice_steps, rungs in (("evo", None, f.rungs), ("evo_ddim", f.lattice_steps, f.lattice_rungs))
                 for m in rungs if (name := rung_study(cfg, lattice_steps, m)) in here
                 and ((key := f"{method}:M{m}") not in point or point(key, None)["stop"]["reason"] == "cap")]
+    from evo_opt.objectives.early_stopping import stop_record
+
+    going_on += [name for name in sorted(here) if name.startswith(f"{cfg.study_name}-auto-")  # evo_auto's, screened or searched
+                 and (stop_record(optuna.load_study(study_name=name, storage=storage)) or {}).get("reason") != "accepted"]
     export_searches(storage, going_on, folder / SEARCHES_FILE)  # every ladder's, whichever methods this process runs
     write_frontier(result, folder, [points_study] + [optuna.load_study(study_name=p["study"], storage=storage)
                                                      for p in points if p.get("study") in here])

@@ -346,6 +346,12 @@ def test_the_lattice_chosen_by_the_search_per_budget(tmp_path, tiny_checkpoint):
     assert (schedule.n_steps, schedule.solver) == (int(n), {"own": None, "ddim": None}.get(solver, solver))
     assert schedule.k == 6 * choice[0]["m"] and x4["gflops"] <= result["full"]["gflops"] / 4 and x4["accepted"]
     assert result["cheapest_accepted"] == {"evo_auto": "evo_auto:x4"}
+    # the lattices screened but not searched travel with the frontier (another machine goes on with their screens)
+    from optuna.storages import JournalStorage
+    from optuna.storages.journal import JournalFileBackend
+
+    journal = JournalStorage(JournalFileBackend(str(folder / "searches.journal")))
+    assert set(optuna.get_all_study_names(journal)) == {c["study"] for c in choice[1:]}
     # once more: nothing is evaluated again
     again = frontier_cli(tmp_path, tiny_checkpoint, *auto)
     assert again.returncode == 0, again.stderr[-3000:]
