@@ -307,8 +307,10 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
             schedule = Schedule.full(pc.n_layer, peer["n"], peer["method"] if peer["method"] != "ddim" else None)
             record = point(key, lambda: {**{k: peer[k] for k in ("m", "n", "k", "gflops", "formal", "accepted")},
                                          "key": key, "method": "evo_auto", "lattice": f"{schedule.n_units} x {peer['n']} ({peer['method']})",
-                                         "budget_gflops": budget, "chosen": peer["key"], "schedule": schedule.to_dict(), "final": None})
-            points.append(_with_final(record, policy, task, _protocol(cfg), point, log))
+                                         "budget_gflops": budget, "chosen": peer["key"], "schedule": schedule.to_dict(),
+                                         # the solver's own final where it has one (its full schedule is it, within 1e-6)
+                                         "final": peer.get("final"), **({"final_of": peer["key"]} if peer.get("final") else {})})
+            points.append(record if record.get("final") else _with_final(record, policy, task, _protocol(cfg), point, log))
             above = schedule
             continue
         if not bank_file.exists():
