@@ -1,12 +1,15 @@
 """Episodes a paired certificate spends, simulated at each task's full-precision score, and the minutes that costs.
 
 For success/failure tasks (Lift, Can, Square) a lossless schedule is modelled as one that disagrees with full
-precision on a fraction of the episodes, equally often each way (so its true retained score is 100%); for Push-T
-the certify runs measure it directly (docs/acceptance.md). Each row:
+precision on a fraction of the episodes, equally often each way (so its true retained score is 100%). For Push-T
+(`--store`, a certify store of recorded paired episodes) each recorded schedule's pairs are resampled with
+replacement (the bootstrap: its own retained fraction and per-episode spread) up to `--horizon` episodes. Each row:
 median [p10, p90] episodes to a decision, the share certified within the cap, and the minutes at the measured
 seconds per paired episode (--seconds TASK=S, full precision and the schedule both played).
 
     python scripts/certification_cost.py --out docs/results/certification_cost.json
+    python scripts/certification_cost.py --store docs/results/pusht_v_frontier/certify_store.json --alpha 0.0333 \
+        --horizon 20000 --sims 200 --seconds pusht=2.6 --out docs/results/pusht_v_frontier/certification_horizon.json
 """
 
 from __future__ import annotations
@@ -33,6 +36,28 @@ def simulate(c: np.ndarray, f: np.ndarray, margin: float, alpha: float) -> np.nd
     return np.minimum(np.minimum(first_up, first_down) + 1, cap), first_up < first_down
 
 
+def bootstrap(store: dict, args, seconds: float | None, rng) -> list[dict]:
+    """Per recorded schedule: episodes to a decision over ``args.sims`` resamplings of its pairs (with replacement,
+    pairs kept together) up to ``args.horizon`` episodes."""
+    runs: dict[str, dict[int, list]] = {}
+    for key, scores in store.items():  # episodes:<digest>:<steps>:<noise seed>:<signature | uncached>:<first seed>:<chunk>
+        *_, signature, first, _chunk = key.split(":")
+        runs.setdefault(signature, {})[int(first)] = scores
+    full = runs.pop("uncached")
+    rows = []
+    for signature, chunks in runs.items():
+        seeds = sorted(set(chunks) & set(full))
+        c = np.concatenate([chunks[s] for s in seeds])
+        f = np.concatenate([full[s] for s in seeds])
+        pick = rng.integers(0, len(c), (args.sims, args.horizon))
+        used, accepted = simulate(c[pick], f[pick], args.margin, args.alpha)
+        rows.append({"signature": signature, "recorded": int(len(c)), "retained": float(c.mean() / f.mean()),
+                     "median": float(np.median(used)), "p10": float(np.percentile(used, 10)),
+                     "p90": float(np.percentile(used, 90)), "certified_within_cap": float(accepted.mean()),
+                     "hours_median": float(np.median(used)) * seconds / 3600 if seconds else None})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--margin", type=float, default=0.03)
@@ -42,12 +67,17 @@ def main() -> None:
     parser.add_argument("--disagree", type=float, nargs="+", default=[0.04, 0.08],
                         help="fractions of episodes on which the schedule and full precision disagree (at most 2 (1 - p))")
     parser.add_argument("--seconds", nargs="*", default=[], help="TASK=seconds per paired episode")
+    parser.add_argument("--store", type=Path, help="a certify store: bootstrap each recorded schedule's paired episodes")
+    parser.add_argument("--horizon", type=int, default=20000, help="--store: the episodes each resampled decision may use")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     seconds = {k: float(v) for k, v in (s.split("=") for s in args.seconds)}
     rng = np.random.default_rng(0)
     rows = []
-    for task, p in SUCCESS_TASKS.items():
+    if args.store:
+        rows = bootstrap(json.loads(args.store.read_text()), args, seconds.get("pusht"), rng)
+        args.cap = args.horizon
+    for task, p in ({} if args.store else SUCCESS_TASKS).items():
         for q in args.disagree:
             f = rng.random((args.sims, args.cap)) < p
             # half the disagreements lose a success, half gain one: rates q / 2p and q / 2(1 - p) keep the mean
@@ -60,6 +90,10 @@ def main() -> None:
                          "certified_within_cap": float(accepted.mean()),
                          "minutes_median": float(np.median(used)) * seconds[task] / 60 if task in seconds else None})
     for row in rows:
+        if "signature" in row:
+            print(f"{row['signature'][:12]}: retained {100 * row['retained']:.1f}% over {row['recorded']} pairs -> "
+                  f"{row['median']:.0f} [{row['p10']:.0f}, {row['p90']:.0f}] episodes, certified {row['certified_within_cap']:.2f}")
+            continue
         print(f"{row['task']}: p_full {row['p_full']}, {100 * row['disagree']:.0f}% of episodes disagree -> "
               f"{row['median']:.0f} [{row['p10']:.0f}, {row['p90']:.0f}] episodes, certified {row['certified_within_cap']:.2f}")
     if args.out:
