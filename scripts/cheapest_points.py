@@ -59,7 +59,8 @@ def main(argv=None) -> int:
                             f"{'none' if other is None else other['key']}: no ratio")
             continue
         ratio = other["gflops"] / evo["gflops"]
-        verdicts.append(f"- `{name}`: EVO's cheapest {evo['key']} ({evo['gflops']:.4f} GFLOP) against {other['key']} "
+        found = f", found in {evo['evaluations']} evaluated schedules" if evo.get("evaluations") is not None else ""
+        verdicts.append(f"- `{name}`: EVO's cheapest {evo['key']} ({evo['gflops']:.4f} GFLOP{found}) against {other['key']} "
                         f"({other['gflops']:.4f}): {ratio:.2f}x, goal >= {GOAL}x {'met' if ratio >= GOAL else 'not met'}")
     head = "| method | " + " | ".join(f"`{n}`" for n in tables) + " |"
     text = "\n".join([head, "|---" * (len(tables) + 1) + "|", *rows, "", *verdicts]) + "\n"
