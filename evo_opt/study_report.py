@@ -109,7 +109,8 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
         "evaluated_schedules": len(evaluated), "best_trial": trial.number, "best_quick": trial.value,
         "search_wall_time_s": sum((t.duration.total_seconds() for t in evaluated if t.duration), 0.0),
         "threads": torch.get_num_threads(),
-        **{k: v for k, v in flops_report(objective.policy.config, schedule).items() if k != "k"},
+        # against full precision, the policy as trained (on another solver's lattice, not that solver uncached)
+        **{k: v for k, v in flops_report(full_objective.policy.config, schedule).items() if k != "k"},
     }
     settings = getattr(stopper, "settings", None)
     summary["acceptance"] = ({"name": "paired", **asdict(settings)} if settings is not None

@@ -345,6 +345,9 @@ def test_the_lattice_chosen_by_the_search_per_budget(tmp_path, tiny_checkpoint):
     solver, n = choice[0]["lattice"].split(":N")
     assert (schedule.n_steps, schedule.solver) == (int(n), {"own": None, "ddim": None}.get(solver, solver))
     assert schedule.k == 6 * choice[0]["m"] and x4["gflops"] <= result["full"]["gflops"] / 4 and x4["accepted"]
+    summary = json.loads((folder / x4["study"] / "summary.json").read_text())  # its speed-up: against full precision
+    assert summary["gflops_uncached"] == pytest.approx(result["full"]["gflops"])
+    assert summary["flops_ratio"] == pytest.approx(result["full"]["gflops"] / x4["gflops"])
     assert result["cheapest_accepted"] == {"evo_auto": "evo_auto:x4"}
     # the lattices screened but not searched travel with the frontier (another machine goes on with their screens)
     from optuna.storages import JournalStorage
