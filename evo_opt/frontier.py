@@ -282,12 +282,14 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
     a, pc, task = cfg.frontier.auto, policy.config, cfg.study.task
     full_gflops = reference_flops(pc) / 1e9
     lattices, points, above = [(None, pc.num_inference_steps)], [], None  # the policy's own sampler first
+    accepted_peers = []  # the uncached solvers that passed the gate
     for solver in a.solvers:
         for n in sorted(set(a.steps), reverse=True):
             peer = point(f"{solver}:N{n}", lambda s=solver, n=n: _uncached_record(policy, task, _protocol(cfg), s, n))
             points += [peer] if peer else []  # in the report as the peers they are
             if peer is not None and peer["accepted"]:
                 lattices.append((solver, n))
+                accepted_peers.append(peer)
     bank_file = folder / f"openloop_bank_{cfg.openloop.bank_episodes}.npz"  # one bank, copied into every rung's folder
     for speedup in sorted(set(a.speedups)):
         budget, key = full_gflops / speedup, f"evo_auto:x{speedup:g}"
@@ -300,8 +302,7 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
                           _with_final(done, policy, task, _protocol(cfg), point, log))
             above = Schedule.from_dict(done["schedule"])
             continue
-        solvers = [p for p in point.study.user_attrs.values() if isinstance(p, dict) and p.get("accepted")
-                   and p.get("method") in UNCACHED_METHODS and (p["method"], p["n"]) in lattices and p["gflops"] <= budget]
+        solvers = [p for p in accepted_peers if p["gflops"] <= budget]
         if solvers:  # the cheapest accepted solver that fits: the full schedule on its lattice
             peer = min(solvers, key=lambda p: p["gflops"])
             schedule = Schedule.full(pc.n_layer, peer["n"], peer["method"] if peer["method"] != "ddim" else None)
