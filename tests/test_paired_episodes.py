@@ -82,7 +82,10 @@ def test_an_interrupted_paired_evaluation_resumes_at_its_next_chunk_with_the_sam
 
 
 # the paper's batch-noise scores of these episodes as the code before paired episodes (commit 9e2e567) played them,
-# at one torch thread: `acceptance=paper` must go on reproducing every committed result
+# at one torch thread: `acceptance=paper` must go on reproducing every committed result. Another CPU's kernels round
+# differently (CI's machine of 2026-12-24 played the uncached episodes 2.5e-7 apart); another noise stream moves
+# them far more (noise_seed=1 moves three of the four uncached scores by 0.019 to 0.26)
+CPU_ROUNDING = 1e-5
 PAPER_SCORES = {"uncached": [0.4148903028708585, 0.0, 0.10061615525052466, 0.29971770321693664],
                 "uniform:24": [0.36499636773928196, 0.0, 0.10061615525052466, 0.27475253801188776]}
 
@@ -91,4 +94,4 @@ def test_the_paper_s_batch_noise_plays_the_episodes_it_played_before(policy):
     for name, expected in PAPER_SCORES.items():
         schedule = None if name == "uncached" else Schedule.from_spec(name, 8, 100)
         got = scores(policy, noise="batch", n_episodes=4, seed_start=200000, batch_size=4, schedule=schedule)
-        assert got == expected, name
+        assert got == pytest.approx(expected, abs=CPU_ROUNDING), name
