@@ -84,7 +84,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     from evo_opt.checkpoint import load_any_policy, weights_digest
     from evo_opt.tasks import check_policy_fits, get_task
     from evo_opt.objectives.early_stopping import TargetEarlyStopping
-    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.rollout import RolloutObjective
 
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
     check_policy_fits(get_task(cfg.study.task), policy.config)
@@ -103,8 +103,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     storage_url = cfg.storage or default_storage(folder)
     storage = open_storage(storage_url)
-    pc, task = policy.config, cfg.study.task
-    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    pc, task, protocol = policy.config, cfg.study.task, _protocol(cfg)
     points_study = optuna.create_study(study_name=f"{cfg.study_name}-frontier", storage=storage,
                                        direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study) | {"ddim_steps": None}, "sampler": None, "seed": cfg.seed,
@@ -208,12 +207,11 @@ def ladder(cfg, policy, method: str, lattice_steps: int | None, rungs, storage_u
     """One EVO search per rung, most expensive first, each seeded from the rung above; stops at the first
     rung whose search reaches the cap without an accepted schedule."""
     from evo_opt.schedule import Schedule
-    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.rollout import RolloutObjective
 
     solver = cfg.frontier.lattice_solver
     peer = policy if lattice_steps is None else policy.with_solver(solver, lattice_steps)
-    pc, storage = policy.config, open_storage(storage_url)
-    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    pc, storage, protocol = policy.config, open_storage(storage_url), _protocol(cfg)
     points = []
     # the ladder starts at full precision (on a solver's lattice: the uncached solver)
     above = (Schedule.full(pc.n_layer, peer.config.num_inference_steps, peer.schedule_solver), None)
@@ -279,13 +277,13 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
     from evo_opt.objectives.rollout import RolloutObjective
     from evo_opt.schedule import Schedule
 
-    a, pc, task = cfg.frontier.auto, policy.config, cfg.study.task
+    a, pc, task, protocol = cfg.frontier.auto, policy.config, cfg.study.task, _protocol(cfg)
     full_gflops = reference_flops(pc) / 1e9
     lattices, points, above = [(None, pc.num_inference_steps)], [], None  # the policy's own sampler first
     accepted_peers = []  # the uncached solvers that passed the gate
     for solver in a.solvers:
         for n in sorted(set(a.steps), reverse=True):
-            peer = point(f"{solver}:N{n}", lambda s=solver, n=n: _uncached_record(policy, task, _protocol(cfg), s, n))
+            peer = point(f"{solver}:N{n}", lambda s=solver, n=n: _uncached_record(policy, task, protocol, s, n))
             points += [peer] if peer else []  # in the report as the peers they are
             if peer is not None and peer["accepted"]:
                 lattices.append((solver, n))
@@ -299,7 +297,7 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
                 points += [done] if done else []
                 break
             points.append(done if done.get("final") is not None or point.report_only else
-                          _with_final(done, policy, task, _protocol(cfg), point, log))
+                          _with_final(done, policy, task, protocol, point, log))
             above = Schedule.from_dict(done["schedule"])
             continue
         solvers = [p for p in accepted_peers if p["gflops"] <= budget]
@@ -311,7 +309,7 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
                                          "budget_gflops": budget, "chosen": peer["key"], "schedule": schedule.to_dict(),
                                          # the solver's own final where it has one (its full schedule is it, within 1e-6)
                                          "final": peer.get("final"), **({"final_of": peer["key"]} if peer.get("final") else {})})
-            points.append(record if record.get("final") else _with_final(record, policy, task, _protocol(cfg), point, log))
+            points.append(record if record.get("final") else _with_final(record, policy, task, protocol, point, log))
             above = schedule
             continue
         if not bank_file.exists():
@@ -340,7 +338,7 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
             summary = search(rung, log=log)
             study = optuna.load_study(study_name=rung.study_name, storage=storage_url)
             best = Schedule.load(folder / rung.study_name / "best_schedule.json")
-            formal = rung_formal(summary, best, lambda: RolloutObjective(peer, task, best.k, _protocol(cfg)).formal(best)["mean_score"])
+            formal = rung_formal(summary, best, lambda: RolloutObjective(peer, task, best.k, protocol).formal(best)["mean_score"])
             searched.append(_search_record(summary, study, "evo_auto", rung.study.refreshes_per_unit, rung.study.ddim_steps,
                                            best, formal) | {"key": key, "budget_gflops": budget, "lattice_choice": choice})
             if searched[-1]["accepted"]:
@@ -354,7 +352,7 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
         points.append(point(key, lambda: record))
         if not points[-1]["accepted"]:
             break
-        points[-1] = _with_final(points[-1], policy, task, _protocol(cfg), point, log)
+        points[-1] = _with_final(points[-1], policy, task, protocol, point, log)
         above = Schedule.from_dict(points[-1]["schedule"])
     return points
 

@@ -332,7 +332,7 @@ def search(cfg: DictConfig, log=print) -> dict:
         log(f"warning: q_base {q_base:.3f} <= delta_acc {cfg.study.delta_acc}: the uncached policy scores (almost) nothing "
             "on the formal seeds, so any schedule meets the target; train the policy further before searching")
     if cfg.init_only:  # create the study once, then start the workers (docs/search.md)
-        log(f"study {cfg.study_name} initialised; start workers with the same command and init_only=false")
+        log(f"study {cfg.study_name} initialised")
         return {}
     stopper.reopen_if_cap_raised(study)
     stopper.verify_pending(study)
@@ -499,7 +499,12 @@ class _QuietInterrupts(logging.Filter):
 
 @hydra.main(version_base=None, config_path="conf", config_name="config")
 def main(cfg: DictConfig) -> None:
-    run_job(lambda: search(cfg), cfg)
+    def job():
+        search(cfg)
+        if cfg.init_only:  # the hint belongs to the command line (the frontier screens lattices with init_only too)
+            print("start workers with the same command and init_only=false")
+
+    run_job(job, cfg)
 
 
 if __name__ == "__main__":

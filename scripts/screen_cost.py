@@ -70,7 +70,7 @@ def main(argv=None) -> int:
                "bank_episodes": args.bank_episodes, "bank_s": round(bank_s, 1), "reference_s": round(reference_s, 2),
                "openloop_s_median": round(statistics.median(errors), 2), "openloop_s": [round(e, 2) for e in errors],
                "quick_episodes": args.quick_episodes, "quick_s": [round(q, 1) for q in quick],
-               "quick_over_openloop": round(statistics.median(quick) / statistics.median(errors), 1)}
+               "quick_over_openloop": round(statistics.median(quick) / statistics.median(errors), 1) if quick else None}
         print(json.dumps(row), flush=True)
         rows.append(row)
     if args.json:
