@@ -22,7 +22,7 @@ import os
 import sys
 from pathlib import Path
 
-from evo_opt.cli import write_text
+from evo_opt.files import write_text
 
 
 # A frontier's points were accepted by the paper's rule on the formal seeds (from 200000): deciding them on those
@@ -211,7 +211,8 @@ def write_table(paths, document: Path) -> None:
 
 
 def main(argv=None) -> int:
-    from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
+    from evo_opt.cli import Parser, count, output_file, positive_int, threads
+    from evo_opt.files import write_json
     from evo_opt.figures import certified_figure, write_figure
     from evo_opt.paired import percent_bounds
     from evo_opt.schedule import SPEC_HELP, ScheduleError

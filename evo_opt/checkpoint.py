@@ -27,7 +27,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_model
 
-from evo_opt.cli import write_atomically
+from evo_opt.files import write_atomically
 from evo_opt.policy import SCHEDULERS, DiffusionPolicy, PolicyConfig
 from evo_opt.vision import encoder_output_dim
 

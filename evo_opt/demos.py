@@ -30,7 +30,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from evo_opt.cli import Parser, count, episodes, output_file_in_new_folder, write_atomically
+from evo_opt.cli import Parser, count, episodes, output_file_in_new_folder
+
+from evo_opt.files import write_atomically
 
 SEED_STRIDE = 100000
 NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second

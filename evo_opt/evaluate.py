@@ -32,14 +32,15 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from evo_opt.cache import apply_schedule, remove_schedule
-from evo_opt.cli import write_atomically
 from evo_opt.env_groups import EnvGroup, WorkerEnvGroup, check_episode_steps
+from evo_opt.files import write_atomically
 from evo_opt.tasks import check_policy_fits, get_task
 
 
@@ -274,7 +275,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
 def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, size: int = 256) -> tuple[int, Path]:
     """Play ``seeds`` one after another on one env (as the evaluator does at batch 1) and write the
     rendered frames (the reset's, then one per step) as an animated GIF at the task's control rate.
-    Returns the frame count and where the GIF went (``path``, or a fallback: evo_opt.cli.write_atomically)."""
+    Returns the frame count and where the GIF went (``path``, or a fallback: evo_opt.files.write_atomically)."""
     from gymnasium.wrappers import RenderCollection
     from PIL import Image
 
@@ -296,7 +297,8 @@ def record_gif(policy, task, seeds, path, schedule=None, noise_seed: int = 0, si
 
 def main(argv=None) -> int:
     from evo_opt.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
-    from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_file, positive_int, threads, write_json
+    from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_file, positive_int, threads
+    from evo_opt.files import write_json
     from evo_opt.schedule import SPEC_HELP, Schedule, ScheduleError
     from evo_opt.workers import use_threads
 

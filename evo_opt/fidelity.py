@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from evo_opt.cache import apply_schedule
-from evo_opt.cli import write_atomically
+from evo_opt.files import write_atomically
 
 BANK_SEED_START = 400000  # rollouts of the bank: seeds none of the protocols use
 

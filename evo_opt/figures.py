@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import plotly.graph_objects as go
 
-from evo_opt.cli import write_atomically
+from evo_opt.files import write_atomically
 from evo_opt.schedule import Schedule, unit_name
 
 

@@ -40,7 +40,7 @@ import numpy as np
 import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from evo_opt.cli import write_atomically
+from evo_opt.files import write_atomically
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import plotly.graph_objects as go
 
-from evo_opt.cli import write_text
+from evo_opt.files import write_text
 
 FORMAT = "evo_opt.frontier/1"
 # the uncached "fewer steps" peers: each a solver of evo_opt.schedule.SOLVERS, named as it

@@ -28,7 +28,8 @@ import torch
 
 from evo_opt.cache import apply_schedule, remove_schedule
 from evo_opt.checkpoint import CheckpointError, load_policy
-from evo_opt.cli import Parser, count, device, output_file, positive_int, write_json
+from evo_opt.cli import Parser, count, device, output_file, positive_int
+from evo_opt.files import write_json
 from evo_opt.flops import encoder_flops, reference_flops, schedule_flops
 from evo_opt.policy import DiffusionPolicy, PolicyConfig
 from evo_opt.schedule import Schedule, ScheduleError

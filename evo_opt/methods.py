@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evo_opt.cli import write_json, write_text
+from evo_opt.files import write_json, write_text
 from evo_opt.figures import correlation_text, schedule_heatmap, stress_figures, write_figure
 from evo_opt.flops import flops_report
 from evo_opt.results import brief

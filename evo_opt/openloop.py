@@ -19,7 +19,9 @@ import sys
 
 import numpy as np
 
-from evo_opt.cli import Parser, count, output_file, positive_int, threads, write_json
+from evo_opt.cli import Parser, count, output_file, positive_int, threads
+
+from evo_opt.files import write_json
 from evo_opt.fidelity import BANK_SEED_START, ObservationBank
 
 

@@ -43,7 +43,6 @@ def _bets(y: np.ndarray, alpha: float) -> np.ndarray:
     n = y.shape[-1]
     t = np.arange(1, n + 1)
     mean = (0.5 + np.cumsum(y, axis=-1)) / (t + 1)  # mu_hat_t
-    prev_mean = np.concatenate([np.full(y.shape[:-1] + (1,), 0.5), mean[..., :-1]], axis=-1)
     var = (0.25 + np.cumsum((y - mean) ** 2, axis=-1)) / (t + 1)  # sigma_hat^2_t
     prev_var = np.concatenate([np.full(y.shape[:-1] + (1,), 0.25), var[..., :-1]], axis=-1)
     return np.sqrt(2 * math.log(1 / alpha) / (prev_var * t * np.log(t + 1)))

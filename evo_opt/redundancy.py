@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from evo_opt.cli import Parser, episodes, output_file, positive_int, threads, write_json
+from evo_opt.cli import Parser, episodes, output_file, positive_int, threads
+
+from evo_opt.files import write_json
 from evo_opt.workers import use_threads
 
 METRICS = ("cosine", "mse", "l1", "wasserstein")

@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 from optuna.trial import TrialState
 
-from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_folder, positive_int, threads, write_json, write_text
+from evo_opt.cli import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_folder, positive_int, threads
+
+from evo_opt.files import write_json, write_text
 from evo_opt.figures import trajectories_figure, write_figure
 from evo_opt.methods import FULL_PRECISION, add_stress, draw_schedules, draw_stress, method_schedules, run_comparison
 from evo_opt.results import matching_evaluation

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import optuna
 
-from evo_opt.cli import write_json
+from evo_opt.files import write_json
 
 RUN_RECORD = "run.json"
 

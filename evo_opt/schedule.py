@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from evo_opt.cli import write_text
+from evo_opt.files import write_text
 
 KINDS = ("SA", "CA", "FFN")
 # the samplers a schedule's lattice may name (diffusers' schedulers, see evo_opt.policy.SOLVER_SCHEDULERS); a schedule

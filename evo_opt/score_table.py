@@ -11,7 +11,9 @@ from __future__ import annotations
 import sys
 from concurrent.futures import ProcessPoolExecutor
 
-from evo_opt.cli import Parser, count, episodes, output_file, positive_int, write_json
+from evo_opt.cli import Parser, count, episodes, output_file, positive_int
+
+from evo_opt.files import write_json
 
 
 def schedule_for(spec: str, config):

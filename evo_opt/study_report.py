@@ -17,7 +17,7 @@ import plotly.graph_objects as go
 import torch
 from optuna.trial import TrialState
 
-from evo_opt.cli import write_atomically, write_json, write_text
+from evo_opt.files import write_atomically, write_json, write_text
 from evo_opt.figures import schedule_heatmap
 from evo_opt.flops import flops_report
 from evo_opt.paired import held_out, percent_bounds

@@ -10,7 +10,7 @@ import time
 import optuna
 import pytest
 
-from evo_opt.cli import write_json
+from evo_opt.files import write_json
 from evo_opt.workers import cores, sharing_processes, this_process, use_threads, worker_alive
 
 
