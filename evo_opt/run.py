@@ -26,7 +26,8 @@ import evo_opt.studies as studies_pkg
 
 
 def _register_groups() -> None:
-    """``studies/*.yaml`` become the ``study`` group, ``samplers/*.yaml`` the ``sampler`` group."""
+    """``studies/*.yaml`` become the ``study`` group, ``samplers/*.yaml`` the ``sampler`` group (a name starting with
+    ``_`` is a base that presets compose from through their defaults list, not a choice)."""
     store = ConfigStore.instance()
     for group, package in (("study", studies_pkg), ("sampler", samplers_pkg)):
         for path in sorted(Path(package.__path__[0]).glob("*.yaml")):
@@ -34,6 +35,20 @@ def _register_groups() -> None:
 
 
 _register_groups()
+
+
+def choices(folder: Path) -> list[str]:
+    """The names a group's folder offers (its bases, ``_*.yaml``, left out)."""
+    return sorted(p.stem for p in folder.glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def study_preset(name: str, acceptance: str = "paper") -> DictConfig:
+    """Study preset ``name`` as the command lines compose it (its defaults list applied, ``acceptance``'s protocol
+    noise set)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(Path(__file__).parent / "conf"), version_base=None):
+        return compose(config_name="config", overrides=[f"study={name}", f"acceptance={acceptance}"]).study
 
 
 def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np.ndarray | None):
@@ -459,7 +474,7 @@ def _check_groups(argv: list[str]) -> None:
         group, _, name = arg.partition("=")
         if group in known and name:
             folder = known[group] if isinstance(known[group], Path) else Path(known[group].__path__[0])
-            names = sorted(p.stem for p in folder.glob("*.yaml"))
+            names = choices(folder)
             if name not in names:
                 sys.exit(f"error: unknown {group} {name!r}; choose one of: {', '.join(names)}")
 

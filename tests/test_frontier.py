@@ -67,8 +67,9 @@ def given_q_base(folder, ckpt, q_base, quick_episodes=1):
     from omegaconf import OmegaConf
 
     from evo_opt.checkpoint import weights_digest
+    from evo_opt.run import study_preset
 
-    protocol = OmegaConf.to_container(OmegaConf.load("studies/pusht_m8.yaml").protocol)
+    protocol = OmegaConf.to_container(study_preset("pusht_m8").protocol)
     protocol.update(quick_episodes=quick_episodes, formal_episodes=1, final_groups=2, final_episodes=1, max_episode_steps=SHORT_STEPS)
     folder.mkdir(parents=True)
     study = optuna.create_study(study_name="given-q_base", storage=f"sqlite:///{folder / 'study.db'}")

@@ -14,6 +14,7 @@ import pytest
 
 from conftest import SHORT_EPISODES, SHORT_STEPS, interrupt_when, trial_running
 from evo_opt.redundancy import study_prior
+from evo_opt.run import choices, study_preset
 from evo_opt.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, stop_record, verifications
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
@@ -640,18 +641,33 @@ study.optimize(lambda t: float(sum(sampler.propose(t))), n_trials=6)
         open_storage(f"journal:{tmp_path / 'no' / 'such' / 'dir' / 'x.journal'}")
 
 
-@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).parents[1] / "studies").glob("*.yaml")), ids=lambda p: p.stem)
-def test_study_presets_are_complete(path):
+STUDIES = pathlib.Path(__file__).parents[1] / "studies"
+
+
+@pytest.mark.parametrize("name", choices(STUDIES))
+def test_study_presets_are_complete(name):
     from omegaconf import OmegaConf
 
     from evo_opt.tasks import TASKS
 
-    preset = OmegaConf.to_container(OmegaConf.load(path))
-    reference = OmegaConf.to_container(OmegaConf.load(path.parent / "pusht_m8.yaml"))
-    assert preset["name"] == path.stem and preset["task"] in TASKS
-    assert preset.keys() == reference.keys() and preset["prior"].keys() == reference["prior"].keys()
+    preset = OmegaConf.to_container(study_preset(name), throw_on_missing=True)  # a name, task or checkpoint unsaid fails
+    assert preset["name"] == name and preset["task"] in TASKS
     Protocol(**preset["protocol"])  # every protocol key is one the objective knows
-    assert path.stem.endswith(f"_m{preset['refreshes_per_unit']}")
+    assert name.endswith(f"_m{preset['refreshes_per_unit']}")
+    assert len((STUDIES / f"{name}.yaml").read_text().splitlines()) <= 10  # it states only what differs from _base
+
+
+def test_a_preset_that_leaves_its_policy_unsaid_is_refused(tmp_path):
+    """The base's ``???`` fields are mandatory: a preset composed without a checkpoint does not compose silently."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import MissingMandatoryValue
+
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(group="study", name="no_checkpoint", node=OmegaConf.create(
+        {"defaults": ["_base", "_self_"], "name": "no_checkpoint", "task": "pusht"}))
+    with pytest.raises(MissingMandatoryValue, match="checkpoint"):
+        OmegaConf.to_container(study_preset("no_checkpoint"), throw_on_missing=True)
 
 
 def test_evo_presets_differ_only_where_they_say():
