@@ -44,7 +44,7 @@ from evo_opt.files import write_atomically
 from evo_opt.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.results import brief
-from evo_opt.run import SCREEN_KEY, _check_groups, check_runs_dir, check_study_settings, run_job, search
+from evo_opt.run import SCREEN_KEY, check_groups, check_runs_dir, check_study_settings, run_job, search
 from evo_opt.run_folder import default_storage
 from evo_opt.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_as_now, settings_key
 from evo_opt.workers import threads_setting, use_threads
@@ -530,5 +530,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    _check_groups(sys.argv[1:])
+    check_groups(sys.argv[1:])
     main()

@@ -467,7 +467,7 @@ def paired_outcome(s: dict, found: str, where: str) -> str:
             f"episodes); best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
 
 
-def _check_groups(argv: list[str]) -> None:
+def check_groups(argv: list[str]) -> None:
     """One-line errors for unknown presets or samplers, before Hydra's multi-line ones."""
     known = {"study": studies_pkg, "sampler": samplers_pkg, "acceptance": Path(__file__).parent / "conf" / "acceptance"}
     for arg in argv:
@@ -523,5 +523,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    _check_groups(sys.argv[1:])
+    check_groups(sys.argv[1:])
     main()
