@@ -354,7 +354,10 @@ def auto_ladder(cfg, policy, storage_url: str, folder: Path, point: Points, log)
             break
         points[-1] = _with_final(points[-1], policy, task, protocol, point, log)
         above = Schedule.from_dict(points[-1]["schedule"])
-    return points
+    # budgets beyond the stop measured before (a smaller one added since): measured, so in the report
+    reported = {p["key"] for p in points}
+    return points + [point(key, None) for x in sorted(set(a.speedups))
+                     if (key := f"evo_auto:x{x:g}") not in reported and key in point]
 
 
 def _auto_rung(cfg, solver, n: int, m: int, above, folder: Path, storage_url: str, bank_file: Path) -> DictConfig:

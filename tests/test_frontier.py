@@ -361,3 +361,9 @@ def test_the_lattice_chosen_by_the_search_per_budget(tmp_path, tiny_checkpoint):
     assert again.returncode == 0, again.stderr[-3000:]
     assert ": formal " not in again.stdout and "final evaluation" not in again.stdout and "open-loop screen:" not in again.stdout
     assert json.loads((folder / "frontier.json").read_text())["points"] == result["points"]
+    # a budget beyond the ladder's stop that was measured before stays in the report (x1.5 read as not accepted)
+    points_study = optuna.load_study(study_name="pusht_m8-evo-frontier", storage=storage)
+    points_study.set_user_attr("point:evo_auto:x1.5", x15 | {"accepted": False})
+    shown = frontier_cli(tmp_path, tiny_checkpoint, *auto, "frontier.report_only=true")
+    assert shown.returncode == 0, shown.stderr[-3000:]
+    assert "evo_auto:x4" in {p["key"] for p in json.loads((folder / "frontier.json").read_text())["points"]}
