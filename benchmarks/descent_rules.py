@@ -20,9 +20,9 @@ import torch
 
 
 def main(argv=None) -> int:
-    from evo_opt.checkpoint import load_any_policy
-    from evo_opt.redundancy import study_prior
-    from evo_opt.schedule import Schedule
+    from evo_opt.policy.checkpoint import load_any_policy
+    from evo_opt.search.redundancy import study_prior
+    from evo_opt.policy.schedule import Schedule
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

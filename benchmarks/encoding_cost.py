@@ -20,7 +20,7 @@ from pathlib import Path
 import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.schedule import Schedule  # noqa: E402
+from evo_opt.policy.schedule import Schedule  # noqa: E402
 from evo_opt.samplers.encodings import IndexEncoding, PriorityEncoding  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
 

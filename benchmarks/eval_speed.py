@@ -26,11 +26,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.cache import apply_schedule  # noqa: E402
-from evo_opt.checkpoint import checkpoint_task, load_policy  # noqa: E402
-from evo_opt.evaluate import LockstepEvaluator, default_batch_size  # noqa: E402
-from evo_opt.schedule import Schedule  # noqa: E402
-from evo_opt.tasks import get_task  # noqa: E402
+from evo_opt.policy.cache import apply_schedule  # noqa: E402
+from evo_opt.policy.checkpoint import checkpoint_task, load_policy  # noqa: E402
+from evo_opt.sim.evaluate import LockstepEvaluator, default_batch_size  # noqa: E402
+from evo_opt.policy.schedule import Schedule  # noqa: E402
+from evo_opt.sim.tasks import get_task  # noqa: E402
 from evo_opt.objectives.rollout import Protocol  # noqa: E402
 
 

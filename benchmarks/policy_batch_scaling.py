@@ -21,9 +21,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.cache import apply_schedule  # noqa: E402
-from evo_opt.checkpoint import load_policy  # noqa: E402
-from evo_opt.schedule import Schedule  # noqa: E402
+from evo_opt.policy.cache import apply_schedule  # noqa: E402
+from evo_opt.policy.checkpoint import load_policy  # noqa: E402
+from evo_opt.policy.schedule import Schedule  # noqa: E402
 
 
 def main() -> None:

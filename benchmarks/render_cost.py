@@ -30,13 +30,13 @@ def variants(tasks: list[str]) -> dict:
 
     made = {}
     if "pusht" in tasks:
-        from evo_opt.tasks.pusht import ENV_ID
+        from evo_opt.sim.tasks.pusht import ENV_ID
 
         made["pusht state"] = lambda: gym.make(ENV_ID, obs_type="environment_state_agent_pos", disable_env_checker=True)
         made["pusht pixels 96"] = lambda: gym.make(ENV_ID, obs_type="pixels_agent_pos", observation_width=96,
                                                    observation_height=96, disable_env_checker=True)
     if "lift" in tasks:
-        from evo_opt.tasks.robosuite_tasks import ROBOMIMIC_CAMERAS, RobosuiteEnv
+        from evo_opt.sim.tasks.robosuite_tasks import ROBOMIMIC_CAMERAS, RobosuiteEnv
 
         made["lift low-dim"] = lambda: RobosuiteEnv("Lift")
         made["lift cameras 2 x 84"] = lambda: RobosuiteEnv("Lift", cameras=ROBOMIMIC_CAMERAS, camera_size=84)

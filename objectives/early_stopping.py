@@ -28,7 +28,7 @@ import time
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from evo_opt.trial_schedule import VERIFY_KEY, schedule_of
+from evo_opt.objectives.trial_schedule import VERIFY_KEY, schedule_of
 
 Q_BASE = "q_base"
 VERIFICATION = "verification:"  # + trial number: its finished verification
@@ -97,7 +97,7 @@ def decision_index(study: optuna.Study, trial_number: int, poll_s: float = 0.05,
 
 
 class TargetEarlyStopping:
-    """A trial marked ``VERIFY_KEY`` (a seed enqueued so, ``evo_opt.run.enqueue_seeds``) is verified whatever its
+    """A trial marked ``VERIFY_KEY`` (a seed enqueued so, ``evo_opt.search.runner.enqueue_seeds``) is verified whatever its
     quick score: a frontier rung's first seed is the schedule accepted one rung up, cut down, and one formal
     evaluation tells whether it still holds."""
 

@@ -1,6 +1,6 @@
 """Skip the rollouts of a schedule whose open-loop error is clearly worse than the current parents'.
 
-The rollout objective reports a schedule's open-loop error (:mod:`evo_opt.fidelity`) as the trial's
+The rollout objective reports a schedule's open-loop error (:mod:`evo_opt.search.fidelity`) as the trial's
 intermediate value at step 0, before any rollout, and asks the study's pruner. This pruner, in Optuna's
 idiom (keyword-only options, everything it needs read from the study), prunes when that error is above
 ``ratio`` times the largest error among the ``parents`` best completed trials, the schedules a GA

@@ -11,9 +11,9 @@ and an interrupted decision goes on at its next chunk.
   episodes), and passed on to the certificate if its estimate at the end reaches ``1 - margin``.
 - **Certificate** (:class:`PairedAcceptance`, a study callback like the paper's early stopping; every schedule the
   screen passes, seeds included): paired episodes
-  on the formal seeds, ``chunk`` at a time, decided after each chunk by :func:`evo_opt.paired.decide` until it
+  on the formal seeds, ``chunk`` at a time, decided after each chunk by :func:`evo_opt.common.paired.decide` until it
   accepts, rejects or reaches ``cap`` undecided. The j-th decision of a study runs at ``alpha / (j (j + 1))``
-  (:func:`evo_opt.paired.study_alpha`), so across the whole study the chance of accepting any schedule that keeps
+  (:func:`evo_opt.common.paired.study_alpha`), so across the whole study the chance of accepting any schedule that keeps
   less than ``1 - margin`` is at most ``alpha = 1 - confidence``. An acceptance stops the search.
 """
 
@@ -25,9 +25,9 @@ import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from evo_opt.paired import Decision, check_fraction, decide, study_alpha
+from evo_opt.common.paired import Decision, check_fraction, decide, study_alpha
 from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, decision_index, record_verification, verifications
-from evo_opt.trial_schedule import schedule_of
+from evo_opt.objectives.trial_schedule import schedule_of
 
 SCREEN_KEY = "screen"  # trial user attribute: the screen's decision (a Decision's dict, verdict pass / drop)
 EPISODES_PREFIX = "episodes"  # study user attributes: one chunk of one schedule's (or full precision's) scores
@@ -58,7 +58,7 @@ class PairedSettings:
 class EpisodeStore:
     """Per-episode scores, one record per chunk of ``chunk`` consecutive seeds of one schedule (``None``: the
     objective's policy uncached) on one lattice: by default in a study's user attributes (``study``), else in any
-    ``get(key)`` / ``put(key, scores)`` pair (``evo_opt.certify`` keeps a JSON file). A chunk is written once, whole,
+    ``get(key)`` / ``put(key, scores)`` pair (``evo_opt.analysis.certify`` keeps a JSON file). A chunk is written once, whole,
     by whoever plays it first, so concurrent workers never overwrite each other's records (at worst two play the
     same chunk and write the same scores)."""
 

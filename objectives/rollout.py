@@ -1,8 +1,8 @@
 """Rollout objective: a trial's schedule, applied to a frozen policy, scored by closed-loop rollouts.
 
 The schedule comes from the sampler (the GA's proposal or an enqueued seed, through
-:mod:`evo_opt.trial_schedule`) or, for stock Optuna samplers, from an encoding's parameters. Every trial
-records its canonical schedule (:func:`~evo_opt.trial_schedule.record_schedule`, ``signature``), K, GFLOPs, per-unit counts and the
+:mod:`evo_opt.objectives.trial_schedule`) or, for stock Optuna samplers, from an encoding's parameters. Every trial
+records its canonical schedule (:func:`~evo_opt.objectives.trial_schedule.record_schedule`, ``signature``), K, GFLOPs, per-unit counts and the
 per-episode quick scores. A schedule whose signature another trial already evaluated (or is
 evaluating) is pruned without rollouts, so no schedule is evaluated twice in a study.
 
@@ -22,19 +22,19 @@ from dataclasses import asdict, dataclass
 import optuna
 from optuna.trial import TrialState
 
-from evo_opt.evaluate import Episode, LockstepEvaluator, default_batch_size, evaluate
-from evo_opt.flops import flops_report
-from evo_opt.schedule import Schedule
-from evo_opt.tasks import get_task
-from evo_opt.workers import this_process
+from evo_opt.sim.evaluate import Episode, LockstepEvaluator, default_batch_size, evaluate
+from evo_opt.policy.flops import flops_report
+from evo_opt.policy.schedule import Schedule
+from evo_opt.sim.tasks import get_task
+from evo_opt.common.workers import this_process
 from evo_opt.objectives.openloop_pruner import ERROR_STEP
-from evo_opt.trial_schedule import LATTICE_KEY, lattice_attr, proposed_items, record_schedule
+from evo_opt.objectives.trial_schedule import LATTICE_KEY, lattice_attr, proposed_items, record_schedule
 
 
-INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.run evaluates its schedule again on resume)
+INTERRUPTED_KEY = "interrupted"  # a trial stopped by Ctrl-C (evo_opt.search.runner evaluates its schedule again on resume)
 RETRY_OF_KEY = "retry_of"  # the trial that evaluates an interrupted trial's schedule again: the number it stands for
 REFRESHES_PARAM = "refreshes"  # the params every sampler's trials report: refreshes per unit
-WORKER_KEY = "worker"  # host:pid:start of the process evaluating the trial (evo_opt.workers.this_process)
+WORKER_KEY = "worker"  # host:pid:start of the process evaluating the trial (evo_opt.common.workers.this_process)
 CLAIM_KEY = "claimed"  # the trial has been evaluated and now decides whether it counts (claimed_by_other)
 OPENLOOP_KEY = "openloop_error"  # the schedule's open-loop error, where the objective has a fidelity bank
 
@@ -74,7 +74,7 @@ class Protocol:
 
 
 class RolloutObjective:
-    """``fidelity``: an :class:`~evo_opt.fidelity.ObservationBank`; each schedule's open-loop error on it is then
+    """``fidelity``: an :class:`~evo_opt.search.fidelity.ObservationBank`; each schedule's open-loop error on it is then
     reported (intermediate value at step 0) before its rollouts, which the study's pruner may skip."""
 
     def __init__(self, policy, task: str, k: int, protocol: Protocol = Protocol(), encoding=None, fidelity=None):
@@ -214,7 +214,7 @@ def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:
 
     save_note(trial, f"### Schedule: K = {schedule.k}, {gflops:.3f} GFLOP per query\n\n"
                      "Per unit, its refreshes and the steps it refreshes at (a `.txt` schedule file for "
-                     "`evo_opt.evaluate --schedule`):\n\n"
+                     "`evo_opt.sim.evaluate --schedule`):\n\n"
                      "```\n" + "\n".join(f"{line}  # {count}" for line, count in
                                          zip(schedule.to_table().splitlines(), schedule.unit_counts().values())) + "\n```\n")
 

@@ -59,9 +59,9 @@ def worker(url: str, proxy: tuple | None, study_name: str, trials: int, work_s: 
 
     from evo_opt.objectives.rollout import WORKER_KEY, claimed_by_other
     from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
-    from evo_opt.storage import open_storage, recover_trials
-    from evo_opt.trial_schedule import LATTICE_KEY, SAMPLER_KEYS, lattice_attr, proposed_items
-    from evo_opt.workers import this_process
+    from evo_opt.search.storage import open_storage, recover_trials
+    from evo_opt.objectives.trial_schedule import LATTICE_KEY, SAMPLER_KEYS, lattice_attr, proposed_items
+    from evo_opt.common.workers import this_process
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
@@ -160,8 +160,8 @@ def main(argv=None) -> int:
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY
-    from evo_opt.storage import open_storage
-    from evo_opt.trial_schedule import schedule_of
+    from evo_opt.search.storage import open_storage
+    from evo_opt.objectives.trial_schedule import schedule_of
 
     admin = sqlalchemy.engine.make_url(args.server)
     database = f"evo_bench_{uuid.uuid4().hex[:8]}"

@@ -3,7 +3,7 @@
 # full precision, EfficientVLA, BAC, a searched schedule (EVO, when given) and DDIM at matched FLOPs,
 # the schedule table, the single-unit stress test; then the paper's latency protocol for each method.
 # Outputs in RESULTS/POLICY_mM_methods (RESULTS default runs/results). After a search, `python -m
-# evo_opt.report --run runs/<study>` compares at that search's budget (scripts/robosuite_search.sh).
+# evo_opt.analysis.report --run runs/<study>` compares at that search's budget (scripts/robosuite_search.sh).
 #   EVO=runs/pusht_m8-evo/best_schedule.json FULL=docs/results/pusht_full.json bash scripts/methods.sh pusht 8
 # POLICY names a policy folder under checkpoints/. EVO: the searched schedule; FULL: the policy's own 3 x 50
 # (python -m evo_opt.evaluate --out), used instead of evaluating it again if it matches.

@@ -20,10 +20,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.checkpoint import load_policy  # noqa: E402
-from evo_opt.evaluate import evaluate  # noqa: E402
-from evo_opt.redundancy import METRICS, redundancy_prior  # noqa: E402
-from evo_opt.schedule import Schedule  # noqa: E402
+from evo_opt.policy.checkpoint import load_policy  # noqa: E402
+from evo_opt.sim.evaluate import evaluate  # noqa: E402
+from evo_opt.search.redundancy import METRICS, redundancy_prior  # noqa: E402
+from evo_opt.policy.schedule import Schedule  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
 
 

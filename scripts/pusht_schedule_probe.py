@@ -23,11 +23,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.checkpoint import load_policy  # noqa: E402
-from evo_opt.evaluate import evaluate  # noqa: E402
-from evo_opt.redundancy import study_prior  # noqa: E402
-from evo_opt.run_folder import load_run_study  # noqa: E402
-from evo_opt.schedule import Schedule  # noqa: E402
+from evo_opt.policy.checkpoint import load_policy  # noqa: E402
+from evo_opt.sim.evaluate import evaluate  # noqa: E402
+from evo_opt.search.redundancy import study_prior  # noqa: E402
+from evo_opt.search.run_folder import load_run_study  # noqa: E402
+from evo_opt.policy.schedule import Schedule  # noqa: E402
 
 EPS = 0.005
 

@@ -2,7 +2,7 @@
 
     python scripts/screen_cost.py --json docs/results/screen_cost.json
 
-For each task's shipped policy: the bank (--bank-episodes uncached rollouts from evo_opt.fidelity.BANK_SEED_START,
+For each task's shipped policy: the bank (--bank-episodes uncached rollouts from evo_opt.search.fidelity.BANK_SEED_START,
 recorded once per search), the uncached reference actions on it (once per search), then --schedules random
 schedules at M = --m: each one's open-loop error (the screen's cost per schedule) and, for the first --quick of
 them, the quick evaluation the search would otherwise play (20 episodes from the quick seeds, as the presets). One
@@ -27,10 +27,10 @@ TASKS = {"pusht": "checkpoints/pusht_v", "lift": "checkpoints/lift", "can": "che
 
 
 def main(argv=None) -> int:
-    from evo_opt.checkpoint import load_policy
-    from evo_opt.evaluate import evaluate
-    from evo_opt.fidelity import BANK_SEED_START, ObservationBank
-    from evo_opt.schedule import Schedule
+    from evo_opt.policy.checkpoint import load_policy
+    from evo_opt.sim.evaluate import evaluate
+    from evo_opt.search.fidelity import BANK_SEED_START, ObservationBank
+    from evo_opt.policy.schedule import Schedule
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))

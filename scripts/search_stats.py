@@ -20,9 +20,9 @@ import numpy as np
 import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.run_folder import load_run_study  # noqa: E402
+from evo_opt.search.run_folder import load_run_study  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import trial_generation  # noqa: E402
-from evo_opt.trial_schedule import ORIGIN_KEY  # noqa: E402
+from evo_opt.objectives.trial_schedule import ORIGIN_KEY  # noqa: E402
 
 
 def trials_of(run_dir: Path) -> list[dict]:

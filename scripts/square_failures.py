@@ -15,8 +15,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from evo_opt.checkpoint import load_policy
-from evo_opt.evaluate import LockstepEvaluator
+from evo_opt.policy.checkpoint import load_policy
+from evo_opt.sim.evaluate import LockstepEvaluator
 
 
 class NutProbe(gym.Wrapper):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from evo_opt.policy import DiffusionPolicy, PolicyConfig
+from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
 
 # robosuite's cameras render through EGL (no display), as the CLIs do: set before anything imports robosuite
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -53,7 +53,7 @@ SHORT_EPISODES = f"+study.protocol.max_episode_steps={SHORT_STEPS}"
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     """A saved tiny Push-T policy (2 layers, 10 steps, untrained) for the CLI tests."""
-    from evo_opt.checkpoint import save_policy
+    from evo_opt.policy.checkpoint import save_policy
 
     torch.manual_seed(0)
     policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2, n_layer=2, n_emb=32, num_inference_steps=10))

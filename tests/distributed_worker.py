@@ -13,10 +13,10 @@ from pathlib import Path
 import optuna
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from evo_opt.storage import open_storage  # noqa: E402
+from evo_opt.search.storage import open_storage  # noqa: E402
 from evo_opt.objectives.early_stopping import TargetEarlyStopping  # noqa: E402
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler  # noqa: E402
-from evo_opt.trial_schedule import SAMPLER_KEYS, proposed_items  # noqa: E402
+from evo_opt.objectives.trial_schedule import SAMPLER_KEYS, proposed_items  # noqa: E402
 
 N, K, REQUIRED, POPULATION, CAP = 60, 12, [0, 1, 2], 6, 30
 GOOD = set(range(40, 49))

@@ -10,7 +10,7 @@ import optuna
 from optuna.trial import TrialState
 
 from evo_opt.objectives.rollout import claimed_by_other
-from evo_opt.storage import open_storage
+from evo_opt.search.storage import open_storage
 
 
 def claim_rounds(storage_url: str, study_name: str, rounds: int, barrier, seed: int) -> None:
@@ -59,8 +59,8 @@ def decision_rounds(storage_url: str, study_name: str, rounds: int, barrier, see
     the worker count) confirms and verifies it: worker 0's formal holds the target and ends last, after the others have
     reached the cap. Each worker's decision index is kept as the study attribute ``drawn:<trial>``."""
     from evo_opt.objectives.early_stopping import TargetEarlyStopping, decision_index
-    from evo_opt.schedule import Schedule
-    from evo_opt.trial_schedule import record_schedule
+    from evo_opt.policy.schedule import Schedule
+    from evo_opt.objectives.trial_schedule import record_schedule
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     rng = random.Random(seed)
@@ -82,7 +82,7 @@ def decision_rounds(storage_url: str, study_name: str, rounds: int, barrier, see
 def retry_claim_rounds(storage_url: str, study_name: str, rounds: int, barrier, seed: int) -> None:
     """Each round every worker finds the same interrupted trial (number ``round``) at once and claims its retry, as the
     workers that recover one dead worker's trial do; each one's answer is kept as ``won:<round>:<worker>``."""
-    from evo_opt.storage import _claim_retry
+    from evo_opt.search.storage import _claim_retry
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     rng = random.Random(seed)

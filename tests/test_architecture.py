@@ -1,5 +1,5 @@
 """The rooms' boundaries (pyproject.toml, [tool.importlinter]) hold, checked by import-linter on the installed
-layout, and the check catches a breach. Every module of evo_opt belongs to exactly one room of the contracts."""
+layout, and the check catches a breach. The rooms are folders: the top of evo_opt holds only the commands."""
 
 import shutil
 import subprocess
@@ -38,34 +38,34 @@ def test_the_tree_keeps_its_import_contracts(staged):
     assert proc.returncode == 0, proc.stdout
 
 
-def test_every_module_belongs_to_one_room(staged):
-    """A new module must be placed: core and application are the two lists of the core contract."""
-    core_contract = next(c for c in PYPROJECT["tool"]["importlinter"]["contracts"] if c["name"].startswith("the core"))
-    rooms = {"core": set(core_contract["source_modules"]),
-             "application": set(core_contract["forbidden_modules"]) - {"evo_opt.samplers", "evo_opt.objectives"},
-             "samplers": {"evo_opt.samplers"}, "objectives": {"evo_opt.objectives"}, "studies": {"evo_opt.studies"}}
-    top = {f"evo_opt.{p.stem}" for p in (staged / "evo_opt").glob("*.py") if p.stem != "__init__"}
-    top |= {f"evo_opt.{p.name}" for p in (staged / "evo_opt").iterdir() if (p / "__init__.py").exists()}
-    placed = {m: [room for room, members in rooms.items() if m in members] for m in sorted(top)}
-    assert {m: r for m, r in placed.items() if len(r) != 1} == {}
-    samplers_contract = next(c for c in PYPROJECT["tool"]["importlinter"]["contracts"] if c["name"].startswith("samplers"))
-    assert set(samplers_contract["forbidden_modules"]) == top - {"evo_opt.samplers"}  # every other room
+def test_the_rooms_are_folders_and_the_top_holds_the_commands(staged):
+    """Every module of evo_opt's top is a command (``python -m evo_opt.<name>``, a layer of its own in the contract);
+    everything else is in a room folder (the contract is exhaustive: a folder it does not name fails the lint)."""
+    layers = next(c for c in PYPROJECT["tool"]["importlinter"]["contracts"] if c["type"] == "layers")["layers"]
+    commands = {name.strip() for name in layers[0].split("|")}
+    top = {p.stem for p in (staged / "evo_opt").glob("*.py") if p.stem != "__init__"}
+    assert top == commands
+    for name in top:  # each a thin doorway: a docstring, imports and the __main__ block (flops' argparse main aside)
+        assert "if __name__ == \"__main__\":" in (staged / "evo_opt" / f"{name}.py").read_text()
+    rooms = {p.name for p in (staged / "evo_opt").iterdir() if (p / "__init__.py").exists()}
+    named = {room.strip() for layer in layers[1:] for room in layer.split("|")}
+    assert rooms - {"studies", "conf"} == named
 
 
-def test_a_sampler_importing_the_core_breaks_a_contract(tmp_path):
+def test_a_room_importing_a_room_above_breaks_the_layers(tmp_path):
     tree = stage(tmp_path)
-    sampler = tree / "evo_opt" / "samplers" / "fixed_cardinality.py"
-    sampler.write_text(sampler.read_text() + "\nfrom evo_opt.schedule import Schedule  # a breach\n")
+    cache = tree / "evo_opt" / "policy" / "cache.py"
+    cache.write_text(cache.read_text() + "\nfrom evo_opt.search.storage import open_storage  # a breach\n")
     proc = lint(tree)
     assert proc.returncode != 0
-    assert "samplers are pure Optuna: they import no other part of evo_opt BROKEN" in proc.stdout
-    assert "evo_opt.samplers.fixed_cardinality -> evo_opt.schedule" in proc.stdout
+    assert "rooms are layers: each imports only the rooms below it BROKEN" in proc.stdout
+    assert "evo_opt.policy.cache -> evo_opt.search.storage" in proc.stdout
 
 
 def test_samplers_and_objectives_use_only_public_optuna_apis():
-    """The sampler-objective contract (evo_opt/trial_schedule.py) stands on Optuna's public APIs: no module of
+    """The sampler-objective contract (objectives/trial_schedule.py) stands on Optuna's public APIs: no module of
     the samplers, the objectives or the contract reaches into a study's storage or a trial's private fields."""
     private = ("._storage", "._trial_id", "._get_trials", "._cached_frozen_trial")
-    files = [*(ROOT / "samplers").glob("*.py"), *(ROOT / "objectives").glob("*.py"), ROOT / "evo_opt" / "trial_schedule.py"]
+    files = [*(ROOT / "samplers").glob("*.py"), *(ROOT / "objectives").glob("*.py")]
     found = {f"{f.relative_to(ROOT)}: {name}" for f in files for name in private if name in f.read_text()}
     assert found == set()

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 import torch
 
-from evo_opt.checkpoint import save_policy
-from evo_opt.policy import DiffusionPolicy, PolicyConfig
-from evo_opt.schedule import Schedule
+from evo_opt.policy.checkpoint import save_policy
+from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
+from evo_opt.policy.schedule import Schedule
 
 ROOT = Path(__file__).resolve().parents[1]  # commands run from the project root, as in the docs
 # small filesystems the cases write to (tmpfs, mounted by the `filesystems` fixture where this machine allows it):
@@ -202,7 +202,7 @@ CASES = [
                                                                "--out", str(ws / "d.npz")],
      "checkpoints/lift is a lift policy, not a square one"),
     ("missing full-precision result", lambda ws: run_cli(ws, f"full_result={ws / 'absent.json'}"), "cannot read it (No such file or directory)"),
-    # counts, sizes, thread settings and output files: refused before any work (shared by every CLI: evo_opt/cli.py)
+    # counts, sizes, thread settings and output files: refused before any work (shared by every CLI: evo_opt/common/arguments.py)
     ("no episodes", lambda ws: evaluate_cli(ws, None, "ckpt", "--episodes", "0"), "argument --episodes: expected a positive integer, got 0"),
     ("negative env workers", lambda ws: evaluate_cli(ws, None, "ckpt", "--workers", "-1"), "argument --workers: expected an integer >= 0, got -1"),
     ("zero batch size", lambda ws: evaluate_cli(ws, None, "ckpt", "--batch-size", "0"), "argument --batch-size: expected a positive integer, got 0"),
@@ -410,7 +410,7 @@ def test_changed_settings_under_the_same_study_name_are_refused(workspace, tmp_p
 
 
 def test_a_study_resumes_only_with_its_own_weights():
-    from evo_opt.storage import check_resumable
+    from evo_opt.search.storage import check_resumable
 
     made = {"study": {"name": "pusht_m8", "max_evaluations": 300}, "sampler": {"name": "tpe"}, "seed": 0, "k": 192,
             "weights_sha256": "a" * 64}
@@ -424,7 +424,7 @@ def test_a_study_resumes_only_with_its_own_weights():
 
 def test_a_study_of_the_former_evo_preset_resumes_as_evo_paper_and_is_told_apart_from_evo():
     """Before 2026-12-22 sampler=evo meant the paper's operators (no aligned_* keys in its stored settings)."""
-    from evo_opt.storage import check_resumable
+    from evo_opt.search.storage import check_resumable
 
     ga = {"population_size": 30, "random_fraction": 0.3}
     made = {"study": {"name": "lift_m8"}, "sampler": {"name": "evo", **ga}, "seed": 0, "k": 288, "weights_sha256": "a" * 64}
@@ -460,8 +460,8 @@ def test_a_run_folder_whose_name_has_url_characters_keeps_its_study_in_it(tmp_pa
     study lands in that folder's study.db, and a second folder does not resume it."""
     import optuna
 
-    from evo_opt.run_folder import default_storage
-    from evo_opt.storage import open_storage
+    from evo_opt.search.run_folder import default_storage
+    from evo_opt.search.storage import open_storage
 
     for name in ("runs?mode=ro", "runs#1"):
         folder = tmp_path / name

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from conftest import SHORT_STEPS
-from evo_opt.baselines import bac, bac_segments, efficientvla, unit_similarity
-from evo_opt.redundancy import dissimilarity
-from evo_opt.schedule import Schedule
+from evo_opt.analysis.baselines import bac, bac_segments, efficientvla, unit_similarity
+from evo_opt.search.redundancy import dissimilarity
+from evo_opt.policy.schedule import Schedule
 
 SHORT = ["--max-episode-steps", str(SHORT_STEPS)]  # the untrained policies' episodes, cut (tests/conftest.py)
 
@@ -63,10 +63,10 @@ def test_ddim_peer_matches_flops_and_shares_weights(tiny_policy):
     from torch.nn.attention import SDPBackend, sdpa_kernel
     from torch.utils.flop_counter import FlopCounterMode
 
-    from evo_opt.baselines import ddim_steps_matching
-    from evo_opt.flops import reference_flops
-    from evo_opt.policy import PolicyConfig
-    from evo_opt.schedule import Schedule
+    from evo_opt.analysis.baselines import ddim_steps_matching
+    from evo_opt.policy.flops import reference_flops
+    from evo_opt.policy.diffusion import PolicyConfig
+    from evo_opt.policy.schedule import Schedule
 
     paper = PolicyConfig(obs_dim=18, action_dim=2)
     assert ddim_steps_matching(paper, Schedule.uniform(refreshes_per_unit=8)) == 8  # 1.91 GFLOP ~ 8 full steps
@@ -81,8 +81,8 @@ def test_ddim_peer_matches_flops_and_shares_weights(tiny_policy):
 
 
 def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
-    from evo_opt.checkpoint import save_policy
-    from evo_opt.report import main as report_main
+    from evo_opt.policy.checkpoint import save_policy
+    from evo_opt.analysis.report import main as report_main
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     searched = Schedule.random(12, np.random.default_rng(1), 2, 10)
@@ -109,8 +109,8 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
     md = (out / "methods.md").read_text()
     assert "| EVO | 12 |" in md and "layers.1.FFN" in md
     # the latency protocol of every cached method and DDIM (report --time-latency), shortened to 1 process, 1 call
-    from evo_opt.methods import time_methods
-    from evo_opt.report import latency_markdown
+    from evo_opt.analysis.methods import time_methods
+    from evo_opt.analysis.report import latency_markdown
 
     files = time_methods(out, str(tmp_path / "policy"), protocol=(1, 0, 1))
     assert set(files) == {"efficientvla", "bac", "evo", "ddim"}
@@ -119,9 +119,9 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
 
 
 def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_path, capsys, monkeypatch):
-    import evo_opt.evaluate as evaluate_module
-    import evo_opt.report as report
-    from evo_opt.checkpoint import save_policy
+    import evo_opt.sim.evaluate as evaluate_module
+    import evo_opt.analysis.report as report
+    from evo_opt.policy.checkpoint import save_policy
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     full = tmp_path / "full.json"
@@ -155,8 +155,8 @@ def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_pat
 
 
 def test_report_rejects_bad_schedule_argument(tiny_policy, tmp_path, capsys):
-    from evo_opt.checkpoint import save_policy
-    from evo_opt.report import main as report_main
+    from evo_opt.policy.checkpoint import save_policy
+    from evo_opt.analysis.report import main as report_main
 
     save_policy(tiny_policy, tmp_path / "policy")
     assert report_main(["--checkpoint", str(tmp_path / "policy"), "--schedule", "no-equals-sign", "--out", str(tmp_path / "r")]) == 2
@@ -165,7 +165,7 @@ def test_report_rejects_bad_schedule_argument(tiny_policy, tmp_path, capsys):
 
 
 def test_rank_correlation_helpers():
-    from evo_opt.methods import pearson, ranks
+    from evo_opt.analysis.methods import pearson, ranks
 
     assert ranks([3.0, 1.0, 3.0, 2.0]).tolist() == [2.5, 0.0, 2.5, 1.0]
     assert pearson([1, 2, 3], [2, 4, 7]) == pytest.approx(np.corrcoef([1, 2, 3], [2, 4, 7])[0, 1])
@@ -174,7 +174,7 @@ def test_rank_correlation_helpers():
 
 
 def test_summary_table_averages_over_tasks(tmp_path):
-    from evo_opt.report import FULL_PRECISION, main
+    from evo_opt.analysis.report import FULL_PRECISION, main
 
     def row(method, score, std, gflops, speedup):
         return {"method": method, "mean_score": score, "std_across_groups": std, "gflops": gflops, "flops_speedup": speedup}
@@ -191,9 +191,9 @@ def test_summary_table_averages_over_tasks(tmp_path):
 
 
 def test_stress_only_adds_the_stress_test_to_a_finished_comparison(tiny_policy, tmp_path, capsys, monkeypatch):
-    import evo_opt.evaluate as evaluate_module
-    import evo_opt.report as report
-    from evo_opt.checkpoint import save_policy
+    import evo_opt.sim.evaluate as evaluate_module
+    import evo_opt.analysis.report as report
+    from evo_opt.policy.checkpoint import save_policy
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     out = tmp_path / "r"
@@ -233,7 +233,7 @@ def test_redraw_draws_a_frontier_and_a_prior_from_their_committed_json(tmp_path)
     """The committed figures are PNG only; their HTML is drawn again from the JSON beside them, the same figure."""
     import shutil
 
-    from evo_opt.report import main as report_main
+    from evo_opt.analysis.report import main as report_main
 
     results = Path(__file__).resolve().parents[1] / "docs" / "results"
     shutil.copy(results / "lift_frontier" / "frontier.json", tmp_path)

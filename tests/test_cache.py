@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from evo_opt.cache import CachedDenoiser, DDIMCoefficients, DDPMCoefficients, apply_schedule, remove_schedule
-from evo_opt.policy import scheduler_step, solver_scheduler
-from evo_opt.schedule import Schedule, ScheduleError
+from evo_opt.policy.cache import CachedDenoiser, DDIMCoefficients, DDPMCoefficients, apply_schedule, remove_schedule
+from evo_opt.policy.diffusion import scheduler_step, solver_scheduler
+from evo_opt.policy.schedule import Schedule, ScheduleError
 
 OBS = torch.randn(3, 2, 18, generator=torch.Generator().manual_seed(7))
 
@@ -23,7 +23,7 @@ def test_reference_path_is_reproducible(tiny_policy):
 
 def read_as(policy, prediction_type):
     """The same weights read as another kind of predictor (``prediction_type``)."""
-    from evo_opt.policy import DiffusionPolicy
+    from evo_opt.policy.diffusion import DiffusionPolicy
 
     peer = DiffusionPolicy(policy.config.with_prediction_type(prediction_type), policy.model)
     peer.load_state_dict(policy.state_dict())
@@ -48,7 +48,7 @@ def test_full_schedule_reproduces_uncached_actions(tiny_policy, prediction_type)
 
 
 def test_full_schedule_paper_size_matches_reference():
-    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
 
     torch.manual_seed(0)
     policy = DiffusionPolicy.build(PolicyConfig(obs_dim=18, action_dim=2)).eval()

@@ -1,9 +1,9 @@
 import numpy as np
 
-from evo_opt.checkpoint import save_policy
-from evo_opt.dagger import main
-from evo_opt.demos import load_demos
-from evo_opt.tasks.pusht import copy_state, make_env
+from evo_opt.policy.checkpoint import save_policy
+from evo_opt.sim.dagger import main
+from evo_opt.sim.demos import load_demos
+from evo_opt.sim.tasks.pusht import copy_state, make_env
 
 
 def run_twice_alike(args, tmp_path) -> dict:
@@ -49,9 +49,9 @@ def test_takeovers_are_expert_labels_and_reproducible(tiny_policy, tmp_path):
 
 
 def test_takeover_length_does_not_depend_on_earlier_takeovers():
-    from evo_opt.dagger import expert_takeover
-    from evo_opt.tasks import get_task
-    from evo_opt.tasks.pusht_expert import PushTExpert
+    from evo_opt.sim.dagger import expert_takeover
+    from evo_opt.sim.tasks import get_task
+    from evo_opt.sim.tasks.pusht_expert import PushTExpert
 
     task, shadow = get_task("pusht"), make_env()
     obs = shadow.reset(seed=0)[0]
@@ -65,7 +65,7 @@ def test_robosuite_takeovers_are_reproducible(tmp_path):
     """DAgger on a robosuite task (Lift): the checkpoint's task picks env and expert; same arguments, same file."""
     import torch
 
-    from evo_opt.policy import DiffusionPolicy, PolicyConfig
+    from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
     from tests.conftest import TINY
 
     torch.manual_seed(0)

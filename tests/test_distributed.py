@@ -18,7 +18,7 @@ import pytest
 from optuna.trial import TrialState
 
 from evo_opt.objectives.early_stopping import stop_record
-from evo_opt.trial_schedule import ITEMS_KEY
+from evo_opt.objectives.trial_schedule import ITEMS_KEY
 from conftest import SERVERS, SHORT_EPISODES, server_url
 
 WORKER = str(Path(__file__).with_name("distributed_worker.py"))
@@ -106,7 +106,7 @@ def test_four_workers_started_together_on_a_new_study(tmp_path, tiny_checkpoint,
     new database without Optuna's tables): all four join it and evaluate trials, no schedule twice."""
     from conftest import fresh_database
 
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     drop = lambda: None  # noqa: E731
     if storage_kind == "sqlite":
@@ -140,7 +140,7 @@ def test_a_waiting_trial_on_sqlite_is_claimed_by_one_worker_only(tmp_path, monke
 
     from optuna.storages._rdb import models
 
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     url = f"sqlite:///{tmp_path}/study.db"
     study = optuna.create_study(storage=open_storage(url))

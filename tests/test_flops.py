@@ -4,10 +4,10 @@ import torch
 from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.utils.flop_counter import FlopCounterMode
 
-from evo_opt.cache import CachedDenoiser, apply_schedule
-from evo_opt.flops import flops_report, reference_flops, schedule_flops, schedule_setup_flops, unit_flops
-from evo_opt.policy import PolicyConfig
-from evo_opt.schedule import Schedule
+from evo_opt.policy.cache import CachedDenoiser, apply_schedule
+from evo_opt.policy.flops import flops_report, reference_flops, schedule_flops, schedule_setup_flops, unit_flops
+from evo_opt.policy.diffusion import PolicyConfig
+from evo_opt.policy.schedule import Schedule
 
 
 def counted(fn) -> int:
@@ -71,9 +71,10 @@ def test_paper_size_k192_is_at_least_11x_cheaper():
 def test_the_flops_cli_counts_an_image_tasks_paper_size_hybrid_policy_with_its_encoder(capsys):
     import json
 
-    from evo_opt.flops import encoder_flops, main
-    from evo_opt.tasks.pusht import IMAGE_SHAPES
-    from evo_opt.vision import hybrid_fields
+    from evo_opt.flops import main
+    from evo_opt.policy.flops import encoder_flops
+    from evo_opt.sim.tasks.pusht import IMAGE_SHAPES
+    from evo_opt.policy.vision import hybrid_fields
 
     assert main(["--task", "pusht_image", "--schedule", "uniform:8"]) == 0
     report = json.loads(capsys.readouterr().out)

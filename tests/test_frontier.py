@@ -14,11 +14,11 @@ import pytest
 from optuna.trial import TrialState
 
 from conftest import SHORT_EPISODES, SHORT_STEPS
-from evo_opt.frontier import FORMAT, METHODS
+from evo_opt.analysis.frontier import FORMAT, METHODS
 from evo_opt.objectives.early_stopping import stop_record, verifications
 from evo_opt.objectives.rollout import INTERRUPTED_KEY
-from evo_opt.schedule import Schedule, ScheduleError
-from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY
+from evo_opt.policy.schedule import Schedule, ScheduleError
+from evo_opt.objectives.trial_schedule import ITEMS_KEY, ORIGIN_KEY
 
 
 @pytest.mark.parametrize("weights", [None, "prior"])
@@ -66,8 +66,8 @@ def given_q_base(folder, ckpt, q_base, quick_episodes=1):
     the test decides whether schedules trigger (quick >= q_base) instead of the untrained policy."""
     from omegaconf import OmegaConf
 
-    from evo_opt.checkpoint import weights_digest
-    from evo_opt.run import study_preset
+    from evo_opt.policy.checkpoint import weights_digest
+    from evo_opt.search.runner import study_preset
 
     protocol = OmegaConf.to_container(study_preset("pusht_m8").protocol)
     protocol.update(quick_episodes=quick_episodes, formal_episodes=1, final_groups=2, final_episodes=1, max_episode_steps=SHORT_STEPS)
@@ -184,8 +184,8 @@ def test_a_capped_rung_keeps_its_searchs_verdict_and_formal_score():
     """A schedule its search verified and rejected is not evaluated formally again (on Square a second draw of the
     same 50 episodes gave 0.580 where the search's gave 0.520, past the target 0.560); a best the search never
     verified is evaluated once, and the rung is not accepted whatever that scores: its search did not accept it."""
-    from evo_opt.frontier import _search_record, rung_formal
-    from evo_opt.frontier_points import Points
+    from evo_opt.analysis.frontier import _search_record, rung_formal
+    from evo_opt.analysis.frontier_points import Points
 
     best = Schedule.uniform(2, 10, 2)
     summary = {"k": best.k, "gflops_cached": 0.1, "evaluated_schedules": 30, "stop": {"reason": "cap", "evaluations": 30},

@@ -2,9 +2,9 @@
 
 import json
 
-from evo_opt.checkpoint import save_policy
-from evo_opt.latency import main as latency_main
-from evo_opt.schedule import Schedule
+from evo_opt.policy.checkpoint import save_policy
+from evo_opt.analysis.latency import main as latency_main
+from evo_opt.policy.schedule import Schedule
 
 
 def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
@@ -32,7 +32,7 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     assert e["flops_ratio"] == c["flops_ratio"] and e["lattice"] == "dpm++2m 5 steps"
     assert latency_main(common + ["--ddim-steps", "4", "--schedule", str(tmp_path / "lattice.json")]) == 2
     # the report's wall-clock table reads both files
-    from evo_opt.report import main as report_main
+    from evo_opt.analysis.report import main as report_main
 
     assert report_main(["--latency", f"uniform M=2={tmp_path / 'a.json'}", "--latency", f"DDIM 3={tmp_path / 'b.json'}",
                         "--skip-methods", "--out", str(tmp_path / "r")]) == 0
@@ -44,9 +44,9 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
 def test_latency_of_a_hybrid_image_policy_times_and_counts_its_encoder_in_both(tmp_path):
     import torch
 
-    from evo_opt.flops import encoder_flops, schedule_flops
-    from evo_opt.policy import DiffusionPolicy, PolicyConfig
-    from evo_opt.vision import hybrid_fields
+    from evo_opt.policy.flops import encoder_flops, schedule_flops
+    from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
+    from evo_opt.policy.vision import hybrid_fields
 
     torch.manual_seed(0)
     shapes = {"image": (3, 96, 96), "agent_pos": (2,)}

@@ -3,10 +3,10 @@ import json
 import pytest
 import torch
 
-from evo_opt.checkpoint import (CheckpointError, load_diffusion_policy_ckpt, load_policy,
+from evo_opt.policy.checkpoint import (CheckpointError, load_diffusion_policy_ckpt, load_policy,
                                 policy_from_diffusion_policy, save_policy)
-from evo_opt.model import DPTConfig, TransformerForDiffusion
-from evo_opt.policy import MinMaxNormalizer
+from evo_opt.policy.model import DPTConfig, TransformerForDiffusion
+from evo_opt.policy.diffusion import MinMaxNormalizer
 
 
 def diffusion_policy_keys(n_layer: int) -> set[str]:
@@ -148,8 +148,8 @@ def test_a_ddim_checkpoint_samples_with_ddim_on_its_own_lattice(tmp_path):
     schedule reproduces it, and a saved copy keeps it."""
     import numpy as np
 
-    from evo_opt.cache import apply_schedule
-    from evo_opt.schedule import Schedule
+    from evo_opt.policy.cache import apply_schedule
+    from evo_opt.policy.schedule import Schedule
 
     cfg = {"policy": DP_POLICY_CFG | {"noise_scheduler": DP_DDIM_SCHEDULER, "num_inference_steps": 8}}
     policy = load_diffusion_policy_ckpt(workspace_ckpt(tmp_path / "ddim.ckpt", cfg), trust_pickle=True)
@@ -174,8 +174,8 @@ def test_a_ddim_checkpoint_samples_with_ddim_on_its_own_lattice(tmp_path):
 def test_a_dpm_solver_checkpoint_samples_with_it_on_its_own_lattice(tmp_path):
     """A DP-T whose noise_scheduler is DPM-Solver++ loads; it samples as the DPM-Solver++ peer of the DDPM policy
     (whose clip it names), the full schedule reproduces it, and a saved copy keeps it."""
-    from evo_opt.cache import apply_schedule
-    from evo_opt.schedule import Schedule
+    from evo_opt.policy.cache import apply_schedule
+    from evo_opt.policy.schedule import Schedule
 
     dpm = {k: v for k, v in DP_DDIM_SCHEDULER.items() if k not in ("clip_sample", "set_alpha_to_one")}
     dpm |= {"_target_": "diffusers.DPMSolverMultistepScheduler", "algorithm_type": "dpmsolver++", "solver_order": 2,
@@ -258,7 +258,7 @@ def hybrid_state(seed=0) -> dict:
     """A hybrid image DP-T state dict in Diffusion Policy's layout: the transformer's keys written by hand
     (conditioned on the encoder's 66 features), the encoder's from ObsEncoder (its layout is checked in
     tests/test_vision.py) with random weights, and the normalizer's keys, input statistics included."""
-    from evo_opt.vision import ObsEncoder
+    from evo_opt.policy.vision import ObsEncoder
 
     g = torch.Generator().manual_seed(seed)
     encoder = ObsEncoder({"image": (3, 96, 96), "agent_pos": (2,)}, crop_shape=(84, 84))
@@ -289,7 +289,7 @@ def image_obs(batch=3, seed=1):
 def test_a_hybrid_image_checkpoint_conditions_on_each_observation_step_s_features(tmp_path):
     """Each step's image mapped [0, 1] -> [-1, 1] and its agent position normalized by the checkpoint's own
     normalizer, through the encoder (its centre crop, ResNet-18, spatial softmax; the low-dim key after the image)."""
-    from evo_opt.vision import ObsEncoder
+    from evo_opt.policy.vision import ObsEncoder
 
     state = hybrid_state()
     policy = load_diffusion_policy_ckpt(hybrid_ckpt(tmp_path / "image.ckpt", state=state), trust_pickle=True)
@@ -318,9 +318,9 @@ def test_the_cache_on_a_hybrid_image_policy_is_exact_and_its_flops_count_the_enc
     from torch.nn.attention import SDPBackend, sdpa_kernel
     from torch.utils.flop_counter import FlopCounterMode
 
-    from evo_opt.cache import apply_schedule
-    from evo_opt.flops import encoder_flops, reference_flops, schedule_flops
-    from evo_opt.schedule import Schedule
+    from evo_opt.policy.cache import apply_schedule
+    from evo_opt.policy.flops import encoder_flops, reference_flops, schedule_flops
+    from evo_opt.policy.schedule import Schedule
 
     policy = load_diffusion_policy_ckpt(hybrid_ckpt(tmp_path / "image.ckpt"), trust_pickle=True).with_ddim(6)
     obs = image_obs(batch=2)

@@ -1,4 +1,4 @@
-"""The open-loop fidelity of a schedule (evo_opt.fidelity, evo_opt.openloop): a bank of uncached rollouts' observations, the error of a
+"""The open-loop fidelity of a schedule (evo_opt.search.fidelity, evo_opt.analysis.openloop): a bank of uncached rollouts' observations, the error of a
 schedule's actions on it under the same noise, and its probe against the quick score."""
 
 import json
@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from evo_opt.fidelity import ObservationBank
-from evo_opt.openloop import draw, main
-from evo_opt import selection
-from evo_opt.schedule import Schedule
+from evo_opt.search.fidelity import ObservationBank
+from evo_opt.analysis.openloop import draw, main
+from evo_opt.analysis import selection
+from evo_opt.policy.schedule import Schedule
 
 
 def test_a_bank_of_uncached_rollouts_and_the_error_of_a_schedule_on_it(tiny_policy, tmp_path):
@@ -62,7 +62,7 @@ def test_the_probe_writes_its_table(tiny_checkpoint, tmp_path, capsys):
 
 
 def test_the_figure_shows_each_kind_s_schedules_and_is_drawn_again_from_the_json_alone(tmp_path, capsys):
-    from evo_opt.figures import openloop_figure
+    from evo_opt.search.figures import openloop_figure
 
     rows = [{"kind": k, "signature": f"{i:040x}", "openloop_error": e, "quick": q}
             for i, (k, e, q) in enumerate([("random", 0.1, 0.2), ("aligned", 0.02, 0.7), ("random", 0.3, 0.0)])]
@@ -85,7 +85,7 @@ def test_the_figure_shows_each_kind_s_schedules_and_is_drawn_again_from_the_json
 
 
 def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint, tmp_path, capsys):
-    """evo_opt.selection: the best quick score of an open-loop run's pool and the best confirmed of its top few,
+    """evo_opt.analysis.selection: the best quick score of an open-loop run's pool and the best confirmed of its top few,
     each against its formal score."""
     probe, out = tmp_path / "probe.json", tmp_path / "selection.json"
     assert main(["--checkpoint", str(tiny_checkpoint), "--m", "2", "--schedules", "3", "--bank-episodes", "1",
@@ -109,14 +109,14 @@ def test_the_winners_curse_is_measured_on_the_probe_s_schedules(tiny_checkpoint,
 
 def test_the_probe_scores_the_schedules_a_search_evaluated_without_rollouts(tiny_checkpoint, tmp_path, capsys):
     """--from-study: the rows are a search's evaluated schedules (each once) with their quick scores; only the
-    open-loop errors are computed. The run folder here is a real Optuna study built by hand, as evo_opt.run writes it,
+    open-loop errors are computed. The run folder here is a real Optuna study built by hand, as evo_opt.search.runner writes it,
     in a journal file (the storage of scripts/to_target.sh's searches)."""
     import optuna
 
-    from evo_opt.checkpoint import weights_digest
-    from evo_opt.run_folder import write_run_record
-    from evo_opt.storage import open_storage
-    from evo_opt.trial_schedule import seed_attrs
+    from evo_opt.policy.checkpoint import weights_digest
+    from evo_opt.search.run_folder import write_run_record
+    from evo_opt.search.storage import open_storage
+    from evo_opt.objectives.trial_schedule import seed_attrs
 
     run = tmp_path / "search"
     run.mkdir()

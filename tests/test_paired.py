@@ -1,4 +1,4 @@
-"""The paired sequential acceptance test (evo_opt.paired) on simulated episodes of known truth.
+"""The paired sequential acceptance test (evo_opt.common.paired) on simulated episodes of known truth.
 
 Each simulation draws per-episode pairs (full precision, candidate) whose true retained ratio is set exactly, plays
 the sequential decision on them episode by episode up to a cap, and counts the outcomes. Error rates are compared
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.stats import beta, norm
 
-from evo_opt import paired
+from evo_opt.common import paired
 
 DECISIONS = 2000
 CAP = 1000

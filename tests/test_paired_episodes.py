@@ -6,12 +6,12 @@ import optuna
 import pytest
 import torch
 
-from evo_opt.evaluate import evaluate
+from evo_opt.sim.evaluate import evaluate
 from evo_opt.objectives.paired_acceptance import EpisodeStore
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
-from evo_opt.schedule import Schedule
+from evo_opt.policy.schedule import Schedule
 
-from evo_opt.checkpoint import load_policy
+from evo_opt.policy.checkpoint import load_policy
 
 STEPS = 64  # long enough for the trained policy to move the T: the scores then depend on the noise
 SEEDS = dict(n_episodes=6, seed_start=500, max_episode_steps=STEPS, progress=False)

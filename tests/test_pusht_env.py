@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from evo_opt.demos import load_demos, run_expert_episode, save_demos
-from evo_opt.tasks.pusht import (
+from evo_opt.sim.demos import load_demos, run_expert_episode, save_demos
+from evo_opt.sim.tasks.pusht import (
     SUCCESS_COVERAGE,
     coverage_to_reward,
     episode_score,
     flatten_obs,
     make_env,
 )
-from evo_opt.tasks.pusht_expert import PushTExpert
+from evo_opt.sim.tasks.pusht_expert import PushTExpert
 
 EXPERT_SEED = 7  # verified: solved in ~80 steps (< 1 s)
 
@@ -89,7 +89,7 @@ def test_demo_roundtrip(tmp_path):
 
 
 def test_several_demo_files_load_as_one(tmp_path):
-    from evo_opt.demos import load_many
+    from evo_opt.sim.demos import load_many
 
     rng = np.random.default_rng(1)
     for name, lengths in (("a", (2, 3)), ("b", (4,))):
@@ -115,7 +115,7 @@ def test_expert_solves_fixed_seed(env):
 
 
 def test_demos_do_not_depend_on_workers_and_noise_keeps_clean_labels(tmp_path):
-    from evo_opt.demos import main as demos_main
+    from evo_opt.sim.demos import main as demos_main
 
     common = ["--episodes", "2", "--seed", "3", "--action-noise", "8", "--noisy-fraction", "1.0"]
     assert demos_main(common + ["--out", str(tmp_path / "a.npz")]) == 0

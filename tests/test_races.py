@@ -41,7 +41,7 @@ def race(target, storage_url: str, study_name: str) -> None:
 def test_of_workers_that_evaluated_one_schedule_at_once_exactly_one_counts(storage_url):
     """Every round four workers evaluate one schedule at the same moment: exactly one trial of it completes, the
     others are pruned as its duplicates, and none waits for ever."""
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     name = f"race-{uuid.uuid4().hex[:8]}"
     optuna.create_study(study_name=name, storage=open_storage(storage_url))
@@ -58,7 +58,7 @@ def test_decisions_made_at_once_are_all_kept_and_an_acceptance_outlives_a_cap_st
     every confirmation and verification is kept, no worker fails reading its own back, each drew a distinct decision
     index (1 to 4), and the stop is worker 0's acceptance though the others wrote the cap stop before it."""
     from evo_opt.objectives.early_stopping import Q_BASE, confirmations, stop_record, verifications
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     name, storage = f"race-{uuid.uuid4().hex[:8]}", open_storage(storage_url)
     for r in range(ROUNDS):
@@ -75,7 +75,7 @@ def test_decisions_made_at_once_are_all_kept_and_an_acceptance_outlives_a_cap_st
 
 def test_of_workers_that_find_one_interrupted_trial_at_once_exactly_one_queues_its_retry(storage_url):
     """Every round four workers claim the retry of one interrupted trial at the same moment: exactly one wins."""
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     name = f"race-{uuid.uuid4().hex[:8]}"
     optuna.create_study(study_name=name, storage=open_storage(storage_url))

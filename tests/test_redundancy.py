@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from evo_opt.redundancy import METRICS, ResidualRecorder, dissimilarity, normalize
+from evo_opt.search.redundancy import METRICS, ResidualRecorder, dissimilarity, normalize
 
 
 def brute_force(a, metric):
@@ -49,8 +49,8 @@ def test_recorder_hooks_every_residual_without_changing_outputs(tiny_policy):
 def test_cli_writes_the_prior_and_its_heatmap(tiny_policy, tmp_path, capsys):
     import json
 
-    from evo_opt.checkpoint import save_policy
-    from evo_opt.redundancy import main
+    from evo_opt.policy.checkpoint import save_policy
+    from evo_opt.search.redundancy import main
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     out, stem = tmp_path / "prior.json", tmp_path / "redundancy"

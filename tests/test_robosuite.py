@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from evo_opt.demos import run_expert_episode
-from evo_opt.tasks import get_task
-from evo_opt.tasks.robosuite_experts import LiftExpert
+from evo_opt.sim.demos import run_expert_episode
+from evo_opt.sim.tasks import get_task
+from evo_opt.sim.tasks.robosuite_experts import LiftExpert
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +102,7 @@ def test_lift_scene_is_the_same_in_every_process(lift):
     import sys
 
     task, env = lift
-    code = ("import numpy as np; from evo_opt.tasks import get_task; "
+    code = ("import numpy as np; from evo_opt.sim.tasks import get_task; "
             "print(repr(get_task('lift').make_env().reset(seed=7)[0].tolist()))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -114,8 +114,8 @@ def test_shipped_lift_policy_in_the_evaluator_with_workers():
     """The batched evaluator on robosuite: 2 env worker processes, 2 envs refilled for 3 episodes,
     the shipped Lift policy (uncached, sampled with DDIM at 8 steps, which keeps its score: docs/RESULTS.md,
     Lift's frontier, and costs the test an eighth of the denoising); deterministic when repeated."""
-    from evo_opt.checkpoint import load_policy
-    from evo_opt.evaluate import LockstepEvaluator, evaluate
+    from evo_opt.policy.checkpoint import load_policy
+    from evo_opt.sim.evaluate import LockstepEvaluator, evaluate
 
     policy = load_policy("checkpoints/lift").with_ddim(8)
     evaluator = LockstepEvaluator("lift", batch_size=2, workers=2)
@@ -172,8 +172,8 @@ def test_camera_observations_as_robomimic_images():
 
     code = """
 import json, numpy as np, gymnasium as gym
-from evo_opt.tasks.robosuite_tasks import ROBOMIMIC_CAMERAS, OBS_KEYS, RobosuiteEnv
-from evo_opt.tasks.pusht import ENV_ID
+from evo_opt.sim.tasks.robosuite_tasks import ROBOMIMIC_CAMERAS, OBS_KEYS, RobosuiteEnv
+from evo_opt.sim.tasks.pusht import ENV_ID
 env = RobosuiteEnv("Lift", cameras=ROBOMIMIC_CAMERAS, camera_size=84)
 obs, _ = env.reset(seed=0)
 out = {k: [list(np.shape(obs[k])), str(np.asarray(obs[k]).dtype), float(np.asarray(obs[k]).std())] for k in obs}
@@ -181,7 +181,7 @@ out["space"] = sorted(env.observation_space.spaces)
 pixels, _ = gym.make(ENV_ID, obs_type="pixels_agent_pos", disable_env_checker=True).reset(seed=0)
 out["pusht"] = [list(pixels["pixels"].shape), str(pixels["pixels"].dtype), list(pixels["agent_pos"].shape)]
 out["keys"] = list(OBS_KEYS)
-from evo_opt.tasks import get_task
+from evo_opt.sim.tasks import get_task
 task = get_task("lift_image")
 env = task.make_env()
 packed, _ = env.reset(seed=0)

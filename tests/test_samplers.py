@@ -311,7 +311,7 @@ def test_step_encodings_give_exactly_k_on_the_lattice_reproducibly(encoding, sam
 
 
 def test_the_warp_spans_the_uniform_schedule_and_crowds_refreshes_early_or_late():
-    from evo_opt.schedule import Schedule
+    from evo_opt.policy.schedule import Schedule
 
     assert warp_steps(1.0, 1.0, 8, 100) == Schedule.uniform(1, 100, 8).steps_of(0)
     early, late = warp_steps(3.0, 1.0, 8, 100), warp_steps(1.0, 3.0, 8, 100)  # a > 1 early, b > 1 late

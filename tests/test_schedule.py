@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from evo_opt.schedule import Schedule, ScheduleError, unit_index, unit_name
+from evo_opt.policy.schedule import Schedule, ScheduleError, unit_index, unit_name
 
 
 def test_unit_naming_round_trip():
@@ -77,7 +77,7 @@ def test_wrong_k_and_bad_inputs(tmp_path):
         Schedule.from_table("layers.0.MLP: 0")
     with pytest.raises(ScheduleError, match="layer 8 out of range"):
         Schedule.from_table("layers.8.SA: 0")
-    (tmp_path / "cut.json").write_text('{"format": "evo_opt.schedule/1", "units": {"layers.0.SA": [0, 1')
+    (tmp_path / "cut.json").write_text('{"format": "evo_opt.policy.schedule/1", "units": {"layers.0.SA": [0, 1')
     with pytest.raises(ScheduleError, match="malformed JSON"):
         Schedule.load(tmp_path / "cut.json")
     data = Schedule.uniform().to_dict()

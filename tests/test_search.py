@@ -13,12 +13,12 @@ import optuna
 import pytest
 
 from conftest import SHORT_EPISODES, SHORT_STEPS, interrupt_when, trial_running
-from evo_opt.redundancy import study_prior
-from evo_opt.run import choices, study_preset
-from evo_opt.schedule import Schedule
+from evo_opt.search.redundancy import study_prior
+from evo_opt.search.runner import choices, study_preset
+from evo_opt.policy.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, stop_record, verifications
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
-from evo_opt.trial_schedule import ITEMS_KEY, ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
+from evo_opt.objectives.trial_schedule import ITEMS_KEY, ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 TINY_PROTOCOL = Protocol(quick_episodes=2, formal_episodes=2, final_groups=2, final_episodes=2, max_episode_steps=SHORT_STEPS)
@@ -94,7 +94,7 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
 
 
 def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_path):
-    from evo_opt.run import enqueue_seeds
+    from evo_opt.search.runner import enqueue_seeds
 
     study = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", direction="maximize")
     marked, plain, later = (Schedule.random(12, np.random.default_rng(i), n_layers=2, n_steps=10) for i in range(3))
@@ -168,7 +168,7 @@ def test_honest_selection_confirms_a_high_quick_score_on_fresh_episodes(tmp_path
 
 
 def test_open_loop_error_comes_first_and_a_clearly_worse_schedule_is_pruned_without_rollouts(tiny_policy):
-    from evo_opt.fidelity import ObservationBank
+    from evo_opt.search.fidelity import ObservationBank
     from evo_opt.objectives.openloop_pruner import OpenLoopPruner
 
     bank = ObservationBank.record(tiny_policy, "pusht", n_episodes=1, seed_start=400000)
@@ -220,7 +220,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert record["storage"] == f"sqlite:///{run_dir}/study.db" and record["study"] == "pusht_m8-evo"
     assert record["preset"] == "pusht_m8" and record["sampler"] == "evo" and len(record["weights_sha256"]) == 64
     assert record["command"].startswith("python -m evo_opt.run study=pusht_m8 ")
-    from evo_opt.run_folder import load_run_study
+    from evo_opt.search.run_folder import load_run_study
 
     assert len(load_run_study(run_dir).trials) == 6
     signatures = [t.user_attrs["signature"] for t in study.trials]
@@ -244,7 +244,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert stop_record(study) == {"reason": "cap", "evaluations": 7}
     summary = json.loads((run_dir / "summary.json").read_text())
     # the method comparison at the search's budget, on its checkpoint, its best schedule as EVO (report --run)
-    from evo_opt.report import main as report_main
+    from evo_opt.analysis.report import main as report_main
 
     small = ["--episodes", "1", "--groups", "1", "--bubble-units", "1", "--max-episode-steps", str(SHORT_STEPS)]
     assert report_main(["--run", str(run_dir), "--m", "3", *small, "--out", str(tmp_path / "m3")]) == 2
@@ -292,7 +292,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
                 assert all(int(line.split("#")[1]) == len(line.split(":")[1].split("#")[0].split(","))
                            for line in block.strip().splitlines())  # each line ends with its unit's refreshes
     # the ablation table of the report reads both finished searches
-    from evo_opt.report import main as report_main
+    from evo_opt.analysis.report import main as report_main
 
     out = tmp_path / "ablation"
     assert report_main(["--study", f"EVO={run_dir}", "--study", f"TPE={tmp_path / 'pusht_m8-tpe'}",
@@ -347,8 +347,8 @@ def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp
 def test_the_open_loop_screen_seeds_the_search_with_its_lowest_errors_once(tmp_path, tiny_checkpoint):
     """openloop.screen: schedules drawn from the step spaces, ranked by open-loop error; the best are the search's
     first trials, their errors those the bank gives them again; a resumed search draws and scores nothing again."""
-    from evo_opt.checkpoint import load_policy
-    from evo_opt.fidelity import ObservationBank
+    from evo_opt.policy.checkpoint import load_policy
+    from evo_opt.search.fidelity import ObservationBank
 
     options = ("sampler=random", "final_eval=false", "openloop.screen=12", "openloop.screen_keep=3", "openloop.bank_episodes=1")
     proc = run_cli(tmp_path, tiny_checkpoint, *options)
@@ -378,8 +378,8 @@ def test_a_search_on_a_solvers_lattice_gives_schedules_that_carry_it(tmp_path, t
     and best_schedule.json name the solver, so the schedule runs as searched on the policy as loaded."""
     import torch
 
-    from evo_opt.cache import apply_schedule
-    from evo_opt.checkpoint import load_policy
+    from evo_opt.policy.cache import apply_schedule
+    from evo_opt.policy.checkpoint import load_policy
 
     options = (*EVO_SMALL, "final_eval=false", "study.ddim_steps=5", "+study.lattice_solver=dpm++2m",
                "study.refreshes_per_unit=3", "study.seed_schedules=[uniform]")
@@ -406,7 +406,7 @@ def test_a_search_on_a_solvers_lattice_gives_schedules_that_carry_it(tmp_path, t
 
 
 def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, tiny_checkpoint):
-    from evo_opt.evaluate import main as evaluate_main
+    from evo_opt.sim.evaluate import main as evaluate_main
 
     full = tmp_path / "full.json"  # the final protocol of run_cli: 2 groups x 2 episodes on the test seeds
     assert evaluate_main(["--checkpoint", str(tiny_checkpoint), "--episodes", "2", "--groups", "2",
@@ -423,7 +423,7 @@ def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, 
     assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("error:")
     assert "n_episodes 4 (here 6)" in bad.stderr and not (tmp_path / "bad").exists()
     # nor is one of another episode length (here: the benchmark's)
-    from evo_opt.results import matching_evaluation
+    from evo_opt.search.results import matching_evaluation
 
     benchmark = tmp_path / "benchmark.json"
     benchmark.write_text(json.dumps(json.loads(full.read_text()) | {"max_episode_steps": None}))
@@ -560,8 +560,8 @@ def test_a_trial_stopped_as_its_sampler_records_the_positions_is_evaluated_again
     """Stopped right after the sampler recorded its positions (a SIGKILL there made the kill test above flaky):
     the objective records the lattice first, so the resumed search still has a schedule to evaluate again."""
     from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
-    from evo_opt.storage import recover_trials
-    from evo_opt.trial_schedule import SAMPLER_KEYS
+    from evo_opt.search.storage import recover_trials
+    from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
 
     class StoppedAfterProposing(FixedCardinalityGASampler):
         def propose(self, trial):
@@ -585,7 +585,7 @@ def test_a_trial_whose_sampler_failed_before_the_objective_is_failed_after_its_g
     heartbeat goes stale): recover_trials fails it once unclaimed for longer than a draw takes, so the report's
     wait for other workers ends."""
     from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
-    from evo_opt.storage import recover_trials, wait_for_running
+    from evo_opt.search.storage import recover_trials, wait_for_running
 
     class FailingToDraw(FixedCardinalityGASampler):
         def before_trial(self, study, trial):
@@ -618,11 +618,11 @@ def test_objective_is_thread_safe_with_n_jobs_2(tiny_policy):
 def test_journal_storage_keeps_a_ga_study_across_processes(tmp_path):
     """storage=journal:<file>: the GA study survives its process; a second process continues it.
     The objective is a cheap stand-in (sum of the chosen items) for the rollout objective."""
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     code = """
 import sys, optuna
-from evo_opt.storage import open_storage
+from evo_opt.search.storage import open_storage
 from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 storage = open_storage(sys.argv[1])
@@ -648,7 +648,7 @@ STUDIES = pathlib.Path(__file__).parents[1] / "studies"
 def test_study_presets_are_complete(name):
     from omegaconf import OmegaConf
 
-    from evo_opt.tasks import TASKS
+    from evo_opt.sim.tasks import TASKS
 
     preset = OmegaConf.to_container(study_preset(name), throw_on_missing=True)  # a name, task or checkpoint unsaid fails
     assert preset["name"] == name and preset["task"] in TASKS
@@ -725,7 +725,7 @@ def test_a_second_sampler_in_the_same_storage_reuses_q_base_and_the_uncached_fin
 
 
 def test_an_interrupted_final_evaluation_goes_on_at_its_next_seed_group(tiny_policy, monkeypatch):
-    from evo_opt.evaluate import LockstepEvaluator
+    from evo_opt.sim.evaluate import LockstepEvaluator
 
     objective = RolloutObjective(tiny_policy, "pusht", k=0, protocol=TINY_PROTOCOL)
     whole = optuna.create_study()
@@ -748,7 +748,7 @@ def test_a_chunked_formal_evaluation_goes_on_at_its_next_chunk(tiny_policy, monk
     on at its next chunk, with the scores it would have had (formal_chunks 1, the default: one noise stream)."""
     from dataclasses import replace
 
-    from evo_opt.evaluate import LockstepEvaluator
+    from evo_opt.sim.evaluate import LockstepEvaluator
 
     chunked = RolloutObjective(tiny_policy, "pusht", k=0, protocol=replace(TINY_PROTOCOL, formal_episodes=4, formal_chunks=2))
     whole = optuna.create_study()
@@ -875,7 +875,7 @@ def test_the_acceptance_threshold_on_real_rollouts_of_a_trained_policy():
     the uncached policy plays (the cache is exact), so its formal score is q_base's and it is accepted at a margin
     below q_base and rejected at a target above it; a schedule that computes each unit at step 0 only falls far
     below and is rejected."""
-    from evo_opt.checkpoint import load_policy
+    from evo_opt.policy.checkpoint import load_policy
 
     policy = load_policy("checkpoints/pusht_v")
     c = policy.config

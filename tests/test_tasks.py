@@ -1,4 +1,4 @@
-"""The Task protocol and registry, and the episode protocol's Gymnasium wrappers (evo_opt.tasks.wrappers)."""
+"""The Task protocol and registry, and the episode protocol's Gymnasium wrappers (evo_opt.sim.tasks.wrappers)."""
 
 import gymnasium as gym
 import numpy as np
@@ -6,8 +6,8 @@ import pytest
 import torch
 from gymnasium.wrappers import TimeLimit
 
-from evo_opt.tasks import TASKS, Task, get_task
-from evo_opt.tasks.wrappers import policy_env
+from evo_opt.sim.tasks import TASKS, Task, get_task
+from evo_opt.sim.tasks.wrappers import policy_env
 
 
 class CountingTask:
@@ -66,7 +66,7 @@ def test_the_time_limit_is_the_envs_own():
 
 
 def test_a_new_task_is_one_registry_entry(monkeypatch):
-    from evo_opt.evaluate import evaluate
+    from evo_opt.sim.evaluate import evaluate
 
     class ZeroPolicy:  # stand-in for a policy: chunks of zero actions
         class config:
@@ -106,7 +106,7 @@ def test_every_registered_task_keeps_the_protocol(name):
 
 
 
-# Diffusion Policy's 9 Push-T keypoints in the T's body frame, as evo_opt.tasks.pusht_keypoints computes them (equal
+# Diffusion Policy's 9 Push-T keypoints in the T's body frame, as evo_opt.sim.tasks.pusht_keypoints computes them (equal
 # to Diffusion Policy's own PymunkKeypointManager.create_from_pusht_env: docs/own_checkpoint.md)
 DP_BLOCK_KEYPOINTS = [[9.26978671, 90.04097352], [-60.98347236, -1.18672976], [60.91275558, -1.39336422],
                       [-0.27050344, 25.54362499], [-14.06492758, 122.81585355], [39.0027385, 32.85740428],
@@ -114,7 +114,7 @@ DP_BLOCK_KEYPOINTS = [[9.26978671, 90.04097352], [-60.98347236, -1.18672976], [6
 
 
 def test_pusht_keypoints_are_diffusion_policys_and_follow_the_block():
-    from evo_opt.tasks.pusht_keypoints import block_keypoints, farthest_points, keypoint_observation
+    from evo_opt.sim.tasks.pusht_keypoints import block_keypoints, farthest_points, keypoint_observation
 
     kp = block_keypoints()
     assert np.allclose(kp, DP_BLOCK_KEYPOINTS, atol=1e-8, rtol=0)
@@ -144,8 +144,8 @@ def test_pusht_keypoints_are_diffusion_policys_and_follow_the_block():
 
 def tiny_image_policy(obs_shapes):
     """An untrained hybrid image DP-T (small transformer) with Diffusion Policy's image normalizer (x -> 2x - 1)."""
-    from evo_opt.policy import DiffusionPolicy, PolicyConfig
-    from evo_opt.vision import encoder_output_dim
+    from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
+    from evo_opt.policy.vision import encoder_output_dim
 
     torch.manual_seed(0)
     config = PolicyConfig(obs_dim=encoder_output_dim(obs_shapes), action_dim=2, horizon=10, n_layer=2, n_emb=32,
@@ -159,9 +159,9 @@ def tiny_image_policy(obs_shapes):
 
 
 def test_pusht_image_observes_gym_pushts_render_and_the_agent_packed_for_a_hybrid_policy():
-    from evo_opt.evaluate import evaluate
-    from evo_opt.tasks import check_policy_fits
-    from evo_opt.tasks.pusht import ENV_ID
+    from evo_opt.sim.evaluate import evaluate
+    from evo_opt.sim.tasks import check_policy_fits
+    from evo_opt.sim.tasks.pusht import ENV_ID
 
     task = get_task("pusht_image")
     obs, _ = task.make_env().reset(seed=3)

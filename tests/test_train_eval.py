@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from evo_opt.data import EpisodeWindows
-from evo_opt.evaluate import LockstepEvaluator, evaluate
-from evo_opt.schedule import Schedule
-from evo_opt.train import main as train_main
+from evo_opt.sim.data import EpisodeWindows
+from evo_opt.sim.evaluate import LockstepEvaluator, evaluate
+from evo_opt.policy.schedule import Schedule
+from evo_opt.sim.train import main as train_main
 
 
 def test_windows_pad_within_episodes():
@@ -42,7 +42,7 @@ def test_tiny_training_reduces_loss(tmp_path, toy_demos):
 
 
 def test_prediction_type_option(tmp_path, toy_demos):
-    from evo_opt.checkpoint import load_policy
+    from evo_opt.policy.checkpoint import load_policy
 
     base = ["--demos", str(toy_demos), "--preset", "tiny", "--batch-size", "16", "--warmup", "1", "--steps", "2",
             "--eval-every", "1000", "--eval-episodes", "0"]
@@ -65,7 +65,7 @@ def evaluator():
 def test_training_recipes_set_the_options_of_the_commands_they_replace():
     """A recipe (evo_opt/conf/train/) gives the same options as the flags the scripts used to spell out; the command
     line still wins; an unknown recipe is refused in one line."""
-    from evo_opt.train import parse_args
+    from evo_opt.sim.train import parse_args
 
     common = ["--demos", "d.npz", "--out", "runs/x"]
 
@@ -84,7 +84,7 @@ def test_training_recipes_set_the_options_of_the_commands_they_replace():
 
 
 def test_time_budget_sets_the_steps_from_a_probe_runs_step_time(tmp_path):
-    from evo_opt.train import parse_args
+    from evo_opt.sim.train import parse_args
 
     log = tmp_path / "log.jsonl"
     log.write_text('{"step": 50, "s_per_step": 0.5}\n{"step": 150, "s_per_step": 0.02}\n')  # the last line counts
@@ -164,7 +164,7 @@ def test_schedule_arguments():
 def test_schedule_of_a_frontier_point(tmp_path):
     import pytest
 
-    from evo_opt.schedule import ScheduleError
+    from evo_opt.policy.schedule import ScheduleError
 
     evo = Schedule.random(20, np.random.default_rng(1), 2, 10)
     points = [{"key": "evo:M3", "schedule": evo.to_dict()}, {"key": "ddim:N8", "schedule": None}]
@@ -182,7 +182,7 @@ def test_schedule_of_a_frontier_point(tmp_path):
 def test_gif_of_an_episode(tiny_policy, tmp_path):
     from PIL import Image
 
-    from evo_opt.evaluate import record_gif
+    from evo_opt.sim.evaluate import record_gif
 
     schedule = Schedule.uniform(n_layers=2, n_steps=10, refreshes_per_unit=2)
     n, written = record_gif(tiny_policy, "pusht", [100000], tmp_path / "ep.gif", schedule=schedule, size=64)
@@ -248,7 +248,7 @@ def test_ctrl_c_while_the_simulator_steps_is_raised_when_its_chunk_is_done():
     the Ctrl-C of a search was lost and the run went on (a clean-clone CI run, 2026-12-20)."""
     import signal
 
-    from evo_opt.env_groups import EnvGroup
+    from evo_opt.sim.env_groups import EnvGroup
 
     steps, swallowed = [], []
 
@@ -278,8 +278,8 @@ def test_ctrl_c_while_the_simulator_steps_is_raised_when_its_chunk_is_done():
 
 def test_score_table_scores_as_evaluate_does(tiny_checkpoint, tmp_path, capsys):
     """Each cell is evaluate's mean score of one seed group under the same protocol; bad input refused up front."""
-    from evo_opt.checkpoint import load_policy
-    from evo_opt.score_table import main
+    from evo_opt.policy.checkpoint import load_policy
+    from evo_opt.analysis.score_table import main
 
     out = tmp_path / "scores.json"
     assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "full", "--schedule", "uniform:2", "--episodes", "2",
@@ -297,9 +297,9 @@ def test_score_table_scores_as_evaluate_does(tiny_checkpoint, tmp_path, capsys):
 def test_an_image_task_s_demos_train_a_hybrid_policy_whose_encoder_learns_and_is_averaged(tmp_path):
     """Expert demos on pusht_image (gym-pusht's render + agent, packed), then a few training steps: the exported
     policy is a hybrid image DP-T with Diffusion Policy's crop and normalizer, and EMA covers its encoder."""
-    from evo_opt.checkpoint import load_policy
-    from evo_opt.demos import load_many, main as demos_main
-    from evo_opt.policy import DiffusionPolicy
+    from evo_opt.policy.checkpoint import load_policy
+    from evo_opt.sim.demos import load_many, main as demos_main
+    from evo_opt.policy.diffusion import DiffusionPolicy
 
     demos = tmp_path / "demos.npz"
     assert demos_main(["--task", "pusht_image", "--episodes", "1", "--out", str(demos)]) == 0

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from evo_opt.cache import apply_schedule
-from evo_opt.checkpoint import load_any_policy
-from evo_opt.schedule import Schedule
+from evo_opt.policy.cache import apply_schedule
+from evo_opt.policy.checkpoint import load_any_policy
+from evo_opt.policy.schedule import Schedule
 
 FIXTURES = Path(__file__).parent / "fixtures" / "dp_lowdim"
 TOLERANCE = 1e-5

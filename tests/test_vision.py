@@ -1,9 +1,9 @@
-"""Diffusion Policy's hybrid-image observation encoder (evo_opt.vision): its state-dict layout, the eval-time centre
+"""Diffusion Policy's hybrid-image observation encoder (evo_opt.policy.vision): its state-dict layout, the eval-time centre
 crop, the spatial softmax's keypoints and the feature order, on weights and images the tests make themselves."""
 
 import torch
 
-from evo_opt.vision import ObsEncoder, SpatialSoftmax, centre_crop
+from evo_opt.policy.vision import ObsEncoder, SpatialSoftmax, centre_crop
 
 PUSHT_IMAGE = {"image": (3, 96, 96), "agent_pos": (2,)}
 ROBOMIMIC_IMAGE = {"agentview_image": (3, 84, 84), "robot0_eye_in_hand_image": (3, 84, 84), "robot0_eef_pos": (3,),

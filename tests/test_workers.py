@@ -10,13 +10,13 @@ import time
 import optuna
 import pytest
 
-from evo_opt.files import write_json
-from evo_opt.workers import cores, sharing_processes, this_process, use_threads, worker_alive
+from evo_opt.common.files import write_json
+from evo_opt.common.workers import cores, sharing_processes, this_process, use_threads, worker_alive
 
 
 def test_a_worker_is_alive_while_its_process_runs():
     assert worker_alive(this_process()) is True
-    proc = subprocess.run([sys.executable, "-c", "from evo_opt.workers import this_process; print(this_process())"],
+    proc = subprocess.run([sys.executable, "-c", "from evo_opt.common.workers import this_process; print(this_process())"],
                           capture_output=True, text=True, check=True)
     assert worker_alive(proc.stdout.strip()) is False  # that process has ended (its pid may be reused: the start time differs)
     host, pid, started = this_process().rsplit(":", 2)
@@ -75,7 +75,7 @@ def test_a_storage_whose_driver_is_missing_names_the_extra(monkeypatch):
     """Stands in for a machine without the postgres extra: SQLAlchemy's import of psycopg fails."""
     import builtins
 
-    from evo_opt.storage import open_storage
+    from evo_opt.search.storage import open_storage
 
     real = builtins.__import__
 
@@ -95,8 +95,8 @@ def test_shared_evaluations_are_taken_only_from_a_study_of_the_same_weights_task
     task, protocol or acceptance keeps its own (None: computed), never a silently wrong target."""
     import copy
 
-    from evo_opt.redundancy import PRIOR_ATTR
-    from evo_opt.storage import adopt_shared_evaluations, open_storage
+    from evo_opt.search.redundancy import PRIOR_ATTR
+    from evo_opt.search.storage import adopt_shared_evaluations, open_storage
 
     storage = open_storage(f"sqlite:///{tmp_path}/s.db")
     settings = {"weights_sha256": "a" * 64, "acceptance": {"name": "paired", "margin": 0.03},
@@ -136,11 +136,11 @@ def test_two_workers_recovering_one_dead_trial_at_once_both_go_on_and_queue_it_o
     one's write meets a finished trial. It must go on (32 workers on PostgreSQL: it was an UpdateFinishedTrialError
     that killed the worker, 2026-12-24, scripts/bench_workers.py) and the schedule be queued once. The interleaving
     is forced: worker B recovers the trial while worker A is checking that its process has ended."""
-    import evo_opt.workers
+    import evo_opt.common.workers
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
-    from evo_opt.schedule import Schedule
-    from evo_opt.storage import open_storage, recover_trials
-    from evo_opt.trial_schedule import record_schedule
+    from evo_opt.policy.schedule import Schedule
+    from evo_opt.search.storage import open_storage, recover_trials
+    from evo_opt.objectives.trial_schedule import record_schedule
 
     url = f"sqlite:///{tmp_path}/s.db"
     a = optuna.create_study(study_name="s", storage=open_storage(url))
@@ -155,7 +155,7 @@ def test_two_workers_recovering_one_dead_trial_at_once_both_go_on_and_queue_it_o
             first.append(worker)
             recover_trials(b, log=lambda *_: None)
         return False
-    monkeypatch.setattr(evo_opt.workers, "worker_alive", ended)
+    monkeypatch.setattr(evo_opt.common.workers, "worker_alive", ended)
     recover_trials(a, log=lambda *_: None)
     trials = a.get_trials()
     assert trials[0].state == optuna.trial.TrialState.FAIL and trials[0].user_attrs[INTERRUPTED_KEY]

@@ -1,7 +1,7 @@
 # @package _global_
 # Paired, sequential acceptance (docs/search.md#paired-acceptance): every schedule is screened on paired quick episodes
 # against full precision's on the same episodes, and the ones the screen passes are certified by an anytime-valid
-# non-inferiority test on the formal seeds (evo_opt.paired). "accepted" then means: retained >= 1 - margin, with the
+# non-inferiority test on the formal seeds (evo_opt.common.paired). "accepted" then means: retained >= 1 - margin, with the
 # stated confidence, across the whole study.
 study:
   protocol:

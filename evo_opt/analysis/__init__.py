@@ -1,0 +1,1 @@
+"""Across searches: baselines, the methods table, latency, the open-loop screen, frontiers, reports and certificates."""

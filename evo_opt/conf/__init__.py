@@ -1,0 +1,1 @@
+"""Hydra's primary configs (config, frontier) and their groups (acceptance, train recipes)."""

@@ -1,0 +1,43 @@
+"""Evaluation results as the project keeps them: their brief form (what studies and tables store), and whether a
+stored one (``python -m evo_opt.evaluate --out``) was made with given weights under a given protocol."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def brief(result: dict) -> dict:
+    keys = ("mean_score", "std_across_groups", "success_rate", "group_mean_scores", "ci95", "n_episodes", "wall_time_s")
+    return {k: result[k] for k in keys}
+
+
+def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: int, groups: int, workers: int,
+                        batch_size: int | None = None, noise_seed: int = 0, max_episode_steps: int | None = None,
+                        noise: str = "batch") -> dict:
+    """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
+    this checkpoint's weights under this protocol (test seeds); otherwise ValueError naming what differs."""
+    from evo_opt.policy.checkpoint import weights_digest
+    from evo_opt.sim.evaluate import default_batch_size
+    from evo_opt.sim.tasks import get_task
+
+    try:
+        result = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read it ({exc.strerror})") from None
+    spec = get_task(task)
+    batch_size = batch_size or default_batch_size(spec, episodes)
+    expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
+                "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
+                "batch_size": batch_size, "workers": min(workers, batch_size), "max_episode_steps": max_episode_steps,
+                "noise": noise}
+    result = {"noise": "batch", **result}  # files written before 2026-12-24: one noise stream per batch
+
+    def shown(key, value):  # digests by their first 12 hex digits
+        return f"{value[:12]}..." if key == "weights_sha256" and isinstance(value, str) else repr(value)
+
+    differ = [f"{key} {shown(key, result.get(key))} (here {shown(key, value)})"
+              for key, value in expected.items() if result.get(key) != value]
+    if differ:
+        raise ValueError(f"{path} is not a full-precision evaluation of {checkpoint} under this protocol: {', '.join(differ)}")
+    return result

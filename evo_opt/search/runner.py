@@ -1,0 +1,525 @@
+"""``python -m evo_opt.run study=<preset> sampler=<evo|random|tpe|nsga2>``: one EVO search.
+
+Creates (or resumes) an Optuna study in an RDB, computes q_base and the redundancy prior once per
+study, searches until a schedule is accepted by formal verification or the evaluation cap is
+reached, then writes the best schedule, a summary and the final 3 × 50 evaluation into the run
+folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import hydra
+import numpy as np
+import optuna
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+import evo_opt.samplers as samplers_pkg
+import evo_opt.studies as studies_pkg
+
+
+CONF = Path(__file__).parents[1] / "conf"  # Hydra's primary configs (config, frontier) and the acceptance group
+
+
+def _register_groups() -> None:
+    """``studies/*.yaml`` become the ``study`` group, ``samplers/*.yaml`` the ``sampler`` group (a name starting with
+    ``_`` is a base that presets compose from through their defaults list, not a choice)."""
+    store = ConfigStore.instance()
+    for group, package in (("study", studies_pkg), ("sampler", samplers_pkg)):
+        for path in sorted(Path(package.__path__[0]).glob("*.yaml")):
+            store.store(group=group, name=path.stem, node=OmegaConf.load(path))
+
+
+_register_groups()
+
+
+def choices(folder: Path) -> list[str]:
+    """The names a group's folder offers (its bases, ``_*.yaml``, left out)."""
+    return sorted(p.stem for p in folder.glob("*.yaml") if not p.stem.startswith("_"))
+
+
+def study_preset(name: str, acceptance: str = "paper") -> DictConfig:
+    """Study preset ``name`` as the command lines compose it (its defaults list applied, ``acceptance``'s protocol
+    noise set)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        return compose(config_name="config", overrides=[f"study={name}", f"acceptance={acceptance}"]).study
+
+
+def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np.ndarray | None):
+    from evo_opt.policy.schedule import Schedule
+    from evo_opt.samplers.encodings import ENCODINGS
+    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
+    from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
+
+    s = cfg.sampler
+    n_units = 3 * n_layers
+    required = Schedule.required_items(n_layers, n_steps)
+    if s.name.startswith("evo"):
+        groups = quota = None
+        if s.block_wise:
+            groups = np.repeat(np.arange(n_units), n_steps)
+            quota = {b: cfg.study.refreshes_per_unit for b in range(n_units)}
+        sampler = FixedCardinalityGASampler(
+            n_items=n_units * n_steps, k=k, required=required, groups=groups, group_quota=quota,
+            population_size=s.population_size, n_elites=s.n_elites, tournament_size=s.tournament_size,
+            crossover_prob=s.crossover_prob, mutation_prob=s.mutation_prob, random_fraction=s.random_fraction,
+            prior=prior.ravel() if (prior is not None and s.use_prior) else None,
+            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed, n_steps=n_steps,
+            aligned_rate=s.get("aligned_rate", 0.0), aligned_fraction=s.get("aligned_fraction", 0.0), **SAMPLER_KEYS,
+        )
+        return sampler, None
+    encoding = ENCODINGS[s.encoding](n_units * n_steps, k, required)
+    algorithm = s.get("algorithm", s.name)  # the stock Optuna sampler over the encoding
+    if algorithm == "random":
+        return optuna.samplers.RandomSampler(seed=cfg.seed), encoding
+    if algorithm == "tpe":
+        return optuna.samplers.TPESampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials,
+                                          multivariate=s.get("multivariate", False)), encoding
+    if algorithm == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=cfg.seed, population_size=s.population_size), encoding
+    if algorithm == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials), encoding
+    raise ValueError(f"unknown sampler {algorithm!r}")
+
+
+def seed_schedules(specs, policy, m: int, k: int) -> list[tuple]:
+    """The preset's seed schedules, as (spec, Schedule): ``uniform`` is the EfficientVLA schedule at the study's M;
+    ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``, a generated one on
+    the search's lattice. Each must have the study's K and lattice."""
+    from evo_opt.policy.schedule import GENERATED, Schedule, lattice_name
+
+    pc, solver = policy.config, policy.schedule_solver
+    n_steps = pc.num_inference_steps
+    schedules = []
+    for spec in map(str, specs):
+        text = f"uniform:{m}" if spec == "uniform" else spec
+        if solver and text.partition(":")[0] in GENERATED and "@" not in text:
+            text += f"@{solver}:{n_steps}"
+        schedule = Schedule.from_spec(text, pc.n_layer, n_steps)
+        if schedule.k != k:
+            raise ValueError(f"seed schedule {spec!r} has K={schedule.k}, the study has K={k}")
+        if (schedule.n_layers, schedule.n_steps, schedule.solver) != (pc.n_layer, n_steps, solver):
+            raise ValueError(f"seed schedule {spec!r} is on the lattice {schedule.n_layers} layers x "
+                             f"{schedule.lattice_name()}, the search on {pc.n_layer} layers x {lattice_name(n_steps, solver)}")
+        schedules.append((spec, schedule))
+    return schedules
+
+
+def enqueue_seeds(study: optuna.Study, seeds: list, verify: int = 0, log=print) -> None:
+    """Enqueue each seed schedule that no trial of the study holds yet, whatever the sampler: all of them as a new
+    study's first trials; in a resumed one only those that changed (a frontier rung whose rung above was accepted
+    anew). The first ``verify`` seeds get a formal evaluation whatever their quick score."""
+    from evo_opt.objectives.trial_schedule import VERIFY_KEY, schedule_of, seed_attrs
+
+    held = {s.signature() for t in study.get_trials(deepcopy=False) if (s := schedule_of(t)) is not None}
+    new = []
+    for i, (spec, schedule) in enumerate(seeds):
+        if schedule.signature() not in held:
+            held.add(schedule.signature())
+            new.append(spec)
+            study.enqueue_trial({}, user_attrs=seed_attrs(schedule, f"seed {spec}", **({VERIFY_KEY: True} if i < verify else {})))
+    if new:
+        if "seed_schedules" in study.user_attrs:
+            log(f"study {study.study_name}: {len(new)} seed schedule(s) new to it enqueued ({', '.join(new)})")
+        study.set_user_attr("seed_schedules", [*study.user_attrs.get("seed_schedules", []), *new])
+
+
+SCREEN_KEY = "openloop_screen"
+
+
+def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int, seed: int, log=print) -> list[tuple]:
+    """Multi-fidelity seeds (``openloop.screen``): ``n`` schedules drawn from the step spaces (half shared warps, half
+    shared step sets, ``samplers/encodings.py``), ranked by their open-loop error on ``bank``, the ``keep`` best as
+    (spec, Schedule). The ranking is kept in the study, so a resumed search draws and scores nothing again."""
+    from tqdm import tqdm
+
+    from evo_opt.samplers.encodings import StepSetEncoding, StepWarpEncoding
+    from evo_opt.policy.schedule import Schedule
+
+    pc, solver = policy.config, policy.schedule_solver  # the search's lattice
+    n_layers, n_steps = pc.n_layer, pc.num_inference_steps
+    stored = study.user_attrs.get(SCREEN_KEY)
+    if stored is None:
+        lattice = (3 * n_layers * n_steps, 3 * n_layers * m, Schedule.required_items(n_layers, n_steps))
+        warp, steps = StepWarpEncoding(*lattice), StepSetEncoding(*lattice)
+        rng = np.random.default_rng([seed, 43])
+        low, high = np.log(warp.WARP_RANGE)
+        drawn = list(dict.fromkeys(  # the distinct ones, in the order drawn
+            tuple(warp.decode(*np.exp(rng.uniform(low, high, 2))) if i % 2 == 0
+                  else steps.decode(rng.integers(1, n_steps, m - 1))) for i in range(n)))
+        log(f"open-loop screen: {len(drawn)} distinct schedules of {n} drawn, ranked by their open-loop error ...")
+        start = time.perf_counter()
+        errors = [bank.error(policy, Schedule.from_items(items, n_layers, n_steps, solver=solver))
+                  for items in tqdm(drawn, desc="open-loop screen", disable=None)]
+        order = np.argsort(errors, kind="stable")[:keep]
+        stored = {"drawn": n, "distinct": len(drawn), "seconds": time.perf_counter() - start,
+                  "errors": sorted(map(float, errors)), "best": [[float(errors[i]), list(drawn[i])] for i in order]}
+        study.set_user_attr(SCREEN_KEY, stored)
+        log(f"open-loop screen: {stored['seconds']:.0f} s; the {len(order)} best errors "
+            f"{errors[order[0]]:.3g} .. {errors[order[-1]]:.3g} are enqueued")
+    return [(f"openloop screen #{i} (error {e:.3g})", Schedule.from_items(items, n_layers, n_steps, solver=solver))
+            for i, (e, items) in enumerate(stored["best"])]
+
+
+class ProgressPrinter:
+    """One line per finished trial: number, evaluated schedules against the cap, generation, score,
+    best so far, q_base and the target, formal checks, elapsed time and an estimate of the time left."""
+
+    def __init__(self, log, cap: int | None, delta_acc: float):
+        self.log, self.cap, self.delta_acc, self.start = log, cap, delta_acc, time.perf_counter()
+        self.first_done: int | None = None  # evaluated schedules when this process finished its first trial
+
+    def __call__(self, study: optuna.Study, trial) -> None:
+        from evo_opt.objectives.early_stopping import Q_BASE, verifications
+        from evo_opt.samplers.fixed_cardinality import trial_generation
+
+        gen = trial_generation(trial)
+        gen = "-" if gen is None else gen
+        value = "pruned (duplicate)" if trial.value is None else f"{trial.value:.3f}"
+        try:
+            best = f"{study.best_value:.3f}"
+        except ValueError:
+            best = "-"
+        done = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+        elapsed = time.perf_counter() - self.start
+        left = ""
+        if self.first_done is None:
+            self.first_done = done - 1
+        if self.cap is not None and done > self.first_done:  # this process's pace so far, up to the cap at most
+            left = f", at most {_minutes(elapsed / (done - self.first_done) * max(self.cap - done, 0))} left"
+        q_base = study.user_attrs.get(Q_BASE, float("nan"))
+        n_ver = len(verifications(study))
+        if self.delta_acc is None:  # acceptance=paired: the value is the screen's retained estimate
+            screen = trial.user_attrs.get("screen", {})
+            where = (f"screen {screen['verdict']} after {screen.get('played', screen['episodes'])} paired episodes  " if screen else "")
+            self.log(f"trial {trial.number:4d}  {done}/{self.cap if self.cap is not None else '-'}  gen {gen}  retained {value}  "
+                     f"{where}best {best}  certificates {n_ver}  [{_minutes(elapsed)}{left}]")
+            return
+        self.log(f"trial {trial.number:4d}  {done}/{self.cap if self.cap is not None else '-'}  gen {gen}  quick {value}  "
+                 f"best {best}  q_base {q_base:.3f}  target {q_base - self.delta_acc:.3f}  formal checks {n_ver}  "
+                 f"[{_minutes(elapsed)}{left}]")
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+
+
+class Interrupted(Exception):
+    """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
+
+
+def check_run_settings(cfg: DictConfig) -> None:
+    """The run's own numbers (outside the preset), before any work: ValueError (one line) naming the first bad one."""
+    for name, value, expected, ok in (
+            ("n_jobs", cfg.n_jobs, "a positive integer or -1 (one thread per core)",
+             isinstance(cfg.n_jobs, int) and not isinstance(cfg.n_jobs, bool) and (cfg.n_jobs >= 1 or cfg.n_jobs == -1)),
+            ("seed", cfg.seed, "an integer >= 0", isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and cfg.seed >= 0)):
+        if not ok:
+            raise ValueError(f"{name}={value!r}: expected {expected}")
+    check_runs_dir(cfg.runs_dir)
+
+
+def check_runs_dir(runs_dir) -> None:
+    """``runs_dir`` can hold the run's folder (made where missing): ValueError (one line) if not."""
+    from argparse import ArgumentTypeError
+
+    from evo_opt.common.arguments import folder_to_make
+
+    try:
+        folder_to_make(str(runs_dir))
+    except ArgumentTypeError as exc:
+        raise ValueError(f"runs_dir={runs_dir}: {exc}") from None
+
+
+def search(cfg: DictConfig, log=print) -> dict:
+    check_study_settings(cfg.study)  # before the imports: bad input is told in seconds, not after torch loads
+    check_run_settings(cfg)
+    from evo_opt.policy.checkpoint import load_any_policy, weights_digest
+    from evo_opt.sim.tasks import check_policy_fits, get_task
+    from evo_opt.search.dashboard import LiveDashboard
+    from evo_opt.search.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
+    from evo_opt.search.results import matching_evaluation
+    from evo_opt.search.run_folder import default_storage, study_bank, this_command, write_run_record
+    from evo_opt.search.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
+                                 wait_for_running)
+    from evo_opt.search.study_report import publish_files, write_study_report
+    from evo_opt.policy.schedule import SOLVERS, unit_name
+    from evo_opt.common.workers import threads_setting, use_threads
+    from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
+    from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedAcceptance, PairedScreen, PairedSettings
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.openloop_pruner import OpenLoopPruner
+
+    acceptance = OmegaConf.to_container(cfg.acceptance)
+    paired = PairedSettings(**{k: v for k, v in acceptance.items() if k != "name"}) if acceptance["name"] == "paired" else None
+    if paired is not None and cfg.study.protocol.get("noise") != "episode":
+        raise ValueError("acceptance=paired needs study.protocol.noise=episode (paired episodes)")
+
+    run_dir = Path(cfg.runs_dir) / cfg.study_name
+    pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
+    screen, keep = cfg.openloop.screen, cfg.openloop.screen_keep
+    if not (isinstance(screen, int) and screen >= 0 and isinstance(keep, int) and keep >= 1):
+        raise ValueError(f"openloop.screen={screen}, openloop.screen_keep={keep}: expected an integer >= 0 and one >= 1")
+    threads = threads_setting(cfg.threads)
+    use_threads(threads)
+    policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
+    check_policy_fits(get_task(cfg.study.task), policy.config)
+    ddim_steps, lattice_solver = cfg.study.get("ddim_steps"), cfg.study.get("lattice_solver", "ddim")
+    if lattice_solver not in SOLVERS:
+        raise ValueError(f"study.lattice_solver={lattice_solver!r}: expected one of {', '.join(SOLVERS)}")
+    if ddim_steps is not None:
+        if not isinstance(ddim_steps, int) or not 1 <= ddim_steps <= policy.config.num_inference_steps:
+            raise ValueError(f"study.ddim_steps={ddim_steps} is outside its valid range [1, {policy.config.num_inference_steps}]")
+        policy = policy.with_solver(lattice_solver, ddim_steps)  # the search's lattice: that solver in fewer steps
+    pc = policy.config
+    n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps
+    m = cfg.study.refreshes_per_unit
+    if not isinstance(m, int) or not 1 <= m <= n_steps:
+        raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
+    k = m * n_units
+    seeds = seed_schedules(cfg.study.get("seed_schedules") or [], policy, m, k)  # errors before anything is written
+    # the sampler's options, checked by its own constructor (on a flat prior) before anything is written
+    try:
+        make_sampler(cfg, k, pc.n_layer, n_steps, np.ones((n_units, n_steps)))
+    except ValueError as exc:
+        raise ValueError(f"sampler={cfg.sampler.name}: {exc}") from None
+    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    full_result = None
+    if cfg.full_result:
+        full_result = matching_evaluation(cfg.full_result, cfg.study.checkpoint, cfg.study.task, protocol.final_episodes,
+                                          protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed,
+                                          protocol.max_episode_steps, protocol.noise)
+    if cfg.storage is None:
+        run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
+    storage_url = cfg.storage or default_storage(run_dir)
+    storage = open_storage(storage_url)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
+    settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
+                "seed": cfg.seed, "k": k, "weights_sha256": weights_digest(cfg.study.checkpoint), "acceptance": acceptance}
+    if "settings" not in study.user_attrs:
+        study.set_user_attr("settings", settings)
+    else:
+        check_resumable(study.user_attrs["settings"], settings, f"study {cfg.study_name!r} in {storage_url}", cfg.study.checkpoint)
+
+    write_run_record(run_dir, study=cfg.study_name, storage=storage_url, preset=cfg.study.name, sampler=cfg.sampler.name,
+                     checkpoint=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"], command=this_command())
+    enqueue_seeds(study, seeds, cfg.study.verify_seeds, log)
+    adopt_shared_evaluations(study, storage, settings, log)
+    prior = None
+    if cfg.sampler.name.startswith("evo") and cfg.sampler.use_prior:
+        if study_prior(study) is None:
+            log("computing the redundancy prior from uncached rollouts ...")
+            p = cfg.study.prior
+            weights = redundancy_prior(policy, cfg.study.task, metrics=(p.metric,), n_episodes=p.episodes, max_queries=p.max_queries)
+            save_study_prior(study, weights[p.metric], p.metric)
+        prior, metric = study_prior(study)
+        units = [unit_name(b) for b in range(prior.shape[0])]
+        publish_files(study, run_dir, {"redundancy.html": prior_heatmap(prior, metric),
+                                         "prior.json": {"metric": metric, "units": units, "weights": prior.tolist()}})
+    sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
+    study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler, pruner=pruner)
+    bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner or screen else None
+    if screen:
+        enqueue_seeds(study, screened_seeds(study, policy, bank, m, screen, keep, cfg.seed, log), 0, log)
+    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank if pruner else None)
+    # full precision: the policy as trained (with ddim_steps the target stays its score, not its DDIM sampling's)
+    full = objective if ddim_steps is None else RolloutObjective(trained, cfg.study.task, k, protocol)
+    if paired is not None:
+        store = EpisodeStore(study, paired.chunk)
+        objective.screen = PairedScreen(objective, full, paired, store)
+        stopper = PairedAcceptance(objective, full, paired, store, cfg.study.max_evaluations, log=log)
+    else:
+        stopper = TargetEarlyStopping(objective, cfg.study.delta_acc, cfg.study.max_evaluations, log=log)
+    log(f"study {cfg.study_name}: K={k} (M={cfg.study.refreshes_per_unit}), sampler {cfg.sampler.name}, "
+        f"acceptance {acceptance['name']}, storage {storage_url}")
+    if ddim_steps is not None and paired is None:
+        TargetEarlyStopping(full, log=log).q_base(study)
+    q_base = stopper.q_base(study)
+    log(f"q_base = {q_base:.3f}")
+    if q_base <= cfg.study.delta_acc:
+        log(f"warning: q_base {q_base:.3f} <= delta_acc {cfg.study.delta_acc}: the uncached policy scores (almost) nothing "
+            "on the formal seeds, so any schedule meets the target; train the policy further before searching")
+    if cfg.init_only:  # create the study once, then start the workers (docs/search.md)
+        log(f"study {cfg.study_name} initialised")
+        return {}
+    stopper.reopen_if_cap_raised(study)
+    stopper.verify_pending(study)
+    live = LiveDashboard(title=cfg.study_name, policy=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"],
+                         task=cfg.study.task, n_layers=pc.n_layer, n_steps=n_steps, k=k, protocol=protocol,
+                         delta_acc=cfg.study.delta_acc, cap=cfg.study.max_evaluations, paired=paired)
+    live.describe(study)
+    if stop_record(study) is None:
+        recover_trials(study, log)
+        printer = ProgressPrinter(log, cfg.study.max_evaluations, None if paired else cfg.study.delta_acc)
+        def recover(study, trial):  # a dead worker's trial, before the cap counts; threads for the workers now here
+            recover_trials(study, log)
+            use_threads(threads)
+        callbacks = [recover, printer, stopper, live] if cfg.progress else [recover, stopper, live]
+        try:
+            study.optimize(objective, n_jobs=cfg.n_jobs, callbacks=callbacks, catch=())
+        except KeyboardInterrupt:
+            n = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+            raise Interrupted(f"stopped after {n} evaluated schedules of study {cfg.study_name}") from None
+    log(f"search stopped: {stop_record(study)}")
+    wait_for_running(study, log)
+    if ddim_steps is not None and cfg.final_eval and full_result is None and "final_uncached" not in study.user_attrs:
+        log("final evaluation of the policy as trained (uncached, its own sampler) ...")
+        full_result = full.final(None, study)
+    summary = write_study_report(study, objective, run_dir, final_eval=cfg.final_eval, log=log, full_result=full_result,
+                                 full_objective=full, stopper=stopper)
+    log(outcome(summary, run_dir))
+    return summary
+
+
+def check_study_settings(study: DictConfig) -> None:
+    """The preset's numbers, before any work or any study is created: ValueError (one line) naming the first bad one."""
+    def integer(value, low: int) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and value >= low
+
+    checks = [("max_evaluations", study.max_evaluations, "a positive integer or null",
+               study.max_evaluations is None or integer(study.max_evaluations, 1)),
+              ("delta_acc", study.delta_acc, "a finite number",
+               isinstance(study.delta_acc, (int, float)) and not isinstance(study.delta_acc, bool) and math.isfinite(study.delta_acc)),
+              ("verify_seeds", study.get("verify_seeds", 0), "an integer >= 0", integer(study.get("verify_seeds", 0), 0))]
+    prior = study.get("prior") or {}
+    for name in ("episodes", "max_queries"):
+        if name in prior:
+            checks.append((f"prior.{name}", prior[name], "a positive integer", integer(prior[name], 1)))
+    if "metric" in prior:
+        from evo_opt.search.redundancy import METRICS
+
+        checks.append(("prior.metric", prior["metric"], f"one of {', '.join(METRICS)}", prior["metric"] in METRICS))
+    p = study.protocol
+    from evo_opt.common.arguments import MAX_EPISODES
+
+    for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
+        checks.append((f"protocol.{name}", p[name], f"a positive integer up to {MAX_EPISODES}",
+                       integer(p[name], 1) and p[name] <= MAX_EPISODES))
+    for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers", "confirm_episodes", "confirm_seed_start"):
+        value = p.get(name, 0)
+        checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
+    noise = p.get("noise", "batch")
+    checks.append(("protocol.noise", noise, "batch or episode", noise in ("batch", "episode")))
+    batch = p.get("batch_size")
+    checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
+    top = p.get("confirm_top", 3)
+    checks.append(("protocol.confirm_top", top, "a positive integer", integer(top, 1)))
+    chunks = p.get("formal_chunks", 1)
+    checks.append(("protocol.formal_chunks", chunks, f"a positive integer that divides formal_episodes ({p.formal_episodes})",
+                   integer(chunks, 1) and integer(p.formal_episodes, 1) and p.formal_episodes % chunks == 0))
+    for name, value, expected, ok in checks:
+        if not ok:
+            raise ValueError(f"study.{name}={value!r}: expected {expected}")
+    from evo_opt.sim.env_groups import check_episode_steps
+    from evo_opt.sim.tasks import get_task
+
+    task = get_task(study.task)  # an unknown task is told as such, outside the protocol's prefix
+    try:
+        check_episode_steps(task, p.get("max_episode_steps"))
+    except ValueError as exc:
+        raise ValueError(f"study.protocol.{exc}") from None
+
+
+def outcome(s: dict, run_dir: Path) -> str:
+    """The run's last line: what it found and where the report is."""
+    where = f"report: {run_dir / 'summary.md'}"
+    found = (f"K={s['k']}, {s['flops_ratio']:.2f}x fewer FLOPs than full precision" +
+             (f", final {s['final']['mean_score']:.3f} ± {s['final']['std_across_groups']:.3f} "
+              f"({100 * s['retained']:.1f}% of full precision's {s['final_uncached']['mean_score']:.3f})" if "final" in s else ""))
+    if s.get("acceptance", {}).get("name") == "paired":
+        return paired_outcome(s, found, where)
+    if s["stop"] and s["stop"]["reason"] == "accepted":
+        v = next(v for v in s["verifications"] if v["accepted"])
+        return (f"accepted: trial {v['trial']}'s schedule (formal {v['formal']:.3f} >= target "
+                f"{v['q_base'] - v['delta_acc']:.3f}), {found}; {where}")
+    return f"no schedule accepted in {s['evaluated_schedules']} evaluations; best trial {s['best_trial']}: {found}; {where}"
+
+
+def paired_outcome(s: dict, found: str, where: str) -> str:
+    """The last line under acceptance=paired: certified or not, retained % [bounds] and the episodes spent."""
+    from evo_opt.common.paired import confidence_text, percent_bounds
+
+    a = s["acceptance"]
+    spent = sum(v["decision"]["episodes"] for v in s["verifications"])
+    held = s.get("held_out")
+    held = (f"; held-out {held['episodes']} paired episodes: retained {percent_bounds(held['retained'], held['lo'], held['hi'])}"
+            if held else "")
+    if s["stop"] and s["stop"]["reason"] == "accepted":
+        v = next(v for v in s["verifications"] if v["accepted"])
+        d = v["decision"]
+        return (f"certified: trial {v['trial']}'s schedule keeps >= {100 * (1 - a['margin']):.0f}% of full precision "
+                f"(retained {percent_bounds(d['retained'], d['lo'], d['hi'])} at "
+                f"{100 * a['confidence']:.0f}% across the study, {d['episodes']} paired episodes; {spent} in "
+                f"{len(s['verifications'])} decision(s)), {found}{held}; {where}")
+    best = next((v["decision"] for v in s["verifications"] if v["trial"] == s["best_trial"]), None) or s.get("best_screen")
+    shown = (f"{'certificate' if best is not s.get('best_screen') else 'screen'} retained "
+             f"{percent_bounds(best['retained'], best['lo'], best['hi'])} ({confidence_text(best['alpha'])} bounds) over {best['episodes']} paired episodes, "
+             f"{best['verdict']}" if best else f"screen retained {100 * s['best_quick']:.1f}%")
+    return (f"not certified: {s.get('screens_passed', 0)} of {s['evaluated_schedules']} screened schedules passed the screen "
+            f"({s.get('screen_episodes', 0)} paired episodes), {len(s['verifications'])} certificate(s) ({spent} paired "
+            f"episodes); best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
+
+
+def check_groups(argv: list[str]) -> None:
+    """One-line errors for unknown presets or samplers, before Hydra's multi-line ones."""
+    known = {"study": studies_pkg, "sampler": samplers_pkg, "acceptance": CONF / "acceptance"}
+    for arg in argv:
+        group, _, name = arg.partition("=")
+        if group in known and name:
+            folder = known[group] if isinstance(known[group], Path) else Path(known[group].__path__[0])
+            names = choices(folder)
+            if name not in names:
+                sys.exit(f"error: unknown {group} {name!r}; choose one of: {', '.join(names)}")
+
+
+def run_job(job, cfg: DictConfig) -> None:
+    """What the Hydra CLIs (run, frontier) do around their job: stdout line-buffered, Optuna's per-trial logging
+    off where ours reports progress, bad input as one line on stderr and exit status 2."""
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    sys.stdout.reconfigure(line_buffering=True)  # progress lines reach a pipe or a nohup log as they are printed
+    if cfg.progress:
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # ProgressPrinter reports each trial
+    quiet = _QuietInterrupts()
+    for handler in logging.getLogger("optuna").handlers + logging.getLogger().handlers:  # records of optuna.* reach these
+        handler.addFilter(quiet)
+    try:
+        job()
+    except (ValueError, optuna.exceptions.StorageInternalError) as exc:  # CheckpointError, ScheduleError among them
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except (KeyboardInterrupt, Interrupted) as exc:
+        where = f"{exc}; " if isinstance(exc, Interrupted) else ""
+        print(f"interrupted: {where}rerun the same command to resume", file=sys.stderr)
+        sys.exit(130)
+
+
+class _QuietInterrupts(logging.Filter):
+    """Optuna logs a trial stopped by Ctrl-C as failed, with its traceback, then its value: the CLI says it in one line."""
+
+    interrupted = False
+
+    def filter(self, record) -> bool:
+        if record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt):
+            self.interrupted = True
+            return False
+        return not (self.interrupted and "failed with value" in record.getMessage())
+
+
+@hydra.main(version_base=None, config_path="../conf", config_name="config")
+def main(cfg: DictConfig) -> None:
+    def job():
+        search(cfg)
+        if cfg.init_only:  # the hint belongs to the command line (the frontier screens lattices with init_only too)
+            print("start workers with the same command and init_only=false")
+
+    run_job(job, cfg)
