@@ -45,7 +45,7 @@ def test_a_frontier_s_plan_spends_alpha_equally_and_stops_a_method_at_its_first_
     points += [{"key": "ddim:N5", "method": "ddim", "n": 5, "gflops": 0.0015, "accepted": True, "formal": 0.1},
                {"key": "bac:M2", "method": "bac", "gflops": 0.002, "accepted": False, "formal": 0.0}]
     frontier = tmp_path / "frontier.json"
-    frontier.write_text(json.dumps({"format": "evo_opt.analysis.frontier/1", "task": "pusht", "checkpoint": str(tiny_checkpoint),
+    frontier.write_text(json.dumps({"format": "evo_opt.frontier/1", "task": "pusht", "checkpoint": str(tiny_checkpoint),
                                     "weights_sha256": weights_digest(tiny_checkpoint), "points": points}))
     out = tmp_path / "certified.json"
     proc = certify("--frontier", str(frontier), "--store", str(tmp_path / "store.json"), "--out", str(out))

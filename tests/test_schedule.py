@@ -1,4 +1,5 @@
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -77,7 +78,7 @@ def test_wrong_k_and_bad_inputs(tmp_path):
         Schedule.from_table("layers.0.MLP: 0")
     with pytest.raises(ScheduleError, match="layer 8 out of range"):
         Schedule.from_table("layers.8.SA: 0")
-    (tmp_path / "cut.json").write_text('{"format": "evo_opt.policy.schedule/1", "units": {"layers.0.SA": [0, 1')
+    (tmp_path / "cut.json").write_text('{"format": "evo_opt.schedule/1", "units": {"layers.0.SA": [0, 1')
     with pytest.raises(ScheduleError, match="malformed JSON"):
         Schedule.load(tmp_path / "cut.json")
     data = Schedule.uniform().to_dict()
@@ -110,3 +111,23 @@ def test_a_schedule_carries_its_lattice():
         Schedule.full(2, 4, solver="euler")
     with pytest.raises(ScheduleError, match="expected @<solver>:<steps>"):
         Schedule.from_spec("uniform:2@dpm++2m", n_layers=2)
+
+
+def test_every_committed_file_keeps_the_format_its_reader_expects():
+    """A module's move must not rename the formats its files carry (once it did: every committed schedule was refused):
+    each committed result with a ``format`` names a reader's, and every committed schedule file loads."""
+    import json
+
+    from evo_opt.analysis import certify, frontier_outputs
+    from evo_opt.policy import schedule
+
+    formats = {schedule.FORMAT: 0, frontier_outputs.FORMAT: 0, certify.FORMAT: 0}
+    for path in sorted((pathlib.Path(__file__).parents[1] / "docs" / "results").rglob("*.json")):
+        data = json.loads(path.read_text())
+        if not isinstance(data, dict) or "format" not in data:
+            continue
+        assert data["format"] in formats, path
+        formats[data["format"]] += 1
+        if data["format"] == schedule.FORMAT:
+            Schedule.load(path)
+    assert all(formats.values()), formats  # each kind is committed at least once

@@ -29,6 +29,8 @@ from evo_opt.common.files import write_text
 # episodes again would count the episodes they were selected on (the winner's curse), so decisions take seeds that
 # no protocol uses (quick 300000, formal 200000, bank 400000, prior 500000, confirmation 600000, test 100000).
 DECISION_SEED_START = 700000
+# the format certified.json files carry (a name of its own: it stays when the module moves)
+FORMAT = "evo_opt.certify/1"
 
 
 def _unpaired_fixed_episodes(cand, full, margin: float, alpha: float, power: float = 0.8) -> int | None:
@@ -152,7 +154,7 @@ def run(args, log=print) -> dict:
                 log(f"{point['key']}: held-out {args.held_out} paired episodes: retained "
                     f"{percent_bounds(h['retained'], h['lo'], h['hi'])} (certified lower bound {100 * d.lo:.1f}%)")
         decisions.append(record)
-    result = {"format": "evo_opt.analysis.certify/1", "task": task.name, "checkpoint": checkpoint, "weights_sha256": digest,
+    result = {"format": FORMAT, "task": task.name, "checkpoint": checkpoint, "weights_sha256": digest,
               "frontier": str(args.frontier) if args.frontier else None, "margin": settings.margin,
               "confidence": settings.confidence, "alpha_per_decision": alpha, "chunk": settings.chunk, "cap": settings.cap,
               "seed_start": args.seed_start, "protocol": {"batch_size": args.batch_size, "env_workers": args.workers,

@@ -10,7 +10,7 @@ import plotly.graph_objects as go
 
 from evo_opt.common.files import write_text
 
-FORMAT = "evo_opt.analysis.frontier/1"
+FORMAT = "evo_opt.frontier/1"  # the format frontier.json files carry: it stays when the module moves
 # the uncached "fewer steps" peers: each a solver of evo_opt.policy.schedule.SOLVERS, named as it
 UNCACHED_METHODS = ("ddim", "dpm++2m", "dpm++3m", "unipc")
 METHODS = ("evo", "efficientvla", "bac", *UNCACHED_METHODS, "evo_ddim", "evo_auto")

@@ -35,7 +35,7 @@ KINDS = ("SA", "CA", "FFN")
 # naming none samples with the policy's own sampler on its own lattice, or with DDIM on a shorter one
 SOLVERS = ("ddpm", "ddim", "dpm++2m", "dpm++3m", "unipc")
 GENERATED = ("full", "uniform", "steps", "random")  # the schedule specs made on a lattice (Schedule.from_spec)
-FORMAT = "evo_opt.policy.schedule/1"
+FORMAT = "evo_opt.schedule/1"  # the format schedule files carry: it stays when the module moves
 _UNIT_NAME = re.compile(r"^layers\.(\d+)\.(SA|CA|FFN)$")
 
 
