@@ -27,6 +27,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from evo_opt.common.paired import Decision, check_fraction, decide, study_alpha
 from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, decision_index, record_verification, verifications
+from evo_opt.objectives.rollout import uncached_name
 from evo_opt.objectives.trial_schedule import schedule_of
 
 SCREEN_KEY = "screen"  # trial user attribute: the screen's decision (a Decision's dict, verdict pass / drop)
@@ -69,7 +70,8 @@ class EpisodeStore:
 
     def key(self, objective, schedule, first_seed: int) -> str:
         # the lattice's steps: the uncached policy's, or the schedule's own (whichever policy it is applied to)
-        steps, who = (objective.n_steps, "uncached") if schedule is None else (schedule.n_steps, schedule.signature())
+        steps, who = ((objective.n_steps, uncached_name(objective.solver)) if schedule is None
+                      else (schedule.n_steps, schedule.signature()))
         return f"{self.prefix}:{steps}:{objective.protocol.noise_seed}:{who}:{first_seed}:{self.chunk}"
 
     def chunk_scores(self, objective, schedule, first_seed: int, desc: str) -> list[float]:

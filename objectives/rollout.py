@@ -205,7 +205,13 @@ class RolloutObjective:
         return [e["score"] for group in study.user_attrs.get(self._kept_key(kind, schedule), []) for e in group]
 
     def _kept_key(self, kind: str, schedule) -> str:
-        return f"{kind}:{self.n_steps}:{'uncached' if schedule is None else schedule.signature()}"
+        return f"{kind}:{self.n_steps}:{uncached_name(self.solver) if schedule is None else schedule.signature()}"
+
+
+def uncached_name(solver: str | None) -> str:
+    """The policy sampled uncached, as kept episodes name it: by its solver where that is not the policy's own or DDIM
+    (whose keys, without one, the committed stores hold), so two solvers at one step count keep their episodes apart."""
+    return "uncached" if solver is None else f"uncached@{solver}"
 
 
 def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:

@@ -145,3 +145,21 @@ def test_bad_margin_or_alpha_is_one_line(bad):
 def test_scores_outside_zero_one_are_refused():
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         paired.decide([1.5], [0.5])
+
+
+def test_uncached_solvers_at_one_step_count_keep_their_episodes_apart(tiny_policy):
+    """Two solvers sampled uncached at the same N are different policies: their kept finals and paired episodes have
+    different keys (once they shared one, and a frontier gave DPM-Solver++ 3M and UniPC the 2M's final); the policy's
+    own sampler and DDIM keep the keys the committed stores hold."""
+    import optuna
+
+    from evo_opt.objectives.paired_acceptance import EpisodeStore
+    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+
+    objectives = [RolloutObjective(tiny_policy.with_solver(s, 5), "pusht", 0, Protocol()) for s in ("ddim", "dpm++2m", "unipc")]
+    store = EpisodeStore(optuna.create_study(), chunk=25)
+    assert len({o._kept_key("final", None) for o in objectives}) == 3
+    assert len({store.key(o, None, 700000) for o in objectives}) == 3
+    own = RolloutObjective(tiny_policy, "pusht", 0, Protocol())
+    assert own._kept_key("final", None) == f"final:{own.n_steps}:uncached"
+    assert objectives[0]._kept_key("final", None) == "final:5:uncached"  # DDIM's, as before
