@@ -836,6 +836,7 @@ class PlayedScores:
 
     def __init__(self, scale, protocol=Protocol(noise="episode"), n_steps=100):
         self.scale, self.protocol, self.n_steps, self.played = scale, protocol, n_steps, []
+        self.solver = None  # on the policy's own lattice
 
     def play(self, schedule, first, n, desc):
         self.played.append((schedule is None, first))
