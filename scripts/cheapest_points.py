@@ -25,7 +25,8 @@ def cheapest(folder: Path) -> tuple[dict, dict]:
         result = json.loads(path.read_text())
         full = full or result["full"]
         for p in result["points"]:
-            if p["accepted"] and (p["method"] not in best or p["gflops"] < best[p["method"]]["gflops"]):
+            rank = (p["gflops"], p.get("final") is None)  # the cheapest; of equals, one with its final
+            if p["accepted"] and (p["method"] not in best or rank < (best[p["method"]]["gflops"], best[p["method"]].get("final") is None)):
                 best[p["method"]] = p | {"file": str(path)}
     return best, full
 
