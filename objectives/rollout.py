@@ -220,7 +220,7 @@ def save_trial_note(trial: optuna.Trial, schedule, gflops: float) -> None:
 
     save_note(trial, f"### Schedule: K = {schedule.k}, {gflops:.3f} GFLOP per query\n\n"
                      "Per unit, its refreshes and the steps it refreshes at (a `.txt` schedule file for "
-                     "`evo_opt.sim.evaluate --schedule`):\n\n"
+                     "`python -m evo_opt.evaluate --schedule`):\n\n"
                      "```\n" + "\n".join(f"{line}  # {count}" for line, count in
                                          zip(schedule.to_table().splitlines(), schedule.unit_counts().values())) + "\n```\n")
 

@@ -18,6 +18,11 @@ EVO = ("evo", "evo_ddim", "evo_auto")  # a cache schedule searched by EVO, on wh
 GOAL = 1.2
 
 
+def rank(p: dict) -> tuple:
+    """The cheapest first; of equal points, one with its final."""
+    return p["gflops"], p.get("final") is None
+
+
 def cheapest(folder: Path) -> tuple[dict, dict]:
     """Per method the cheapest accepted point over every frontier.json under ``folder``, and full precision."""
     best, full = {}, None
@@ -25,8 +30,7 @@ def cheapest(folder: Path) -> tuple[dict, dict]:
         result = json.loads(path.read_text())
         full = full or result["full"]
         for p in result["points"]:
-            rank = (p["gflops"], p.get("final") is None)  # the cheapest; of equals, one with its final
-            if p["accepted"] and (p["method"] not in best or rank < (best[p["method"]]["gflops"], best[p["method"]].get("final") is None)):
+            if p["accepted"] and (p["method"] not in best or rank(p) < rank(best[p["method"]])):
                 best[p["method"]] = p | {"file": str(path)}
     return best, full
 

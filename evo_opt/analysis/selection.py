@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     from evo_opt.common.workers import use_threads
 
     parser = Parser(description="How much the best quick score overstates its formal score, with and without confirmation")
-    parser.add_argument("--openloop", required=True, help="an evo_opt.analysis.openloop JSON whose rows hold their schedules' items")
+    parser.add_argument("--openloop", required=True, help="a python -m evo_opt.openloop JSON whose rows hold their schedules' items")
     parser.add_argument("--top", type=positive_int, default=20, help="best quick scores evaluated formally and confirmed")
     parser.add_argument("--formal-episodes", type=positive_int, default=50)
     parser.add_argument("--confirm-episodes", type=positive_int, default=20)
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
         run = json.loads(open(args.openloop).read())
         rows = run["rows"]
         if not rows or "items" not in rows[0]:
-            raise ValueError(f"--openloop {args.openloop}: its rows hold no schedules (rerun evo_opt.analysis.openloop)")
+            raise ValueError(f"--openloop {args.openloop}: its rows hold no schedules (rerun python -m evo_opt.openloop)")
         if "quick" not in run:
             raise ValueError(f"--openloop {args.openloop}: its rows are searches' schedules (--from-study); use a probe's file")
         if args.top < args.confirm_top or args.pool > len(rows):
