@@ -45,11 +45,20 @@ def test_the_rooms_are_folders_and_the_top_holds_the_commands(staged):
     commands = {name.strip() for name in layers[0].split("|")}
     top = {p.stem for p in (staged / "evo_opt").glob("*.py") if p.stem != "__init__"}
     assert top == commands
-    for name in top:  # each a thin doorway: a docstring, imports and the __main__ block (flops' argparse main aside)
+    for name in top:  # each a command line: its options, their checks and the call into its room
         assert "if __name__ == \"__main__\":" in (staged / "evo_opt" / f"{name}.py").read_text()
     rooms = {p.name for p in (staged / "evo_opt").iterdir() if (p / "__init__.py").exists()}
     named = {room.strip() for layer in layers[1:] for room in layer.split("|")}
     assert rooms - {"studies", "conf"} == named
+
+
+def test_the_commands_are_thin():
+    """A command's functions read their options, check them and call into a room: none over 60 lines."""
+    import ast
+
+    long = [f"{p.name}: {f.name} ({f.end_lineno - f.lineno + 1} lines)" for p in sorted((ROOT / "evo_opt").glob("*.py"))
+            for f in ast.walk(ast.parse(p.read_text())) if isinstance(f, ast.FunctionDef) and f.end_lineno - f.lineno >= 60]
+    assert long == []
 
 
 def test_a_room_importing_a_room_above_breaks_the_layers(tmp_path):
@@ -60,6 +69,16 @@ def test_a_room_importing_a_room_above_breaks_the_layers(tmp_path):
     assert proc.returncode != 0
     assert "rooms are layers: each imports only the rooms below it BROKEN" in proc.stdout
     assert "evo_opt.policy.cache -> evo_opt.search.storage" in proc.stdout
+
+
+def test_a_room_parsing_a_command_line_breaks_the_commands_contract(tmp_path):
+    tree = stage(tmp_path)
+    evaluate = tree / "evo_opt" / "sim" / "evaluate.py"
+    evaluate.write_text(evaluate.read_text() + "\nfrom evo_opt.common.arguments import Parser  # a breach\n")
+    proc = lint(tree)
+    assert proc.returncode != 0
+    assert "the commands parse the command lines: no room imports the argument checks BROKEN" in proc.stdout
+    assert "evo_opt.sim.evaluate -> evo_opt.common.arguments" in proc.stdout
 
 
 def test_samplers_and_objectives_use_only_public_optuna_apis():

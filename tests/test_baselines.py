@@ -82,7 +82,7 @@ def test_ddim_peer_matches_flops_and_shares_weights(tiny_policy):
 
 def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
     from evo_opt.policy.checkpoint import save_policy
-    from evo_opt.analysis.report import main as report_main
+    from evo_opt.report import main as report_main
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     searched = Schedule.random(12, np.random.default_rng(1), 2, 10)
@@ -119,13 +119,14 @@ def test_report_compares_methods_end_to_end(tiny_policy, tmp_path):
 
 
 def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_path, capsys, monkeypatch):
+    import evo_opt.report as report
     import evo_opt.sim.evaluate as evaluate_module
-    import evo_opt.analysis.report as report
+    from evo_opt.evaluate import main as evaluate_main
     from evo_opt.policy.checkpoint import save_policy
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     full = tmp_path / "full.json"
-    assert evaluate_module.main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", *SHORT, "--out", str(full)]) == 0
+    assert evaluate_main(["--checkpoint", str(tmp_path / "policy"), "--episodes", "2", "--groups", "2", *SHORT, "--out", str(full)]) == 0
     original, evaluated = evaluate_module.evaluate, []
 
     def counting(policy, task, *args, schedule=None, **kwargs):  # the real evaluate, noting what it ran
@@ -156,7 +157,7 @@ def test_report_reuses_a_matching_full_precision_evaluation(tiny_policy, tmp_pat
 
 def test_report_rejects_bad_schedule_argument(tiny_policy, tmp_path, capsys):
     from evo_opt.policy.checkpoint import save_policy
-    from evo_opt.analysis.report import main as report_main
+    from evo_opt.report import main as report_main
 
     save_policy(tiny_policy, tmp_path / "policy")
     assert report_main(["--checkpoint", str(tmp_path / "policy"), "--schedule", "no-equals-sign", "--out", str(tmp_path / "r")]) == 2
@@ -174,7 +175,8 @@ def test_rank_correlation_helpers():
 
 
 def test_summary_table_averages_over_tasks(tmp_path):
-    from evo_opt.analysis.report import FULL_PRECISION, main
+    from evo_opt.analysis.methods import FULL_PRECISION
+    from evo_opt.report import main
 
     def row(method, score, std, gflops, speedup):
         return {"method": method, "mean_score": score, "std_across_groups": std, "gflops": gflops, "flops_speedup": speedup}
@@ -192,7 +194,7 @@ def test_summary_table_averages_over_tasks(tmp_path):
 
 def test_stress_only_adds_the_stress_test_to_a_finished_comparison(tiny_policy, tmp_path, capsys, monkeypatch):
     import evo_opt.sim.evaluate as evaluate_module
-    import evo_opt.analysis.report as report
+    import evo_opt.report as report
     from evo_opt.policy.checkpoint import save_policy
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
@@ -233,7 +235,7 @@ def test_redraw_draws_a_frontier_and_a_prior_from_their_committed_json(tmp_path)
     """The committed figures are PNG only; their HTML is drawn again from the JSON beside them, the same figure."""
     import shutil
 
-    from evo_opt.analysis.report import main as report_main
+    from evo_opt.report import main as report_main
 
     results = Path(__file__).resolve().parents[1] / "docs" / "results"
     shutil.copy(results / "lift_frontier" / "frontier.json", tmp_path)

@@ -1,7 +1,7 @@
 import numpy as np
 
 from evo_opt.policy.checkpoint import save_policy
-from evo_opt.sim.dagger import main
+from evo_opt.dagger import main
 from evo_opt.sim.demos import load_demos
 from evo_opt.sim.tasks.pusht import copy_state, make_env
 

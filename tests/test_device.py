@@ -12,7 +12,7 @@ import torch
 from evo_opt.policy.cache import apply_schedule
 from evo_opt.policy.checkpoint import load_policy
 from evo_opt.policy.schedule import Schedule
-from evo_opt.sim.train import main as train_main
+from evo_opt.train import main as train_main
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device visible to torch here")
 

@@ -3,7 +3,7 @@
 import json
 
 from evo_opt.policy.checkpoint import save_policy
-from evo_opt.analysis.latency import main as latency_main
+from evo_opt.latency import main as latency_main
 from evo_opt.policy.schedule import Schedule
 
 
@@ -32,7 +32,7 @@ def test_latency_of_a_schedule_and_of_ddim(tiny_policy, tmp_path):
     assert e["flops_ratio"] == c["flops_ratio"] and e["lattice"] == "dpm++2m 5 steps"
     assert latency_main(common + ["--ddim-steps", "4", "--schedule", str(tmp_path / "lattice.json")]) == 2
     # the report's wall-clock table reads both files
-    from evo_opt.analysis.report import main as report_main
+    from evo_opt.report import main as report_main
 
     assert report_main(["--latency", f"uniform M=2={tmp_path / 'a.json'}", "--latency", f"DDIM 3={tmp_path / 'b.json'}",
                         "--skip-methods", "--out", str(tmp_path / "r")]) == 0

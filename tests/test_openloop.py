@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from evo_opt.search.fidelity import ObservationBank
-from evo_opt.analysis.openloop import draw, main
-from evo_opt.analysis import selection
+from evo_opt.analysis.openloop import draw
+from evo_opt.openloop import main
+from evo_opt import selection
 from evo_opt.policy.schedule import Schedule
 
 

@@ -115,7 +115,7 @@ def test_expert_solves_fixed_seed(env):
 
 
 def test_demos_do_not_depend_on_workers_and_noise_keeps_clean_labels(tmp_path):
-    from evo_opt.sim.demos import main as demos_main
+    from evo_opt.demos import main as demos_main
 
     common = ["--episodes", "2", "--seed", "3", "--action-noise", "8", "--noisy-fraction", "1.0"]
     assert demos_main(common + ["--out", str(tmp_path / "a.npz")]) == 0

@@ -50,7 +50,7 @@ def test_cli_writes_the_prior_and_its_heatmap(tiny_policy, tmp_path, capsys):
     import json
 
     from evo_opt.policy.checkpoint import save_policy
-    from evo_opt.search.redundancy import main
+    from evo_opt.redundancy import main
 
     save_policy(tiny_policy, tmp_path / "policy", metadata={"task": "pusht"})
     out, stem = tmp_path / "prior.json", tmp_path / "redundancy"

@@ -244,7 +244,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
     assert stop_record(study) == {"reason": "cap", "evaluations": 7}
     summary = json.loads((run_dir / "summary.json").read_text())
     # the method comparison at the search's budget, on its checkpoint, its best schedule as EVO (report --run)
-    from evo_opt.analysis.report import main as report_main
+    from evo_opt.report import main as report_main
 
     small = ["--episodes", "1", "--groups", "1", "--bubble-units", "1", "--max-episode-steps", str(SHORT_STEPS)]
     assert report_main(["--run", str(run_dir), "--m", "3", *small, "--out", str(tmp_path / "m3")]) == 2
@@ -292,7 +292,7 @@ def test_run_cli_end_to_end_and_resume(tmp_path, tiny_checkpoint):
                 assert all(int(line.split("#")[1]) == len(line.split(":")[1].split("#")[0].split(","))
                            for line in block.strip().splitlines())  # each line ends with its unit's refreshes
     # the ablation table of the report reads both finished searches
-    from evo_opt.analysis.report import main as report_main
+    from evo_opt.report import main as report_main
 
     out = tmp_path / "ablation"
     assert report_main(["--study", f"EVO={run_dir}", "--study", f"TPE={tmp_path / 'pusht_m8-tpe'}",
@@ -406,7 +406,7 @@ def test_a_search_on_a_solvers_lattice_gives_schedules_that_carry_it(tmp_path, t
 
 
 def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, tiny_checkpoint):
-    from evo_opt.sim.evaluate import main as evaluate_main
+    from evo_opt.evaluate import main as evaluate_main
 
     full = tmp_path / "full.json"  # the final protocol of run_cli: 2 groups x 2 episodes on the test seeds
     assert evaluate_main(["--checkpoint", str(tiny_checkpoint), "--episodes", "2", "--groups", "2",

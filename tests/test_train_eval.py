@@ -11,7 +11,7 @@ import torch
 from evo_opt.sim.data import EpisodeWindows
 from evo_opt.sim.evaluate import LockstepEvaluator, evaluate
 from evo_opt.policy.schedule import Schedule
-from evo_opt.sim.train import main as train_main
+from evo_opt.train import main as train_main
 
 
 def test_windows_pad_within_episodes():
@@ -65,7 +65,7 @@ def evaluator():
 def test_training_recipes_set_the_options_of_the_commands_they_replace():
     """A recipe (evo_opt/conf/train/) gives the same options as the flags the scripts used to spell out; the command
     line still wins; an unknown recipe is refused in one line."""
-    from evo_opt.sim.train import parse_args
+    from evo_opt.train import parse_args
 
     common = ["--demos", "d.npz", "--out", "runs/x"]
 
@@ -84,7 +84,7 @@ def test_training_recipes_set_the_options_of_the_commands_they_replace():
 
 
 def test_time_budget_sets_the_steps_from_a_probe_runs_step_time(tmp_path):
-    from evo_opt.sim.train import parse_args
+    from evo_opt.train import parse_args
 
     log = tmp_path / "log.jsonl"
     log.write_text('{"step": 50, "s_per_step": 0.5}\n{"step": 150, "s_per_step": 0.02}\n')  # the last line counts
@@ -279,7 +279,7 @@ def test_ctrl_c_while_the_simulator_steps_is_raised_when_its_chunk_is_done():
 def test_score_table_scores_as_evaluate_does(tiny_checkpoint, tmp_path, capsys):
     """Each cell is evaluate's mean score of one seed group under the same protocol; bad input refused up front."""
     from evo_opt.policy.checkpoint import load_policy
-    from evo_opt.analysis.score_table import main
+    from evo_opt.score_table import main
 
     out = tmp_path / "scores.json"
     assert main(["--checkpoint", str(tiny_checkpoint), "--schedule", "full", "--schedule", "uniform:2", "--episodes", "2",
@@ -298,7 +298,8 @@ def test_an_image_task_s_demos_train_a_hybrid_policy_whose_encoder_learns_and_is
     """Expert demos on pusht_image (gym-pusht's render + agent, packed), then a few training steps: the exported
     policy is a hybrid image DP-T with Diffusion Policy's crop and normalizer, and EMA covers its encoder."""
     from evo_opt.policy.checkpoint import load_policy
-    from evo_opt.sim.demos import load_many, main as demos_main
+    from evo_opt.demos import main as demos_main
+    from evo_opt.sim.demos import load_many
     from evo_opt.policy.diffusion import DiffusionPolicy
 
     demos = tmp_path / "demos.npz"

@@ -31,11 +31,8 @@ so a rerun evaluates nothing twice. Outputs in ``runs/<study>-frontier/``: ``fro
 from __future__ import annotations
 
 import datetime
-import shlex
-import sys
 from pathlib import Path
 
-import hydra
 import numpy as np
 import optuna
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -44,7 +41,7 @@ from evo_opt.common.files import write_atomically
 from evo_opt.analysis.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
 from evo_opt.analysis.frontier_points import SEARCHES_FILE, Points, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.search.results import brief
-from evo_opt.search.runner import SCREEN_KEY, check_runs_dir, check_study_settings, run_job, search
+from evo_opt.search.runner import SCREEN_KEY, check_runs_dir, check_study_settings, search
 from evo_opt.search.run_folder import default_storage
 from evo_opt.search.storage import UNCACHED_SETTINGS, adopt_shared_evaluations, open_storage, settings_as_now, settings_key
 from evo_opt.common.workers import threads_setting, use_threads
@@ -524,9 +521,3 @@ def _step_similarity(policy, task, path: Path, log) -> np.ndarray:
         similarity = step_similarity(policy, task)
         return np.load(write_atomically(path, lambda p: np.save(p, similarity)))
     return np.load(path)
-
-
-@hydra.main(version_base=None, config_path="../conf", config_name="frontier")
-def main(cfg: DictConfig) -> None:
-    command = "python -m evo_opt.frontier " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    run_job(lambda: frontier(cfg, command.strip()), cfg)

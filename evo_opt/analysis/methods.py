@@ -7,6 +7,8 @@ DDIM, each evaluated on the final protocol; the single-unit stress test; their J
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -230,8 +232,7 @@ def time_methods(out: Path, checkpoint: str, threads: int = 1, protocol: tuple[i
     """The paper's latency protocol (``python -m evo_opt.latency``) for every cached method and the DDIM row of
     a finished comparison (``out/methods.json``): ``out/schedule_<method>_latency.json`` and
     ``out/ddim_latency.json``. ``protocol``: fresh processes, warm-up and timed calls. Returns
-    {method: JSON file}, for the wall-clock table."""
-    from evo_opt.analysis.latency import main as latency_main
+    {method: JSON file}, for the wall-clock table (each run is the command's own process, as a user runs it)."""
 
     rows = json.loads((out / "methods.json").read_text())["rows"]
     runs = {_slug(r["method"]): ["--schedule", str(out / f"schedule_{_slug(r['method'])}.json")]
@@ -241,8 +242,8 @@ def time_methods(out: Path, checkpoint: str, threads: int = 1, protocol: tuple[i
     for name, spec in runs.items():
         files[name] = str(out / (f"schedule_{name}_latency.json" if name != "ddim" else "ddim_latency.json"))
         processes, warmup, iters = (str(n) for n in protocol)
-        if latency_main(["--checkpoint", checkpoint, *spec, "--threads", str(threads), "--processes", processes,
-                         "--warmup", warmup, "--iters", iters, "--json", files[name]]):
+        if subprocess.run([sys.executable, "-m", "evo_opt.latency", "--checkpoint", checkpoint, *spec, "--threads", str(threads),
+                           "--processes", processes, "--warmup", warmup, "--iters", iters, "--json", files[name]]).returncode:
             raise ValueError(f"the latency protocol failed for {name}")
     return files
 

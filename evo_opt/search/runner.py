@@ -15,7 +15,6 @@ import time
 import warnings
 from pathlib import Path
 
-import hydra
 import numpy as np
 import optuna
 from hydra.core.config_store import ConfigStore
@@ -513,13 +512,3 @@ class _QuietInterrupts(logging.Filter):
             self.interrupted = True
             return False
         return not (self.interrupted and "failed with value" in record.getMessage())
-
-
-@hydra.main(version_base=None, config_path="../conf", config_name="config")
-def main(cfg: DictConfig) -> None:
-    def job():
-        search(cfg)
-        if cfg.init_only:  # the hint belongs to the command line (the frontier screens lattices with init_only too)
-            print("start workers with the same command and init_only=false")
-
-    run_job(job, cfg)

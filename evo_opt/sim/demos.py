@@ -22,15 +22,11 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
-import sys
-import time
 from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
-
-from evo_opt.common.arguments import Parser, count, episodes, output_file_in_new_folder
 
 from evo_opt.common.files import write_atomically
 
@@ -172,26 +168,9 @@ def _episode_job(job):
     return ep | {"noisy": bool(noisy)}
 
 
-def main(argv=None) -> int:
-    ap = Parser(description=__doc__.split("\n")[0])
-    ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square", "pusht_image", "lift_image",
-                                                        "can_image", "square_image"])
-    ap.add_argument("--episodes", type=episodes, default=150, help="episodes to attempt")
-    ap.add_argument("--seed", type=count, default=0, help="master seed")
-    ap.add_argument("--out", type=output_file_in_new_folder, default="data/pusht_demos.npz")
-    ap.add_argument("--eval-only", action="store_true", help="only report the expert success rate")
-    ap.add_argument("--noise", type=float, default=1.0, help="expert randomization scale")
-    ap.add_argument("--max-steps", type=count, default=0, help="episode limit (0: the task's, 300 Push-T, 400 robosuite)")
-    ap.add_argument("--extra-steps", type=count, default=0,
-                    help="steps recorded after the first success (0 = stop at success)")
-    ap.add_argument("--action-noise", type=float, default=0.0,
-                    help="std of the DART offset added to executed actions (action units: px for Push-T); labels stay clean")
-    ap.add_argument("--noisy-fraction", type=float, default=1.0,
-                    help="fraction of episodes driven with --action-noise (the rest clean)")
-    ap.add_argument("--workers", type=count, default=1, help="expert processes (the output does not depend on it)")
-    args = ap.parse_args(argv)
-
-    t0 = time.time()
+def expert_episodes(args) -> tuple[list[dict], list[dict]]:
+    """The ``args.episodes`` expert episodes of a ``python -m evo_opt.demos`` run, in ``args.workers`` processes: the
+    successful ones (none with ``args.eval_only``) and every episode's record, in episode order whatever the workers."""
     kept, stats = [], []
     jobs = [(args, i) for i in range(args.episodes)]
     with multiprocessing.get_context("spawn").Pool(args.workers) if args.workers > 1 else nullcontext() as pool:
@@ -203,33 +182,4 @@ def main(argv=None) -> int:
             if ep["success"] and not args.eval_only:
                 kept.append(ep)
             bar.set_postfix(succ=f"{sum(s['success'] for s in stats)}/{len(stats)}")
-    wall = time.time() - t0
-    n_att = len(stats)
-    n_succ = sum(s["success"] for s in stats)
-    succ_steps = [s["steps"] for s in stats if s["success"]]
-    mean_steps = float(np.mean(succ_steps)) if succ_steps else float("nan")
-    rate = n_succ / max(n_att, 1)
-    summary = (f"[{args.task}] attempted {n_att}, successes {n_succ}, success rate {rate:.3f}, "
-               f"mean steps to success {mean_steps:.1f}, wall {wall:.1f}s ({wall / max(n_att, 1):.2f}s/episode)")
-    if args.eval_only:
-        fails = [s["seed"] for s in stats if not s["success"]]
-        if fails:
-            print(f"failed reset seeds: {fails}")
-        print(summary)
-        return 0
-    meta = {
-        "task": args.task,
-        "command": "python -m evo_opt.demos " + " ".join(sys.argv[1:] if argv is None else argv),
-        "args": vars(args),
-        "seed_rule": "reset seed = seed*100000 + i; expert rng = np.random.default_rng([seed, i])",
-        "expert_success_rate": rate,
-        "n_attempted": n_att,
-        "n_kept": len(kept),
-        "mean_steps": mean_steps,
-        "n_transitions": int(sum(len(e["action"]) for e in kept)),
-        "wall_s": round(wall, 1),
-        "episodes": stats,
-    }
-    out = save_demos(args.out, kept, meta)
-    print(summary + f"; kept {len(kept)} episodes, {meta['n_transitions']} steps -> {out}")
-    return 0
+    return kept, stats
