@@ -12,7 +12,8 @@ from evo_opt.common.arguments import Parser, count, output_file, positive_int, t
 from evo_opt.common.files import write_json
 from evo_opt.common.paired import percent_bounds
 from evo_opt.common.workers import use_threads
-from evo_opt.policy.schedule import SPEC_HELP, ScheduleError
+from evo_opt.policy.schedule import ScheduleError
+from evo_opt.policy.schedule_formats import SPEC_HELP
 from evo_opt.search.figures import certified_figure, write_figure
 
 

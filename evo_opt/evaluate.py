@@ -9,7 +9,8 @@ from evo_opt.common.arguments import MAX_EPISODE_STEPS_HELP, Parser, count, epis
 from evo_opt.common.files import write_json
 from evo_opt.common.workers import use_threads
 from evo_opt.policy.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
-from evo_opt.policy.schedule import SPEC_HELP, Schedule, ScheduleError
+from evo_opt.policy.schedule import Schedule, ScheduleError
+from evo_opt.policy.schedule_formats import SPEC_HELP
 from evo_opt.sim.evaluate import NOISE_KINDS, evaluate, record_gif
 from evo_opt.sim.tasks import check_policy_fits, get_task
 

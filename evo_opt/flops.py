@@ -2,6 +2,10 @@
 and under a cache schedule (:mod:`evo_opt.policy.flops`)."""
 
 from evo_opt.common.arguments import Parser, positive_int
+from evo_opt.policy.flops import encoder_flops, flops_report
+from evo_opt.policy.schedule import Schedule, ScheduleError
+from evo_opt.policy.schedule_formats import SPEC_HELP
+from evo_opt.sim.tasks import get_task
 
 
 def main(argv=None) -> int:
@@ -9,12 +13,9 @@ def main(argv=None) -> int:
     import json
     import sys
 
+    # imported here: flops loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import CheckpointError, load_policy
-    from evo_opt.policy.flops import encoder_flops, flops_report
-    from evo_opt.policy.schedule import SPEC_HELP
     from evo_opt.policy.diffusion import PolicyConfig
-    from evo_opt.policy.schedule import Schedule, ScheduleError
-    from evo_opt.sim.tasks import get_task
     from evo_opt.policy.vision import hybrid_fields
 
     parser = Parser(description="GFLOPs per action query, uncached vs a cache schedule.")

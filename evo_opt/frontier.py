@@ -8,7 +8,8 @@ import hydra
 from omegaconf import DictConfig
 
 from evo_opt.analysis.frontier import frontier
-from evo_opt.search.runner import check_groups, run_job
+from evo_opt.search.runner import run_job
+from evo_opt.search.settings import check_groups
 
 
 @hydra.main(version_base=None, config_path="conf", config_name="frontier")

@@ -13,6 +13,7 @@ from evo_opt.analysis.report import ablation_markdown, ablation_rows, latency_ma
 from evo_opt.common.arguments import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_folder, positive_int, threads
 from evo_opt.common.files import write_json, write_text
 from evo_opt.common.workers import use_threads
+from evo_opt.policy.checkpoint import checkpoint_task, load_policy
 from evo_opt.search.figures import trajectories_figure, write_figure
 from evo_opt.search.results import matching_evaluation
 from evo_opt.search.run_folder import load_run_study, run_record
@@ -65,7 +66,6 @@ def parser() -> Parser:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     # imported once the options are parsed: --help and a bad option answer before torch loads
-    from evo_opt.policy.checkpoint import checkpoint_task, load_policy
     try:
         if args.run:
             _take_run(args)

@@ -6,7 +6,8 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
-from evo_opt.search.runner import check_groups, run_job, search
+from evo_opt.search.runner import run_job, search
+from evo_opt.search.settings import check_groups
 
 
 @hydra.main(version_base=None, config_path="conf", config_name="config")

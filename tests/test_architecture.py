@@ -61,6 +61,44 @@ def test_the_commands_are_thin():
     assert long == []
 
 
+def test_no_module_is_over_350_lines():
+    long = [f"{p.relative_to(ROOT)}: {n}" for folder in ("evo_opt", "objectives", "samplers") for p in sorted((ROOT / folder).rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > 350]
+    assert long == []
+
+
+def in_function_imports() -> dict[str, list[str]]:
+    """The project's own imports inside functions, by the module (dotted, as installed) that holds them: each line
+    with the comment above its group."""
+    import ast
+
+    found = {}
+    for folder, package in (("evo_opt", "evo_opt"), ("objectives", "evo_opt.objectives"), ("samplers", "evo_opt.samplers")):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            lines = path.read_text().splitlines()
+            module = ".".join((package, *path.relative_to(ROOT / folder).with_suffix("").parts)).removesuffix(".__init__")
+            for f in ast.walk(ast.parse("\n".join(lines))):
+                for node in ast.walk(f) if isinstance(f, ast.FunctionDef) else ():
+                    if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("evo_opt"):
+                        above = node.lineno - 2
+                        while lines[above].lstrip().startswith("from "):
+                            above -= 1
+                        found.setdefault(module, []).append(f"{lines[above].strip()} / {lines[node.lineno - 1].strip()}")
+    return found
+
+
+def test_imports_inside_functions_keep_a_light_module_free_of_torch():
+    """An import of the project's own modules inside a function is there only to keep its module from loading torch
+    (so the commands that import it start fast), and says so; each such module does load without torch."""
+    found = in_function_imports()
+    unexplained = [line for lines in found.values() for line in lines if "loads without torch" not in line.split(" / ")[0]
+                   and "before torch loads" not in line]
+    assert unexplained == []
+    code = f"import sys; import {', '.join(sorted(found))}; print('torch' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.stdout.strip() == "False", proc.stderr[-2000:]
+
+
 def test_a_room_importing_a_room_above_breaks_the_layers(tmp_path):
     tree = stage(tmp_path)
     cache = tree / "evo_opt" / "policy" / "cache.py"

@@ -67,7 +67,7 @@ def given_q_base(folder, ckpt, q_base, quick_episodes=1):
     from omegaconf import OmegaConf
 
     from evo_opt.policy.checkpoint import weights_digest
-    from evo_opt.search.runner import study_preset
+    from evo_opt.search.settings import study_preset
 
     protocol = OmegaConf.to_container(study_preset("pusht_m8").protocol)
     protocol.update(quick_episodes=quick_episodes, formal_episodes=1, final_groups=2, final_episodes=1, max_episode_steps=SHORT_STEPS)
@@ -184,7 +184,7 @@ def test_a_capped_rung_keeps_its_searchs_verdict_and_formal_score():
     """A schedule its search verified and rejected is not evaluated formally again (on Square a second draw of the
     same 50 episodes gave 0.580 where the search's gave 0.520, past the target 0.560); a best the search never
     verified is evaluated once, and the rung is not accepted whatever that scores: its search did not accept it."""
-    from evo_opt.analysis.frontier import _search_record, rung_formal
+    from evo_opt.analysis.frontier import search_record, rung_formal
     from evo_opt.analysis.frontier_points import Points
 
     best = Schedule.uniform(2, 10, 2)
@@ -200,7 +200,7 @@ def test_a_capped_rung_keeps_its_searchs_verdict_and_formal_score():
     unverified = summary | {"verifications": [{"signature": "another", "formal": 0.5, "accepted": False}]}
     assert rung_formal(unverified, best, evaluate) == 0.58 and evaluated == [best.signature()]
     points = Points(optuna.create_study(), target=0.56, command="test", log=lambda line: None)
-    record = points("evo:M10", lambda: _search_record(unverified, points.study, "evo", 10, None, best, 0.58))
+    record = points("evo:M10", lambda: search_record(unverified, points.study, "evo", 10, None, best, 0.58))
     assert record["formal"] == 0.58 and record["accepted"] is False
 
 

@@ -4,7 +4,8 @@ import pathlib
 import numpy as np
 import pytest
 
-from evo_opt.policy.schedule import Schedule, ScheduleError, unit_index, unit_name
+from evo_opt.policy.schedule import Schedule, ScheduleError
+from evo_opt.policy.schedule_formats import unit_index, unit_name
 
 
 def test_unit_naming_round_trip():
@@ -119,7 +120,7 @@ def test_every_committed_file_keeps_the_format_its_reader_expects():
     import json
 
     from evo_opt.analysis import certify, frontier_outputs
-    from evo_opt.policy import schedule
+    from evo_opt.policy import schedule_formats as schedule
 
     formats = {schedule.FORMAT: 0, frontier_outputs.FORMAT: 0, certify.FORMAT: 0}
     for path in sorted((pathlib.Path(__file__).parents[1] / "docs" / "results").rglob("*.json")):

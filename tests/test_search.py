@@ -14,7 +14,7 @@ import pytest
 
 from conftest import SHORT_EPISODES, SHORT_STEPS, interrupt_when, trial_running
 from evo_opt.search.redundancy import study_prior
-from evo_opt.search.runner import choices, study_preset
+from evo_opt.search.settings import choices, study_preset
 from evo_opt.policy.schedule import Schedule
 from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, stop_record, verifications
 from evo_opt.objectives.rollout import Protocol, RolloutObjective
@@ -94,7 +94,7 @@ def test_early_stopping_verifies_accepts_and_stops_every_worker(tmp_path):
 
 
 def test_seed_schedules_are_verified_whatever_their_quick_score_when_asked(tmp_path):
-    from evo_opt.search.runner import enqueue_seeds
+    from evo_opt.search.seeds import enqueue_seeds
 
     study = optuna.create_study(storage=f"sqlite:///{tmp_path}/seeds.db", direction="maximize")
     marked, plain, later = (Schedule.random(12, np.random.default_rng(i), n_layers=2, n_steps=10) for i in range(3))

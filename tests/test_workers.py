@@ -136,7 +136,7 @@ def test_two_workers_recovering_one_dead_trial_at_once_both_go_on_and_queue_it_o
     one's write meets a finished trial. It must go on (32 workers on PostgreSQL: it was an UpdateFinishedTrialError
     that killed the worker, 2026-12-24, scripts/bench_workers.py) and the schedule be queued once. The interleaving
     is forced: worker B recovers the trial while worker A is checking that its process has ended."""
-    import evo_opt.common.workers
+    import evo_opt.search.storage
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
     from evo_opt.policy.schedule import Schedule
     from evo_opt.search.storage import open_storage, recover_trials
@@ -155,7 +155,7 @@ def test_two_workers_recovering_one_dead_trial_at_once_both_go_on_and_queue_it_o
             first.append(worker)
             recover_trials(b, log=lambda *_: None)
         return False
-    monkeypatch.setattr(evo_opt.common.workers, "worker_alive", ended)
+    monkeypatch.setattr(evo_opt.search.storage, "worker_alive", ended)
     recover_trials(a, log=lambda *_: None)
     trials = a.get_trials()
     assert trials[0].state == optuna.trial.TrialState.FAIL and trials[0].user_attrs[INTERRUPTED_KEY]

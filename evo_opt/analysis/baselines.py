@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from evo_opt.policy.flops import reference_flops, schedule_flops
 from evo_opt.policy.schedule import Schedule
 
 
@@ -68,7 +69,6 @@ def ddim_steps_matching(policy_cfg, schedule: Schedule) -> int:
     """DDIM steps whose uncached FLOPs are closest to ``schedule``'s (the matched "fewer steps" peer)."""
     from dataclasses import replace
 
-    from evo_opt.policy.flops import reference_flops, schedule_flops
 
     target = schedule_flops(policy_cfg, schedule)
     per_step = reference_flops(replace(policy_cfg, num_inference_steps=1))
@@ -77,6 +77,7 @@ def ddim_steps_matching(policy_cfg, schedule: Schedule) -> int:
 
 def unit_similarity(activations: np.ndarray) -> np.ndarray:
     """``activations (R, B, T, F) -> (B, T, T)`` cosine similarity of a unit's steps, query-averaged."""
+    # imported here: baselines loads without torch, so the commands importing it start fast
     from evo_opt.search.redundancy import pairwise
 
     return 1.0 - pairwise(activations, "cosine").mean(0)

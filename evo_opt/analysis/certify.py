@@ -22,7 +22,12 @@ import os
 import sys
 from pathlib import Path
 
+from evo_opt.analysis.frontier_outputs import UNCACHED_METHODS
 from evo_opt.common.files import write_text
+from evo_opt.common.paired import held_out, percent_bounds
+from evo_opt.policy.flops import flops_report, reference_flops
+from evo_opt.policy.schedule import Schedule
+from evo_opt.sim.tasks import check_policy_fits, get_task
 
 # A frontier's points were accepted by the paper's rule on the formal seeds (from 200000): deciding them on those
 # episodes again would count the episodes they were selected on (the winner's curse), so decisions take seeds that
@@ -78,22 +83,16 @@ def frontier_plan(frontier: dict, methods, tries: int) -> list[dict]:
 def point_policy(policy, point: dict):
     """The policy and schedule a frontier point runs: a solver's points sample with fewer steps, uncached; a
     schedule runs on its own lattice."""
-    from evo_opt.analysis.frontier_outputs import UNCACHED_METHODS
-    from evo_opt.policy.schedule import Schedule
-
     if point["method"] in UNCACHED_METHODS:
         return policy.with_solver(point["method"], point["n"]), None
     return policy, Schedule.from_dict(point["schedule"])
 
 
 def run(args, log=print) -> dict:
+    # imported here: certify loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import checkpoint_task, load_any_policy, weights_digest
-    from evo_opt.policy.flops import flops_report, reference_flops
     from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedSettings, sequential_decision
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
-    from evo_opt.common.paired import held_out, percent_bounds
-    from evo_opt.policy.schedule import Schedule
-    from evo_opt.sim.tasks import check_policy_fits, get_task
 
     settings = PairedSettings(margin=args.margin, confidence=args.confidence, chunk=args.chunk, cap=args.cap)
     frontier = json.loads(Path(args.frontier).read_text()) if args.frontier else None
@@ -169,8 +168,6 @@ TABLE_BEGIN, TABLE_END = "<!-- certified:begin -->", "<!-- certified:end -->"
 def latency_ratio(folder: Path, record: dict) -> float | None:
     """The median one-thread latency speed-up of a certified point, from the frontier folder's latency JSONs
     (``python -m evo_opt.latency``): matched by schedule signature, or by name for an uncached solver's point."""
-    from evo_opt.analysis.frontier_outputs import UNCACHED_METHODS
-
     for path in sorted(folder.glob("latency_*.json")):
         data = json.loads(path.read_text())
         signature = (record.get("schedule") or {}).get("signature")
@@ -184,8 +181,6 @@ def certified_table(paths) -> str:
     """The Markdown table of certified.json files: every decided point, per policy and method from the cheapest (the
     first certified one is its method's answer), with its FLOPs and latency ratios, decision, retained % [bounds],
     paired episodes, the decisions' first seed and held-out check."""
-    from evo_opt.common.paired import percent_bounds
-
     rows = ["| policy | method | point | FLOPs ratio | latency ratio | decision | retained % [bounds] | paired episodes "
             "| seeds from | held-out retained % [95% CI] (episodes) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for path in paths:

@@ -9,6 +9,8 @@ from pathlib import Path
 import plotly.graph_objects as go
 
 from evo_opt.common.files import write_text
+from evo_opt.search.figures import write_figure
+from evo_opt.search.run_folder import upload_once
 
 FORMAT = "evo_opt.frontier/1"  # the format frontier.json files carry: it stays when the module moves
 # the uncached "fewer steps" peers: each a solver of evo_opt.policy.schedule.SOLVERS, named as it
@@ -72,9 +74,6 @@ def markdown(result: dict) -> str:
 
 
 def write_frontier(result: dict, folder: Path, studies: list) -> None:
-    from evo_opt.search.figures import write_figure
-    from evo_opt.search.run_folder import upload_once
-
     write_text(folder / "frontier.json", json.dumps(result, indent=1, allow_nan=False) + "\n")  # (NaN an error, not null)
     write_text(folder / "frontier.md", markdown(result))
     written = write_figure(figure(result), folder / "frontier")

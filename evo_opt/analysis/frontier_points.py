@@ -99,6 +99,7 @@ def export_searches(storage, names: list[str], path: Path) -> list[str]:
     from optuna.storages.journal import JournalFileBackend
     from optuna.trial import TrialState
 
+    # imported here: frontier_points loads without torch, so the commands importing it start fast
     from evo_opt.objectives.rollout import INTERRUPTED_KEY
 
     path.unlink(missing_ok=True)

@@ -13,19 +13,19 @@ from pathlib import Path
 
 import numpy as np
 
+from evo_opt.analysis.baselines import bac, ddim_steps_matching, efficientvla, unit_similarity
 from evo_opt.common.files import write_json, write_text
+from evo_opt.policy.flops import flops_report, reference_flops
+from evo_opt.policy.schedule import Schedule, unit_name
 from evo_opt.search.figures import correlation_text, schedule_heatmap, stress_figures, write_figure
-from evo_opt.policy.flops import flops_report
 from evo_opt.search.results import brief
-from evo_opt.policy.schedule import Schedule
-
 
 FULL_PRECISION = "Full precision"  # the method row every other row is compared with
 
 
 def step_similarity(policy, task: str, episodes: int = 2, max_queries: int = 16) -> np.ndarray:
     """Each unit's step-similarity matrix from uncached rollouts (BAC's input, the stress test's x axis)."""
-    from evo_opt.analysis.baselines import unit_similarity
+    # imported here: methods loads without torch, so the commands importing it start fast
     from evo_opt.search.redundancy import collect
 
     return unit_similarity(collect(policy, task, n_episodes=episodes, max_queries=max_queries))
@@ -39,8 +39,6 @@ def method_schedules(policy, task: str, refreshes_per_unit: int, schedules: dict
     schedule file given (EVO and other searches), and DDIM with the step count whose FLOPs match
     the uniform schedule's (= M * B units' worth).
     """
-    from evo_opt.analysis.baselines import bac, ddim_steps_matching, efficientvla
-
     cfg = policy.config
     L, T = cfg.n_layer, cfg.num_inference_steps
     uniform = efficientvla(L, T, refreshes_per_unit)
@@ -64,8 +62,8 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
     method's result: the evaluation is deterministic."""
     from dataclasses import replace
 
+    # imported here: methods loads without torch, so the commands importing it start fast
     from evo_opt.sim.evaluate import evaluate
-    from evo_opt.policy.flops import reference_flops
 
     rows, by_schedule = [], {}
     full_gflops = reference_flops(policy.config) / 1e9
@@ -108,8 +106,6 @@ def methods_markdown(rows: list[dict], task: str) -> str:
 
 def schedule_table(schedules: dict[str, Schedule]) -> str:
     """Per unit, the steps each method refreshes (paper's schedule table)."""
-    from evo_opt.policy.schedule import unit_name
-
     names = list(schedules)
     any_schedule = next(iter(schedules.values()))
     lines = ["| unit | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
@@ -123,8 +119,8 @@ def stress_test(policy, task: str, refreshes_per_unit: int, similarity: np.ndarr
     """Single-unit stress test (paper Fig. 3a): the uniform M pattern on one unit at a time, every
     other unit computed at every step; the score drop per unit, and its correlation with the
     unit's mean step similarity (Fig. 3b)."""
+    # imported here: methods loads without torch, so the commands importing it start fast
     from evo_opt.sim.evaluate import evaluate
-    from evo_opt.policy.schedule import unit_name
 
     cfg = policy.config
     L, T = cfg.n_layer, cfg.num_inference_steps
@@ -209,6 +205,7 @@ def write_methods(result: dict, out: Path) -> None:
 def add_stress(out: Path, checkpoint: str, episodes: int, workers: int, command: str) -> dict:
     """Run the single-unit stress test for a finished comparison (``out/methods.json``) and add it
     there, without evaluating its methods again."""
+    # imported here: methods loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import load_policy
 
     path = out / "methods.json"

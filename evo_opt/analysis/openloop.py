@@ -17,15 +17,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from evo_opt.analysis.methods import pearson, ranks
+from evo_opt.objectives.trial_schedule import schedule_of
+from evo_opt.policy.schedule import Schedule
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
+from evo_opt.search.run_folder import load_run_study, run_record
+
 KINDS = ("random", "guided", "aligned")
 QUICK = {"n_episodes": 20, "seed_start": 300000, "noise_seed": 0}  # the study presets' quick protocol
 
 
 def draw(kind: str, policy, m: int, prior, rng: np.random.Generator):
     """A schedule with K = 3 x n_layer x m, as a search draws it (``kind`` of :data:`KINDS`)."""
-    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
-    from evo_opt.policy.schedule import Schedule
-
     n_layers, n_steps = policy.config.n_layer, policy.config.num_inference_steps
     if kind == "aligned":
         steps = [0, *sorted(rng.choice(np.arange(1, n_steps), size=m - 1, replace=False).tolist())]
@@ -37,8 +40,6 @@ def draw(kind: str, policy, m: int, prior, rng: np.random.Generator):
 
 
 def spearman(x, y) -> float | None:
-    from evo_opt.analysis.methods import pearson, ranks
-
     return pearson(ranks(x), ranks(y))
 
 
@@ -48,6 +49,7 @@ def drawn_rows(policy, task: str, bank, prior, protocol: dict, m: int, n: int, s
     again, so the stream goes on; another probe's rows are a ValueError) and ``save`` gets the rows after each one."""
     from tqdm import tqdm
 
+    # imported here: openloop loads without torch, so the commands importing it start fast
     from evo_opt.sim.evaluate import LockstepEvaluator, evaluate
 
     rng = np.random.default_rng(seed)
@@ -78,9 +80,8 @@ def searched_rows(run_dirs: list[str], checkpoint: str) -> list[dict]:
     (on any lattice: a schedule runs on its own, and its open-loop error is taken against full precision)."""
     from optuna.trial import TrialState
 
+    # imported here: openloop loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import weights_digest
-    from evo_opt.search.run_folder import load_run_study, run_record
-    from evo_opt.objectives.trial_schedule import schedule_of
 
     digest, rows, seen = weights_digest(checkpoint), [], set()
     for run_dir in run_dirs:

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from optuna.trial import TrialState
 
+from evo_opt.analysis.frontier_outputs import figure as frontier_figure
 from evo_opt.analysis.methods import FULL_PRECISION, draw_schedules, draw_stress
 from evo_opt.policy.schedule import Schedule
 from evo_opt.search.figures import trajectories_figure, write_figure
@@ -25,7 +26,7 @@ from evo_opt.search.run_folder import load_run_study
 def redraw(folder: Path) -> list[str]:
     """Draw a folder's figures again from its JSON, no rollouts: a comparison (methods.json), an ablation
     (ablation.json), a frontier (frontier.json) and redundancy priors (``<task>_redundancy.json``)."""
-    from evo_opt.analysis.frontier_outputs import figure as frontier_figure
+    # imported here: report loads without torch, so the commands importing it start fast
     from evo_opt.search.redundancy import prior_figure
 
     methods, ablation, frontier = folder / "methods.json", folder / "ablation.json", folder / "frontier.json"

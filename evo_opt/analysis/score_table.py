@@ -8,12 +8,13 @@ Markdown table (a row per schedule, a column per policy) and JSON. One seed grou
 
 from __future__ import annotations
 
+from evo_opt.common.workers import use_threads
+from evo_opt.policy.schedule import Schedule
+
 
 def schedule_for(spec: str, config):
     """The schedule ``spec`` (on the policy's lattice, or the one it names), checked; None for ``full`` (the uncached
     policy)."""
-    from evo_opt.policy.schedule import Schedule
-
     if spec == "full":
         return None
     schedule = Schedule.from_spec(spec, config.n_layer, config.num_inference_steps)
@@ -23,9 +24,9 @@ def schedule_for(spec: str, config):
 
 def score(checkpoint: str, spec: str, episodes: int, seed_start: int, threads) -> dict:
     """One seed group of ``checkpoint`` under the schedule ``spec`` (``full``: uncached), as ``evaluate`` makes it."""
+    # imported here: score_table loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import checkpoint_task, load_policy
     from evo_opt.sim.evaluate import evaluate
-    from evo_opt.common.workers import use_threads
 
     use_threads(threads)
     policy = load_policy(checkpoint)

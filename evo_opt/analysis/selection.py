@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from evo_opt.objectives.early_stopping import confirmed_score
+from evo_opt.policy.schedule import Schedule
 
 
 def picks(quick: np.ndarray, confirm: np.ndarray, protocol) -> tuple[int, int, float]:
@@ -38,8 +39,8 @@ def winners_curse(policy, run: dict, source: str, *, top: int, formal_episodes: 
     then each rule's pick and overstatement on the whole pool and on ``draws`` random sub-pools of ``pool`` schedules."""
     from tqdm import tqdm
 
+    # imported here: selection loads without torch, so the commands importing it start fast
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
-    from evo_opt.policy.schedule import Schedule
 
     rows = run["rows"]
     pc = policy.config

@@ -10,6 +10,12 @@ from __future__ import annotations
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+from evo_opt.common.paired import percent_bounds
+from evo_opt.objectives.early_stopping import Q_BASE, stop_record, verifications
+from evo_opt.objectives.trial_schedule import schedule_of
+from evo_opt.samplers.fixed_cardinality import trial_generation
+from evo_opt.search.figures import schedule_heatmap
+
 METRIC = "quick score"
 PAIRED_METRIC = "retained (paired screen)"  # acceptance=paired: mean(schedule) / mean(full precision), same episodes
 
@@ -28,6 +34,7 @@ class LiveDashboard:
     def describe(self, study: optuna.Study) -> None:
         from optuna_dashboard import save_plotly_graph_object
 
+        # imported here: dashboard loads without torch, so the commands importing it start fast
         from evo_opt.search.redundancy import prior_heatmap, study_prior
 
         study.set_metric_names([METRIC if self.paired is None else PAIRED_METRIC])
@@ -37,9 +44,6 @@ class LiveDashboard:
         self.refresh(study)
 
     def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
-        from evo_opt.objectives.early_stopping import stop_record
-        from evo_opt.samplers.fixed_cardinality import trial_generation
-
         generation = trial_generation(trial)
         ended = generation is not None and self._generation is not None and generation != self._generation
         self._generation = generation
@@ -49,9 +53,8 @@ class LiveDashboard:
     def refresh(self, study: optuna.Study) -> None:
         from optuna_dashboard import save_note, save_plotly_graph_object
 
-        from evo_opt.search.figures import schedule_heatmap
+        # imported here: dashboard loads without torch, so the commands importing it start fast
         from evo_opt.search.study_report import trajectory_figure
-        from evo_opt.objectives.trial_schedule import schedule_of
 
         done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
         save_note(study, self.note(study, done))
@@ -66,8 +69,6 @@ class LiveDashboard:
 
     def note(self, study: optuna.Study, done: list[FrozenTrial]) -> str:
         """The study's note; ``done``: its completed trials."""
-        from evo_opt.objectives.early_stopping import Q_BASE, stop_record, verifications
-
         p, attrs = self.protocol, study.user_attrs
         q_base = attrs.get(Q_BASE)
         best = max(done, key=lambda t: t.value) if done else None
@@ -91,9 +92,6 @@ class LiveDashboard:
         ]) + "\n"
 
     def _paired_note(self, study: optuna.Study, done: list[FrozenTrial], best, stop) -> str:
-        from evo_opt.objectives.early_stopping import verifications
-        from evo_opt.common.paired import percent_bounds
-
         a, p = self.paired, self.protocol
         decisions = [f"trial {v['trial']}: retained {percent_bounds(d['retained'], d['lo'], d['hi'])} over {d['episodes']} "
                      f"paired episodes, {d['verdict']}" for v in verifications(study) for d in [v["decision"]]]

@@ -23,8 +23,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from evo_opt.policy.cache import apply_schedule
 from evo_opt.common.files import write_atomically
+from evo_opt.policy.cache import apply_schedule
+from evo_opt.sim.evaluate import LockstepEvaluator
 
 BANK_SEED_START = 400000  # rollouts of the bank: seeds none of the protocols use
 
@@ -39,8 +40,6 @@ class ObservationBank:
     @classmethod
     def record(cls, policy, task: str, n_episodes: int, seed_start: int, **kwargs) -> "ObservationBank":
         """Every action query's observation history of ``n_episodes`` uncached rollouts from ``seed_start``."""
-        from evo_opt.sim.evaluate import LockstepEvaluator
-
         recorder = _Recorder(policy)
         LockstepEvaluator(task, batch_size=n_episodes).run(recorder, range(seed_start, seed_start + n_episodes), progress=False)
         return cls(torch.cat(recorder.obs), **kwargs)

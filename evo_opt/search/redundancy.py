@@ -15,6 +15,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from evo_opt.search.figures import heatmap
+from evo_opt.sim.evaluate import LockstepEvaluator
+
 METRICS = ("cosine", "mse", "l1", "wasserstein")
 
 
@@ -96,7 +99,6 @@ def collect(policy, task, n_episodes: int = 2, max_queries: int = 16, seed_start
     """Residual activations of the uncached policy over short rollouts: (R, B, T, F)."""
     from tqdm import tqdm
 
-    from evo_opt.sim.evaluate import LockstepEvaluator
 
     evaluator = LockstepEvaluator(task, batch_size=1)
     with tqdm(total=max_queries, desc="prior: recorded queries", disable=None, leave=False) as bar, \
@@ -136,14 +138,10 @@ def study_prior(study) -> tuple[np.ndarray, str] | None:
 
 
 def prior_heatmap(weights: np.ndarray, metric: str | None):
-    from evo_opt.search.figures import heatmap
-
     return heatmap(weights, f"Redundancy prior ({metric})")
 
 
 def prior_figure(prior: dict, task: str):
     """The cosine prior of ``python -m evo_opt.redundancy --out`` as a heatmap (paper Fig. 1)."""
-    from evo_opt.search.figures import heatmap
-
     return heatmap(np.asarray(prior["cosine"]),
                    f"Redundancy prior w, {task}: normalised cosine dissimilarity ({prior['n_queries']} queries)")

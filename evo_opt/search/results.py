@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from evo_opt.sim.tasks import get_task
+
 
 def brief(result: dict) -> dict:
     keys = ("mean_score", "std_across_groups", "success_rate", "group_mean_scores", "ci95", "n_episodes", "wall_time_s")
@@ -17,9 +19,9 @@ def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: 
                         noise: str = "batch") -> dict:
     """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
     this checkpoint's weights under this protocol (test seeds); otherwise ValueError naming what differs."""
+    # imported here: results loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import weights_digest
     from evo_opt.sim.evaluate import default_batch_size
-    from evo_opt.sim.tasks import get_task
 
     try:
         result = json.loads(Path(path).read_text())

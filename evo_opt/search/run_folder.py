@@ -12,6 +12,7 @@ from pathlib import Path
 import optuna
 
 from evo_opt.common.files import write_json
+from evo_opt.search.storage import open_storage
 
 RUN_RECORD = "run.json"
 
@@ -56,8 +57,6 @@ def run_record(run_dir: str | Path) -> dict:
 
 
 def load_run_study(run_dir: str | Path, **kwargs) -> optuna.Study:
-    from evo_opt.search.storage import open_storage  # also the storages Optuna's URLs do not name (journal:<file>)
-
     record = run_record(run_dir)
     return optuna.load_study(study_name=record["study"], storage=open_storage(record["storage"]), **kwargs)
 
@@ -79,6 +78,7 @@ def study_bank(policy, task: str, n_episodes: int, run_dir, study, log=print):
     """A search's open-loop bank (:class:`~evo_opt.search.fidelity.ObservationBank`): recorded once (``n_episodes``
     uncached rollouts from :data:`~evo_opt.search.fidelity.BANK_SEED_START`), kept in the run folder and uploaded as an
     artifact of the study; a resumed search reads it back."""
+    # imported here: run_folder loads without torch, so the commands importing it start fast
     from evo_opt.search.fidelity import BANK_SEED_START, ObservationBank
 
     path = Path(run_dir) / f"openloop_bank_{n_episodes}.npz"

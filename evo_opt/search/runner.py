@@ -9,7 +9,6 @@ folder ``runs/<study>-<sampler>/``. Rerunning the same command resumes the study
 from __future__ import annotations
 
 import logging
-import math
 import sys
 import time
 import warnings
@@ -17,48 +16,26 @@ from pathlib import Path
 
 import numpy as np
 import optuna
-from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-import evo_opt.samplers as samplers_pkg
-import evo_opt.studies as studies_pkg
-
-
-CONF = Path(__file__).parents[1] / "conf"  # Hydra's primary configs (config, frontier) and the acceptance group
-
-
-def _register_groups() -> None:
-    """``studies/*.yaml`` become the ``study`` group, ``samplers/*.yaml`` the ``sampler`` group (a name starting with
-    ``_`` is a base that presets compose from through their defaults list, not a choice)."""
-    store = ConfigStore.instance()
-    for group, package in (("study", studies_pkg), ("sampler", samplers_pkg)):
-        for path in sorted(Path(package.__path__[0]).glob("*.yaml")):
-            store.store(group=group, name=path.stem, node=OmegaConf.load(path))
-
-
-_register_groups()
-
-
-def choices(folder: Path) -> list[str]:
-    """The names a group's folder offers (its bases, ``_*.yaml``, left out)."""
-    return sorted(p.stem for p in folder.glob("*.yaml") if not p.stem.startswith("_"))
-
-
-def study_preset(name: str, acceptance: str = "paper") -> DictConfig:
-    """Study preset ``name`` as the command lines compose it (its defaults list applied, ``acceptance``'s protocol
-    noise set)."""
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        return compose(config_name="config", overrides=[f"study={name}", f"acceptance={acceptance}"]).study
+from evo_opt.common.paired import confidence_text, percent_bounds
+from evo_opt.common.workers import threads_setting, use_threads
+from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, stop_record, verifications
+from evo_opt.objectives.openloop_pruner import OpenLoopPruner
+from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
+from evo_opt.policy.schedule import SOLVERS, Schedule, unit_name
+from evo_opt.samplers.encodings import ENCODINGS
+from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, trial_generation
+from evo_opt.search.dashboard import LiveDashboard
+from evo_opt.search.results import matching_evaluation
+from evo_opt.search.run_folder import default_storage, study_bank, this_command, write_run_record
+from evo_opt.search.seeds import enqueue_seeds, screened_seeds, seed_schedules
+from evo_opt.search.settings import check_run_settings, check_study_settings
+from evo_opt.search.storage import adopt_shared_evaluations, check_resumable, open_storage, recover_trials, wait_for_running
+from evo_opt.sim.tasks import check_policy_fits, get_task
 
 
 def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np.ndarray | None):
-    from evo_opt.policy.schedule import Schedule
-    from evo_opt.samplers.encodings import ENCODINGS
-    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
-    from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
-
     s = cfg.sampler
     n_units = 3 * n_layers
     required = Schedule.required_items(n_layers, n_steps)
@@ -90,85 +67,6 @@ def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np
     raise ValueError(f"unknown sampler {algorithm!r}")
 
 
-def seed_schedules(specs, policy, m: int, k: int) -> list[tuple]:
-    """The preset's seed schedules, as (spec, Schedule): ``uniform`` is the EfficientVLA schedule at the study's M;
-    ``uniform:M``, ``random:K[:seed]`` and schedule files are read as by ``evaluate --schedule``, a generated one on
-    the search's lattice. Each must have the study's K and lattice."""
-    from evo_opt.policy.schedule import GENERATED, Schedule, lattice_name
-
-    pc, solver = policy.config, policy.schedule_solver
-    n_steps = pc.num_inference_steps
-    schedules = []
-    for spec in map(str, specs):
-        text = f"uniform:{m}" if spec == "uniform" else spec
-        if solver and text.partition(":")[0] in GENERATED and "@" not in text:
-            text += f"@{solver}:{n_steps}"
-        schedule = Schedule.from_spec(text, pc.n_layer, n_steps)
-        if schedule.k != k:
-            raise ValueError(f"seed schedule {spec!r} has K={schedule.k}, the study has K={k}")
-        if (schedule.n_layers, schedule.n_steps, schedule.solver) != (pc.n_layer, n_steps, solver):
-            raise ValueError(f"seed schedule {spec!r} is on the lattice {schedule.n_layers} layers x "
-                             f"{schedule.lattice_name()}, the search on {pc.n_layer} layers x {lattice_name(n_steps, solver)}")
-        schedules.append((spec, schedule))
-    return schedules
-
-
-def enqueue_seeds(study: optuna.Study, seeds: list, verify: int = 0, log=print) -> None:
-    """Enqueue each seed schedule that no trial of the study holds yet, whatever the sampler: all of them as a new
-    study's first trials; in a resumed one only those that changed (a frontier rung whose rung above was accepted
-    anew). The first ``verify`` seeds get a formal evaluation whatever their quick score."""
-    from evo_opt.objectives.trial_schedule import VERIFY_KEY, schedule_of, seed_attrs
-
-    held = {s.signature() for t in study.get_trials(deepcopy=False) if (s := schedule_of(t)) is not None}
-    new = []
-    for i, (spec, schedule) in enumerate(seeds):
-        if schedule.signature() not in held:
-            held.add(schedule.signature())
-            new.append(spec)
-            study.enqueue_trial({}, user_attrs=seed_attrs(schedule, f"seed {spec}", **({VERIFY_KEY: True} if i < verify else {})))
-    if new:
-        if "seed_schedules" in study.user_attrs:
-            log(f"study {study.study_name}: {len(new)} seed schedule(s) new to it enqueued ({', '.join(new)})")
-        study.set_user_attr("seed_schedules", [*study.user_attrs.get("seed_schedules", []), *new])
-
-
-SCREEN_KEY = "openloop_screen"
-
-
-def screened_seeds(study: optuna.Study, policy, bank, m: int, n: int, keep: int, seed: int, log=print) -> list[tuple]:
-    """Multi-fidelity seeds (``openloop.screen``): ``n`` schedules drawn from the step spaces (half shared warps, half
-    shared step sets, ``samplers/encodings.py``), ranked by their open-loop error on ``bank``, the ``keep`` best as
-    (spec, Schedule). The ranking is kept in the study, so a resumed search draws and scores nothing again."""
-    from tqdm import tqdm
-
-    from evo_opt.samplers.encodings import StepSetEncoding, StepWarpEncoding
-    from evo_opt.policy.schedule import Schedule
-
-    pc, solver = policy.config, policy.schedule_solver  # the search's lattice
-    n_layers, n_steps = pc.n_layer, pc.num_inference_steps
-    stored = study.user_attrs.get(SCREEN_KEY)
-    if stored is None:
-        lattice = (3 * n_layers * n_steps, 3 * n_layers * m, Schedule.required_items(n_layers, n_steps))
-        warp, steps = StepWarpEncoding(*lattice), StepSetEncoding(*lattice)
-        rng = np.random.default_rng([seed, 43])
-        low, high = np.log(warp.WARP_RANGE)
-        drawn = list(dict.fromkeys(  # the distinct ones, in the order drawn
-            tuple(warp.decode(*np.exp(rng.uniform(low, high, 2))) if i % 2 == 0
-                  else steps.decode(rng.integers(1, n_steps, m - 1))) for i in range(n)))
-        log(f"open-loop screen: {len(drawn)} distinct schedules of {n} drawn, ranked by their open-loop error ...")
-        start = time.perf_counter()
-        errors = [bank.error(policy, Schedule.from_items(items, n_layers, n_steps, solver=solver))
-                  for items in tqdm(drawn, desc="open-loop screen", disable=None)]
-        order = np.argsort(errors, kind="stable")[:keep]
-        stored = {"drawn": n, "distinct": len(drawn), "seconds": time.perf_counter() - start,
-                  "errors": sorted(map(float, errors)), "best": [[float(errors[i]), list(drawn[i])] for i in order]}
-        study.set_user_attr(SCREEN_KEY, stored)
-        log(f"open-loop screen: {stored['seconds']:.0f} s; the {len(order)} best errors "
-            f"{errors[order[0]]:.3g} .. {errors[order[-1]]:.3g} are enqueued")
-    return [(f"openloop screen #{i} (error {e:.3g})", Schedule.from_items(items, n_layers, n_steps, solver=solver))
-            for i, (e, items) in enumerate(stored["best"])]
-
-
 class ProgressPrinter:
     """One line per finished trial: number, evaluated schedules against the cap, generation, score,
     best so far, q_base and the target, formal checks, elapsed time and an estimate of the time left."""
@@ -178,9 +76,6 @@ class ProgressPrinter:
         self.first_done: int | None = None  # evaluated schedules when this process finished its first trial
 
     def __call__(self, study: optuna.Study, trial) -> None:
-        from evo_opt.objectives.early_stopping import Q_BASE, verifications
-        from evo_opt.samplers.fixed_cardinality import trial_generation
-
         gen = trial_generation(trial)
         gen = "-" if gen is None else gen
         value = "pruned (duplicate)" if trial.value is None else f"{trial.value:.3f}"
@@ -216,47 +111,15 @@ class Interrupted(Exception):
     """Ctrl-C: what was interrupted, said in one line (the CLIs exit 130 without a traceback)."""
 
 
-def check_run_settings(cfg: DictConfig) -> None:
-    """The run's own numbers (outside the preset), before any work: ValueError (one line) naming the first bad one."""
-    for name, value, expected, ok in (
-            ("n_jobs", cfg.n_jobs, "a positive integer or -1 (one thread per core)",
-             isinstance(cfg.n_jobs, int) and not isinstance(cfg.n_jobs, bool) and (cfg.n_jobs >= 1 or cfg.n_jobs == -1)),
-            ("seed", cfg.seed, "an integer >= 0", isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool) and cfg.seed >= 0)):
-        if not ok:
-            raise ValueError(f"{name}={value!r}: expected {expected}")
-    check_runs_dir(cfg.runs_dir)
-
-
-def check_runs_dir(runs_dir) -> None:
-    """``runs_dir`` can hold the run's folder (made where missing): ValueError (one line) if not."""
-    from argparse import ArgumentTypeError
-
-    from evo_opt.common.arguments import folder_to_make
-
-    try:
-        folder_to_make(str(runs_dir))
-    except ArgumentTypeError as exc:
-        raise ValueError(f"runs_dir={runs_dir}: {exc}") from None
-
-
 def search(cfg: DictConfig, log=print) -> dict:
     check_study_settings(cfg.study)  # before the imports: bad input is told in seconds, not after torch loads
     check_run_settings(cfg)
+    # imported here: runner loads without torch, so the commands importing it start fast
     from evo_opt.policy.checkpoint import load_any_policy, weights_digest
-    from evo_opt.sim.tasks import check_policy_fits, get_task
-    from evo_opt.search.dashboard import LiveDashboard
     from evo_opt.search.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
-    from evo_opt.search.results import matching_evaluation
-    from evo_opt.search.run_folder import default_storage, study_bank, this_command, write_run_record
-    from evo_opt.search.storage import (adopt_shared_evaluations, check_resumable, open_storage, recover_trials,
-                                 wait_for_running)
     from evo_opt.search.study_report import publish_files, write_study_report
-    from evo_opt.policy.schedule import SOLVERS, unit_name
-    from evo_opt.common.workers import threads_setting, use_threads
-    from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
     from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedAcceptance, PairedScreen, PairedSettings
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
-    from evo_opt.objectives.openloop_pruner import OpenLoopPruner
 
     acceptance = OmegaConf.to_container(cfg.acceptance)
     paired = PairedSettings(**{k: v for k, v in acceptance.items() if k != "name"}) if acceptance["name"] == "paired" else None
@@ -380,55 +243,6 @@ def search(cfg: DictConfig, log=print) -> dict:
     return summary
 
 
-def check_study_settings(study: DictConfig) -> None:
-    """The preset's numbers, before any work or any study is created: ValueError (one line) naming the first bad one."""
-    def integer(value, low: int) -> bool:
-        return isinstance(value, int) and not isinstance(value, bool) and value >= low
-
-    checks = [("max_evaluations", study.max_evaluations, "a positive integer or null",
-               study.max_evaluations is None or integer(study.max_evaluations, 1)),
-              ("delta_acc", study.delta_acc, "a finite number",
-               isinstance(study.delta_acc, (int, float)) and not isinstance(study.delta_acc, bool) and math.isfinite(study.delta_acc)),
-              ("verify_seeds", study.get("verify_seeds", 0), "an integer >= 0", integer(study.get("verify_seeds", 0), 0))]
-    prior = study.get("prior") or {}
-    for name in ("episodes", "max_queries"):
-        if name in prior:
-            checks.append((f"prior.{name}", prior[name], "a positive integer", integer(prior[name], 1)))
-    if "metric" in prior:
-        from evo_opt.search.redundancy import METRICS
-
-        checks.append(("prior.metric", prior["metric"], f"one of {', '.join(METRICS)}", prior["metric"] in METRICS))
-    p = study.protocol
-    from evo_opt.common.arguments import MAX_EPISODES
-
-    for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
-        checks.append((f"protocol.{name}", p[name], f"a positive integer up to {MAX_EPISODES}",
-                       integer(p[name], 1) and p[name] <= MAX_EPISODES))
-    for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers", "confirm_episodes", "confirm_seed_start"):
-        value = p.get(name, 0)
-        checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
-    noise = p.get("noise", "batch")
-    checks.append(("protocol.noise", noise, "batch or episode", noise in ("batch", "episode")))
-    batch = p.get("batch_size")
-    checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
-    top = p.get("confirm_top", 3)
-    checks.append(("protocol.confirm_top", top, "a positive integer", integer(top, 1)))
-    chunks = p.get("formal_chunks", 1)
-    checks.append(("protocol.formal_chunks", chunks, f"a positive integer that divides formal_episodes ({p.formal_episodes})",
-                   integer(chunks, 1) and integer(p.formal_episodes, 1) and p.formal_episodes % chunks == 0))
-    for name, value, expected, ok in checks:
-        if not ok:
-            raise ValueError(f"study.{name}={value!r}: expected {expected}")
-    from evo_opt.sim.env_groups import check_episode_steps
-    from evo_opt.sim.tasks import get_task
-
-    task = get_task(study.task)  # an unknown task is told as such, outside the protocol's prefix
-    try:
-        check_episode_steps(task, p.get("max_episode_steps"))
-    except ValueError as exc:
-        raise ValueError(f"study.protocol.{exc}") from None
-
-
 def outcome(s: dict, run_dir: Path) -> str:
     """The run's last line: what it found and where the report is."""
     where = f"report: {run_dir / 'summary.md'}"
@@ -446,8 +260,6 @@ def outcome(s: dict, run_dir: Path) -> str:
 
 def paired_outcome(s: dict, found: str, where: str) -> str:
     """The last line under acceptance=paired: certified or not, retained % [bounds] and the episodes spent."""
-    from evo_opt.common.paired import confidence_text, percent_bounds
-
     a = s["acceptance"]
     spent = sum(v["decision"]["episodes"] for v in s["verifications"])
     held = s.get("held_out")
@@ -467,18 +279,6 @@ def paired_outcome(s: dict, found: str, where: str) -> str:
     return (f"not certified: {s.get('screens_passed', 0)} of {s['evaluated_schedules']} screened schedules passed the screen "
             f"({s.get('screen_episodes', 0)} paired episodes), {len(s['verifications'])} certificate(s) ({spent} paired "
             f"episodes); best trial {s['best_trial']} ({shown}): {found}{held}; {where}")
-
-
-def check_groups(argv: list[str]) -> None:
-    """One-line errors for unknown presets or samplers, before Hydra's multi-line ones."""
-    known = {"study": studies_pkg, "sampler": samplers_pkg, "acceptance": CONF / "acceptance"}
-    for arg in argv:
-        group, _, name = arg.partition("=")
-        if group in known and name:
-            folder = known[group] if isinstance(known[group], Path) else Path(known[group].__path__[0])
-            names = choices(folder)
-            if name not in names:
-                sys.exit(f"error: unknown {group} {name!r}; choose one of: {', '.join(names)}")
 
 
 def run_job(job, cfg: DictConfig) -> None:

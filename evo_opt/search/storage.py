@@ -12,6 +12,9 @@ import time
 import optuna
 from optuna.trial import TrialState
 
+from evo_opt.common.workers import this_process, worker_alive
+from evo_opt.objectives.trial_schedule import ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
+
 
 def open_storage(url: str) -> optuna.storages.BaseStorage:
     """An RDB storage with heartbeats (a worker that dies mid-trial has its trial re-queued once),
@@ -97,9 +100,8 @@ def recover_trials(study: optuna.Study, log=print, unclaimed_after_s: float = UN
     the schedule of every trial so failed or stopped by Ctrl-C that no later trial retries yet, so a resumed search
     loses no schedule and none stays RUNNING. (Another host's dead worker: Optuna's heartbeat fails its trial after
     the storage's grace period and enqueues it again.)"""
-    from evo_opt.common.workers import worker_alive
+    # imported here: storage loads without torch, so the commands importing it start fast
     from evo_opt.objectives.rollout import INTERRUPTED_KEY, RETRY_OF_KEY, WORKER_KEY
-    from evo_opt.objectives.trial_schedule import ORIGIN_KEY, VERIFY_KEY, schedule_of, seed_attrs
 
     storage, now = study._storage, datetime.datetime.now()
     for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
@@ -137,8 +139,6 @@ def _claim_retry(study: optuna.Study, number: int, settle_s: float = RETRY_SETTL
     moment (32 workers: up to 13 queued it, 2026-12-24), the one whose claim stands after ``settle_s``. A storage
     offers no compare-and-set, but the last claim written wins and every claim written within ``settle_s`` of another
     is read by it; a claim whose process has ended is taken over."""
-    from evo_opt.common.workers import this_process, worker_alive
-
     key, me = f"retry_claim:{number}", this_process()
     held = study.user_attrs.get(key)
     if held is not None and held != me and worker_alive(held) is not False:
@@ -151,7 +151,7 @@ def _claim_retry(study: optuna.Study, number: int, settle_s: float = RETRY_SETTL
 def wait_for_running(study: optuna.Study, log=print, poll_s: float = 5.0, unclaimed_after_s: float = UNCLAIMED_AFTER_S) -> None:
     """Before the report: wait while other workers still evaluate trials of the study (this host's: while their
     process lives; another host's: until the trial ends or its heartbeat goes stale), failing dead ones."""
-    from evo_opt.common.workers import this_process
+    # imported here: storage loads without torch, so the commands importing it start fast
     from evo_opt.objectives.rollout import WORKER_KEY
 
     said = False
@@ -181,6 +181,7 @@ def adopt_shared_evaluations(study: optuna.Study, storage, settings: dict, log=p
     """Copy q_base, the prior and the uncached final evaluation from another study in the same storage
     that computed them for the same weights, task and protocol (the prior: the same lattice and prior
     settings), so comparing samplers or descending a frontier ladder pays for them once."""
+    # imported here: storage loads without torch, so the commands importing it start fast
     from evo_opt.search.redundancy import PRIOR_ATTR
 
     def stored(study_id: int, name: str):  # the prior is a system attribute, the rest user attributes

@@ -78,6 +78,7 @@ def run_batch(policy, task, Expert, args, first: int, n: int):
     """Episodes ``first .. first + n - 1`` in lockstep on the evaluator's loop (one batched policy call
     per chunk; noise seed: the batch's first reset seed) and their expert takeovers; randomness from
     (seed, first) and (seed, i, chunk) only."""
+    # imported here: dagger loads without torch, so the commands importing it start fast
     from evo_opt.sim.evaluate import LockstepEvaluator
 
     seeds = [episode_seed(args.seed, i) for i in range(first, first + n)]

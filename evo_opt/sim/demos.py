@@ -29,6 +29,9 @@ import numpy as np
 from tqdm import tqdm
 
 from evo_opt.common.files import write_atomically
+from evo_opt.sim.tasks import get_task
+from evo_opt.sim.tasks.pusht_expert import PushTExpert
+from evo_opt.sim.tasks.robosuite_experts import EXPERTS
 
 SEED_STRIDE = 100000
 NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second
@@ -89,8 +92,6 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
     per step), while the dataset records the expert's clean action. The policy thus sees states
     off the expert's own path, labelled with how the expert recovers from them.
     """
-    from evo_opt.sim.tasks import get_task
-
     task = task or get_task("pusht")
     obs, _ = env.reset(seed=int(reset_seed))
     expert.reset(env)
@@ -133,11 +134,7 @@ def expert_for(name: str):
     simulator's state)."""
     name = name.removesuffix("_image")
     if name == "pusht":
-        from evo_opt.sim.tasks.pusht_expert import PushTExpert
-
         return PushTExpert
-    from evo_opt.sim.tasks.robosuite_experts import EXPERTS
-
     if name not in EXPERTS:
         raise ValueError(f"no scripted expert for task {name!r}")
     return EXPERTS[name]
@@ -145,8 +142,6 @@ def expert_for(name: str):
 
 def _make_task(name: str):
     """(task, expert class) for a task that has a scripted expert."""
-    from evo_opt.sim.tasks import get_task
-
     return get_task(name), expert_for(name)
 
 

@@ -36,6 +36,7 @@ from evo_opt.policy.diffusion import DiffusionPolicy, PolicyConfig
 from evo_opt.policy.vision import hybrid_fields
 from evo_opt.sim.data import EpisodeWindows
 from evo_opt.sim.demos import load_many
+from evo_opt.sim.evaluate import evaluate
 from evo_opt.sim.tasks import get_task
 
 # Sizes for CPU training: the paper's architecture (8 layers x SA/CA/FFN, 100 DDPM steps) at
@@ -157,8 +158,6 @@ def train(args) -> Path:
             eval_result = None
             ema_policy = checkpoint()
             if args.eval_episodes and task:
-                from evo_opt.sim.evaluate import evaluate
-
                 res = evaluate(ema_policy, task, n_episodes=args.eval_episodes, progress=False)
                 eval_result = {k: res[k] for k in ("mean_score", "success_rate", "wall_time_s")}
                 log.write(json.dumps({"step": step, "eval": eval_result}) + "\n")
