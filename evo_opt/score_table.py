@@ -4,7 +4,8 @@ more policies under one protocol, as a Markdown table and JSON (:mod:`evo_opt.an
 from __future__ import annotations
 
 import sys
-from concurrent.futures import ProcessPoolExecutor
+
+from joblib import Parallel, delayed
 
 from evo_opt.analysis.score_table import markdown, schedule_for, score
 from evo_opt.common.arguments import Parser, count, episodes, output_file, positive_int
@@ -20,7 +21,7 @@ def main(argv=None) -> int:
                         help="full, uniform:M, steps:t1,t2,..., random:K[:seed] or a schedule file; repeatable (a row each)")
     parser.add_argument("--episodes", type=episodes, default=50)
     parser.add_argument("--seed-start", type=count, default=200000, help="first reset seed (default: the formal seeds)")
-    parser.add_argument("--jobs", type=positive_int, default=1, help="evaluations at a time, each its own process")
+    parser.add_argument("--jobs", type=positive_int, default=1, help="evaluations at a time (joblib processes; 1: one after another in this process)")
     parser.add_argument("--threads", type=positive_int, default=1, help="torch threads per evaluation")
     parser.add_argument("--out", type=output_file, help="write the scores here as JSON")
     args = parser.parse_args(argv)
@@ -35,12 +36,12 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     cells = [(c, s) for s in args.schedule for c in args.checkpoint]
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(score, c, s, args.episodes, args.seed_start, args.threads) for c, s in cells]
-        rows = []
-        for (c, s), future in zip(cells, futures):
-            rows.append(future.result())
-            print(f"{s} on {c}: {rows[-1]['mean_score']:.3f} ({rows[-1]['wall_time_s']:.0f} s)", file=sys.stderr, flush=True)
+    rows = []  # --jobs evaluations at a time, in the order given
+    results = Parallel(n_jobs=args.jobs, return_as="generator")(
+        delayed(score)(c, s, args.episodes, args.seed_start, args.threads) for c, s in cells)
+    for (c, s), row in zip(cells, results):
+        rows.append(row)
+        print(f"{s} on {c}: {row['mean_score']:.3f} ({row['wall_time_s']:.0f} s)", file=sys.stderr, flush=True)
     print(markdown(rows, args.checkpoint, args.schedule, args.episodes, args.seed_start), end="")
     if args.out:
         write_json(args.out, {"episodes": args.episodes, "seed_start": args.seed_start, "noise_seed": 0, "rows": rows})

@@ -20,12 +20,11 @@ episodes are kept. The npz holds
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
-from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
+from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from evo_opt.common.files import write_atomically
@@ -168,13 +167,13 @@ def expert_episodes(args) -> tuple[list[dict], list[dict]]:
     successful ones (none with ``args.eval_only``) and every episode's record, in episode order whatever the workers."""
     kept, stats = [], []
     jobs = [(args, i) for i in range(args.episodes)]
-    with multiprocessing.get_context("spawn").Pool(args.workers) if args.workers > 1 else nullcontext() as pool:
-        results = pool.imap(_episode_job, jobs) if pool else map(_episode_job, jobs)
-        bar = tqdm(results, total=args.episodes, desc=f"{args.task} expert", dynamic_ncols=True)
-        for ep in bar:  # in episode order whatever the number of workers: the file is reproducible
-            stats.append({"seed": ep["seed"], "success": ep["success"], "steps": ep["steps"],
-                          "max_progress": round(ep["max_progress"], 4), "noisy": ep["noisy"]})
-            if ep["success"] and not args.eval_only:
-                kept.append(ep)
-            bar.set_postfix(succ=f"{sum(s['success'] for s in stats)}/{len(stats)}")
+    # joblib's loky processes (each keeps its env between episodes); one worker plays in this process
+    results = Parallel(n_jobs=args.workers, return_as="generator")(delayed(_episode_job)(job) for job in jobs)
+    bar = tqdm(results, total=args.episodes, desc=f"{args.task} expert", dynamic_ncols=True)
+    for ep in bar:  # in episode order whatever the number of workers: the file is reproducible
+        stats.append({"seed": ep["seed"], "success": ep["success"], "steps": ep["steps"],
+                      "max_progress": round(ep["max_progress"], 4), "noisy": ep["noisy"]})
+        if ep["success"] and not args.eval_only:
+            kept.append(ep)
+        bar.set_postfix(succ=f"{sum(s['success'] for s in stats)}/{len(stats)}")
     return kept, stats
