@@ -22,7 +22,7 @@ import numpy as np
 
 from evo_opt.common import paired
 
-# full precision's formal score of each shipped policy (docs/RESULTS.md, q_base on the formal seeds)
+# full precision's formal score of each shipped policy (docs/results_frontiers.md, q_base on the formal seeds)
 SUCCESS_TASKS = {"lift": 0.96, "can": 0.90, "square": 0.58}
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 EVO = ("evo", "evo_ddim", "evo_auto")  # a cache schedule searched by EVO, on whichever lattice
 GOAL = 1.2
+POLICIES = ("pusht_v", "pusht", "lift", "can", "square")
 
 
 def rank(p: dict) -> tuple:
@@ -44,15 +45,12 @@ def cell(p: dict | None, full: dict) -> str:
             + (f", final {final['mean_score']:.3f} ± {final['std_across_groups']:.3f}" if final else ""))
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--results", default="docs/results")
-    parser.add_argument("--policies", nargs="+", default=["pusht_v", "pusht", "lift", "can", "square"])
-    parser.add_argument("--out", required=True)
-    args = parser.parse_args(argv)
+def table(results: Path, policies) -> tuple[str, list[str], dict]:
+    """The Markdown table (a row per method, a column per policy), a verdict line per policy, and per policy the
+    cheapest EVO point against the best other method's ({policy: (evo, other, ratio)})."""
     methods = ("evo", "evo_ddim", "evo_auto", "efficientvla", "bac", "ddim", "dpm++2m", "dpm++3m", "unipc")
-    rows, verdicts = [], []
-    tables = {name: cheapest(Path(args.results) / f"{name}_frontier") for name in args.policies}
+    rows, verdicts, ratios = [], [], {}
+    tables = {name: cheapest(results / f"{name}_frontier") for name in policies}
     for method in methods:
         if any(method in best for best, _ in tables.values()):
             rows.append(f"| {method} | " + " | ".join(cell(best.get(method), full) for best, full in tables.values()) + " |")
@@ -63,12 +61,22 @@ def main(argv=None) -> int:
             verdicts.append(f"- `{name}`: EVO {'none' if evo is None else evo['key']}, others "
                             f"{'none' if other is None else other['key']}: no ratio")
             continue
-        ratio = other["gflops"] / evo["gflops"]
+        ratio = ratios[name] = other["gflops"] / evo["gflops"]
         found = f", found in {evo['evaluations']} evaluated schedules" if evo.get("evaluations") is not None else ""
         verdicts.append(f"- `{name}`: EVO's cheapest {evo['key']} ({evo['gflops']:.4f} GFLOP{found}) against {other['key']} "
                         f"({other['gflops']:.4f}): {ratio:.2f}x, goal >= {GOAL}x {'met' if ratio >= GOAL else 'not met'}")
     head = "| method | " + " | ".join(f"`{n}`" for n in tables) + " |"
-    text = "\n".join([head, "|---" * (len(tables) + 1) + "|", *rows, "", *verdicts]) + "\n"
+    return "\n".join([head, "|---" * (len(tables) + 1) + "|", *rows]) + "\n", verdicts, ratios
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", default="docs/results")
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES))
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    markdown, verdicts, _ = table(Path(args.results), args.policies)
+    text = "\n".join([markdown, *verdicts]) + "\n"
     Path(args.out).write_text(text)
     print(text, end="")
     return 0

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The method comparison of docs/RESULTS.md for one policy at one M: final-protocol scores (3 x 50) of
+# The method comparison of docs/results_<task>.md for one policy at one M: final-protocol scores (3 x 50) of
 # full precision, EfficientVLA, BAC, a searched schedule (EVO, when given) and DDIM at matched FLOPs,
 # the schedule table, the single-unit stress test; then the paper's latency protocol for each method.
 # Outputs in RESULTS/POLICY_mM_methods (RESULTS default runs/results). After a search, `python -m

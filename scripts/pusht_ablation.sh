@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The ablation searches of docs/RESULTS.md on the Push-T M=8 preset, two at a time, one torch thread
+# The ablation searches of docs/results_pusht.md on the Push-T M=8 preset, two at a time, one torch thread
 # each; then the ablation table (search steps to target, evaluation hours, final 3 x 50) beside the
 # EVO, Random and TPE searches of scripts/pusht_search.sh, under RESULTS (default runs/results).
 #   bash scripts/pusht_ablation.sh [extra hydra overrides, e.g. study.max_evaluations=100]

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Evaluations to target on one rung of a frontier (docs/RESULTS.md): EVO, Random and TPE with 3 search
+# Evaluations to target on one rung of a frontier (docs/results_frontiers.md): EVO, Random and TPE with 3 search
 # seeds each, under the same cap, in one storage (q_base and the prior paid once), one search at a time with
 # one torch thread, each stopping at its first accepted schedule; then the table (median and range over the
 # seeds) under RESULTS (default runs/results). The searches' storage is a journal file beside their run folders

@@ -1,7 +1,7 @@
 """The speed–quality frontier: the ladder's descent, the CLI end to end, resume, the frontier JSON's schema.
 
 The CLI runs on a tiny untrained Push-T policy with 2-episode protocols; the searches themselves
-(real policies, real protocols) are in docs/RESULTS.md, not here.
+(real policies, real protocols) are in docs/results_frontiers.md, not here.
 """
 
 import json

@@ -112,7 +112,7 @@ def test_lift_scene_is_the_same_in_every_process(lift):
 
 def test_shipped_lift_policy_in_the_evaluator_with_workers():
     """The batched evaluator on robosuite: 2 env worker processes, 2 envs refilled for 3 episodes,
-    the shipped Lift policy (uncached, sampled with DDIM at 8 steps, which keeps its score: docs/RESULTS.md,
+    the shipped Lift policy (uncached, sampled with DDIM at 8 steps, which keeps its score: docs/results_lift.md,
     Lift's frontier, and costs the test an eighth of the denoising); deterministic when repeated."""
     from evo_opt.policy.checkpoint import load_policy
     from evo_opt.sim.evaluate import LockstepEvaluator, evaluate
