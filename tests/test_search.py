@@ -895,3 +895,81 @@ def test_the_acceptance_threshold_on_real_rollouts_of_a_trained_policy():
         assert decided[delta_acc][1][0] == pytest.approx(q_base, abs=1e-3)  # the full schedule plays q_base's episodes
         assert decided[delta_acc][0][0] < q_base - 0.01 and not decided[delta_acc][0][1]  # step 0 only: far below
     assert decided[0.01][1][1] and not decided[-0.01][1][1]  # the full schedule: accepted below q_base, not above
+
+
+SAMPLER_PRESETS = pathlib.Path(__file__).parents[1] / "samplers"
+
+
+def composed(*overrides: str):
+    from hydra import compose, initialize_config_dir
+
+    from evo_opt.search.settings import CONF
+
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        return compose(config_name="config", overrides=["study=pusht_m8", *overrides])
+
+
+def first_draws(sampler, encoding, n: int = 6) -> list:
+    """The schedules ``sampler`` proposes for ``n`` trials of a fresh study (through ``encoding`` for a stock sampler)."""
+    study = optuna.create_study(sampler=sampler)
+    drawn = []
+    for _ in range(n):
+        trial = study.ask()
+        items = sampler.propose(trial) if encoding is None else encoding.suggest(trial)
+        drawn.append(list(items))
+        study.tell(trial, float(sum(items)))
+    return drawn
+
+
+@pytest.mark.parametrize("name", choices(SAMPLER_PRESETS))
+def test_each_sampler_preset_builds_the_sampler_its_options_say(name):
+    """A preset's sampler is built by Hydra's instantiate from its ``build`` block: it draws what the sampler built by
+    hand from the preset's options and the run's seed draws, a command-line option reaches it, and a study stores the
+    options, not the build."""
+    from evo_opt.samplers.encodings import ENCODINGS
+    from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
+    from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
+    from evo_opt.search.runner import make_sampler, sampler_settings
+
+    cfg = composed(f"sampler={name}", "seed=7")
+    s, n_layers, n_steps = cfg.sampler, 2, 10
+    k = 3 * n_layers * cfg.study.refreshes_per_unit  # the budget the block-wise quota needs
+    prior = np.random.default_rng(0).random((3 * n_layers, n_steps))
+    built, encoding = make_sampler(cfg, k, n_layers, n_steps, prior)
+    required = Schedule.required_items(n_layers, n_steps)
+    if "encoding" in s:  # by hand: the stock Optuna sampler the preset names, with its options
+        stock = {"random": optuna.samplers.RandomSampler, "tpe": optuna.samplers.TPESampler,
+                 "nsga2": optuna.samplers.NSGAIISampler, "steps_nsga2": optuna.samplers.NSGAIISampler,
+                 "unit_warp_tpe": optuna.samplers.TPESampler, "warp_cmaes": optuna.samplers.CmaEsSampler,
+                 "warp_tpe": optuna.samplers.TPESampler}[name]
+        options = {key: s[key] for key in ("n_startup_trials", "multivariate", "population_size") if key in s}
+        by_hand, hand_encoding = stock(seed=7, **options), ENCODINGS[s.encoding](3 * n_layers * n_steps, k, required)
+    else:
+        options = {key: s[key] for key in ("population_size", "n_elites", "tournament_size", "crossover_prob",
+                                           "mutation_prob", "random_fraction", "prior_eps", "prior_gamma")}
+        by_hand = FixedCardinalityGASampler(n_items=3 * n_layers * n_steps, k=k, required=required, seed=7, n_steps=n_steps,
+                                            prior=prior.ravel(), aligned_rate=s.get("aligned_rate", 0.0),
+                                            aligned_fraction=s.get("aligned_fraction", 0.0), **options, **SAMPLER_KEYS,
+                                            **({"groups": np.repeat(np.arange(3 * n_layers), n_steps),
+                                                "group_quota": {b: cfg.study.refreshes_per_unit for b in range(3 * n_layers)}}
+                                               if s.block_wise else {}))
+        hand_encoding = None
+    assert type(built) is type(by_hand)
+    assert first_draws(built, encoding) == first_draws(by_hand, hand_encoding)
+    assert "build" not in sampler_settings(s) and sampler_settings(s)["name"] == name
+    if "population_size" in s:  # an option given on the command line reaches the built sampler
+        elites = ["sampler.n_elites=2"] if "n_elites" in s else []
+        smaller, _ = make_sampler(composed(f"sampler={name}", "sampler.population_size=4", *elites), k, n_layers, n_steps, prior)
+        assert getattr(smaller, "_population_size", None) == 4 or getattr(smaller, "population_size", None) == 4
+
+
+def test_a_study_stored_when_stock_samplers_named_their_class_resumes():
+    from evo_opt.search.runner import sampler_settings
+    from evo_opt.search.storage import check_resumable
+
+    now = {"study": {}, "sampler": sampler_settings(composed("sampler=warp_cmaes").sampler), "weights_sha256": "w",
+           "acceptance": {"name": "paper"}}
+    then = {**now, "sampler": {**now["sampler"], "algorithm": "cmaes"}}  # as stored before 2026-12-24
+    check_resumable(then, now, "study s", "checkpoints/pusht")
+    with pytest.raises(ValueError, match="n_startup_trials"):
+        check_resumable({**then, "sampler": {**then["sampler"], "n_startup_trials": 5}}, now, "study s", "checkpoints/pusht")

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import optuna
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from evo_opt.common.paired import confidence_text, percent_bounds
@@ -25,7 +27,7 @@ from evo_opt.objectives.openloop_pruner import OpenLoopPruner
 from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
 from evo_opt.policy.schedule import SOLVERS, Schedule, unit_name
 from evo_opt.samplers.encodings import ENCODINGS
-from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler, trial_generation
+from evo_opt.samplers.fixed_cardinality import trial_generation
 from evo_opt.search.dashboard import LiveDashboard
 from evo_opt.search.results import matching_evaluation
 from evo_opt.search.run_folder import default_storage, study_bank, this_command, write_run_record
@@ -36,35 +38,30 @@ from evo_opt.sim.tasks import check_policy_fits, get_task
 
 
 def make_sampler(cfg: DictConfig, k: int, n_layers: int, n_steps: int, prior: np.ndarray | None):
+    """The preset's sampler, built from its ``build`` block by Hydra's ``instantiate``, and the encoding a stock Optuna
+    sampler searches through (None for a sampler that proposes whole schedules, EVO's GA, which gets the lattice, K
+    and the prior here)."""
     s = cfg.sampler
     n_units = 3 * n_layers
     required = Schedule.required_items(n_layers, n_steps)
-    if s.name.startswith("evo"):
-        groups = quota = None
-        if s.block_wise:
-            groups = np.repeat(np.arange(n_units), n_steps)
-            quota = {b: cfg.study.refreshes_per_unit for b in range(n_units)}
-        sampler = FixedCardinalityGASampler(
-            n_items=n_units * n_steps, k=k, required=required, groups=groups, group_quota=quota,
-            population_size=s.population_size, n_elites=s.n_elites, tournament_size=s.tournament_size,
-            crossover_prob=s.crossover_prob, mutation_prob=s.mutation_prob, random_fraction=s.random_fraction,
-            prior=prior.ravel() if (prior is not None and s.use_prior) else None,
-            prior_eps=s.prior_eps, prior_gamma=s.prior_gamma, seed=cfg.seed, n_steps=n_steps,
-            aligned_rate=s.get("aligned_rate", 0.0), aligned_fraction=s.get("aligned_fraction", 0.0), **SAMPLER_KEYS,
-        )
-        return sampler, None
-    encoding = ENCODINGS[s.encoding](n_units * n_steps, k, required)
-    algorithm = s.get("algorithm", s.name)  # the stock Optuna sampler over the encoding
-    if algorithm == "random":
-        return optuna.samplers.RandomSampler(seed=cfg.seed), encoding
-    if algorithm == "tpe":
-        return optuna.samplers.TPESampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials,
-                                          multivariate=s.get("multivariate", False)), encoding
-    if algorithm == "nsga2":
-        return optuna.samplers.NSGAIISampler(seed=cfg.seed, population_size=s.population_size), encoding
-    if algorithm == "cmaes":
-        return optuna.samplers.CmaEsSampler(seed=cfg.seed, n_startup_trials=s.n_startup_trials), encoding
-    raise ValueError(f"unknown sampler {algorithm!r}")
+    if "encoding" in s:  # every point of the encoding decodes to K valid positions
+        try:
+            sampler = instantiate(s.build)
+        except InstantiationException as exc:  # Hydra names the target over lines; the cause is the error to tell
+            raise ValueError(str(exc.__cause__ or exc)) from None
+        return sampler, ENCODINGS[s.encoding](n_units * n_steps, k, required)
+    groups = quota = None
+    if s.block_wise:
+        groups = np.repeat(np.arange(n_units), n_steps)
+        quota = {b: cfg.study.refreshes_per_unit for b in range(n_units)}
+    return instantiate(s.build)(n_items=n_units * n_steps, k=k, required=required, groups=groups, group_quota=quota,
+                                prior=prior.ravel() if (prior is not None and s.use_prior) else None, n_steps=n_steps,
+                                **SAMPLER_KEYS), None
+
+
+def sampler_settings(sampler: DictConfig) -> dict:
+    """The sampler's settings as a study stores and compares them: its options, not ``build`` (made from them)."""
+    return {key: value for key, value in OmegaConf.to_container(sampler).items() if key != "build"}
 
 
 class ProgressPrinter:
@@ -166,7 +163,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     storage = open_storage(storage_url)
     run_dir.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
-    settings = {"study": OmegaConf.to_container(cfg.study), "sampler": OmegaConf.to_container(cfg.sampler),
+    settings = {"study": OmegaConf.to_container(cfg.study), "sampler": sampler_settings(cfg.sampler),
                 "seed": cfg.seed, "k": k, "weights_sha256": weights_digest(cfg.study.checkpoint), "acceptance": acceptance}
     if "settings" not in study.user_attrs:
         study.set_user_attr("settings", settings)

@@ -223,13 +223,16 @@ def settings_key(settings: dict, paths) -> list:
 def settings_as_now(stored: dict) -> dict:
     """Stored settings as this version names them: before the step-aligned operators became ``evo``'s default
     (2026-12-22), ``sampler=evo`` meant the paper's operators alone, today's ``evo_paper``; before 2026-12-24 there
-    was one acceptance, today's ``acceptance=paper``."""
+    was one acceptance, today's ``acceptance=paper``, and a stock sampler named its Optuna class in ``algorithm``
+    (today its ``build`` block, which no study stores)."""
     if "acceptance" not in stored:  # before 2026-12-24 every study used the paper's acceptance and its noise
         stored = {**stored, "acceptance": {"name": "paper"}}
         study = stored.get("study")
         if isinstance(study, dict) and isinstance(study.get("protocol"), dict) and "noise" not in study["protocol"]:
             stored["study"] = {**study, "protocol": {**study["protocol"], "noise": "batch"}}
     sampler = stored.get("sampler")
+    if isinstance(sampler, dict) and "algorithm" in sampler:  # before 2026-12-24 the stock sampler's name; now its build
+        stored = {**stored, "sampler": (sampler := {k: v for k, v in sampler.items() if k != "algorithm"})}
     if isinstance(sampler, dict) and sampler.get("name") == "evo" and "aligned_rate" not in sampler:
         stored = {**stored, "sampler": {**sampler, "name": "evo_paper", "aligned_rate": 0.0, "aligned_fraction": 0.0}}
     return stored
