@@ -99,24 +99,19 @@ def test_imports_inside_functions_keep_a_light_module_free_of_torch():
     assert proc.stdout.strip() == "False", proc.stderr[-2000:]
 
 
-def test_a_room_importing_a_room_above_breaks_the_layers(tmp_path):
+@pytest.mark.parametrize("module, breach, contract", [
+    ("policy.cache", "from evo_opt.search.storage import open_storage", "rooms are layers: each imports only the rooms below it"),
+    ("sim.evaluate", "from evo_opt.common.arguments import Parser",
+     "the commands parse the command lines: no room imports the argument checks"),
+], ids=["a room importing a room above", "a room parsing a command line"])
+def test_a_breaching_import_breaks_its_contract(tmp_path, module, breach, contract):
     tree = stage(tmp_path)
-    cache = tree / "evo_opt" / "policy" / "cache.py"
-    cache.write_text(cache.read_text() + "\nfrom evo_opt.search.storage import open_storage  # a breach\n")
+    path = tree / "evo_opt" / f"{module.replace('.', '/')}.py"
+    path.write_text(path.read_text() + f"\n{breach}  # a breach\n")
     proc = lint(tree)
     assert proc.returncode != 0
-    assert "rooms are layers: each imports only the rooms below it BROKEN" in proc.stdout
-    assert "evo_opt.policy.cache -> evo_opt.search.storage" in proc.stdout
-
-
-def test_a_room_parsing_a_command_line_breaks_the_commands_contract(tmp_path):
-    tree = stage(tmp_path)
-    evaluate = tree / "evo_opt" / "sim" / "evaluate.py"
-    evaluate.write_text(evaluate.read_text() + "\nfrom evo_opt.common.arguments import Parser  # a breach\n")
-    proc = lint(tree)
-    assert proc.returncode != 0
-    assert "the commands parse the command lines: no room imports the argument checks BROKEN" in proc.stdout
-    assert "evo_opt.sim.evaluate -> evo_opt.common.arguments" in proc.stdout
+    assert f"{contract} BROKEN" in proc.stdout
+    assert f"evo_opt.{module} -> {breach.split()[1]}" in proc.stdout
 
 
 def test_samplers_and_objectives_use_only_public_optuna_apis():
