@@ -55,7 +55,7 @@ def main() -> None:
     index, priority = IndexEncoding(N_ITEMS, K, REQUIRED), PriorityEncoding(N_ITEMS, K, REQUIRED)
     ga = FixedCardinalityGASampler(n_items=N_ITEMS, k=K, required=REQUIRED, seed=0)
     rows = [
-        ("GA sampler, user attr", 0, ga, ga.propose),
+        ("GA sampler, user attr", 0, ga, lambda t: t.user_attrs[ga.items_attr]),
         ("Random + index encoding", index.n_params, optuna.samplers.RandomSampler(seed=0), index.suggest),
         ("TPE + index encoding", index.n_params, optuna.samplers.TPESampler(seed=0, n_startup_trials=3), index.suggest),
         ("Random + priority encoding", priority.n_params, optuna.samplers.RandomSampler(seed=0), priority.suggest),

@@ -8,9 +8,8 @@ a schedule has hundreds of them and each param is a storage row.
 
 Who writes it:
 
-* a sampler that proposes whole schedules (the GA) is reached as ``trial.study.sampler`` and asked
-  ``propose(trial)``: it records its candidate on the live trial with ``Trial.set_user_attr`` under the
-  keys it was built with (:data:`SAMPLER_KEYS`) and returns it;
+* a sampler that proposes whole schedules (the GA) records its candidate in ``before_trial``, in the storage on
+  the trial, under the keys it was built with (:data:`SAMPLER_KEYS`), as Optuna's GA samplers record a generation;
 * with any other sampler (Random, TPE, NSGA-II) the objective draws the positions from an encoding's
   params and records them;
 * seeds and retries are enqueued with :func:`seed_attrs`, which the GA takes (repaired) as its proposal.
@@ -41,10 +40,9 @@ SAMPLER_KEYS = {"items_attr": ITEMS_KEY, "origin_attr": ORIGIN_KEY}  # how a pro
 
 
 def proposed_items(trial: optuna.Trial) -> list[int] | None:
-    """The schedule positions the study's sampler proposes for ``trial`` (recorded on it), else those it
-    was enqueued with; ``None`` when neither (then the objective draws them from an encoding)."""
-    propose = getattr(trial.study.sampler, "propose", None)
-    return trial.user_attrs.get(ITEMS_KEY) if propose is None else propose(trial)
+    """The schedule positions the study's sampler proposed for ``trial``, else those it was enqueued with (both
+    recorded on it); ``None`` when neither (then the objective draws them from an encoding)."""
+    return trial.user_attrs.get(ITEMS_KEY)
 
 
 def lattice_attr(n_layers: int, n_steps: int, solver: str | None) -> list:

@@ -1,8 +1,9 @@
 """A genetic sampler over subsets of exactly ``k`` of ``n_items`` (pure Optuna + numpy).
 
-The sampler draws each trial's candidate in ``before_trial``; the objective takes it with
-``trial.study.sampler.propose(trial)``, which records it on the trial (public ``Trial.set_user_attr``)
-as the user attribute ``items_attr`` (the sorted chosen item indices) and its origin as ``origin_attr``.
+The sampler draws each trial's candidate in ``before_trial`` and records it in the study's storage, on the trial,
+as the user attribute ``items_attr`` (the sorted chosen item indices) and its origin as ``origin_attr``, as Optuna's
+GA samplers record a trial's generation: the objective reads it from ``trial.user_attrs``, and every worker sharing
+the storage sees it at once.
 No Optuna params are used: thousands of params per trial are slow to store. An enqueued trial that
 carries ``items_attr`` is taken as the candidate, repaired to the constraints (seeds). Generations
 and parent populations live in storage (``BaseGASampler``), so many workers and resumed runs share them.
@@ -30,7 +31,7 @@ Example:
     >>> import optuna
     >>> sampler = FixedCardinalityGASampler(n_items=20, k=5, required=[0], population_size=4, n_elites=2, seed=0)
     >>> study = optuna.create_study(direction="maximize", sampler=sampler)
-    >>> study.optimize(lambda t: float(sum(sampler.propose(t))), n_trials=12)
+    >>> study.optimize(lambda t: float(sum(t.user_attrs[sampler.items_attr])), n_trials=12)
     >>> key = sampler.items_attr
     >>> key, all(len(t.user_attrs[key]) == 5 and 0 in t.user_attrs[key] for t in study.trials)
     ('FixedCardinalityGASampler:items', True)
@@ -109,7 +110,6 @@ class FixedCardinalityGASampler(BaseGASampler):
         self.crossover_prob, self.mutation_prob, self.random_fraction = crossover_prob, mutation_prob, random_fraction
         self.max_retries, self._seed = max_retries, seed
         self.items_attr, self.origin_attr = items_attr, origin_attr
-        self._proposals: dict[tuple[str, int], tuple[list[int], str | None]] = {}  # drawn, not yet taken
         if prior is not None:
             prior = np.asarray(prior, dtype=float)
             if prior.shape != (n_items,) or not np.all(np.isfinite(prior)) or prior.min() < 0:
@@ -146,18 +146,11 @@ class FixedCardinalityGASampler(BaseGASampler):
                     break
             else:
                 raise RuntimeError(f"no unseen candidate after {2 * self.max_retries} tries; the search space may be exhausted")
-        self._proposals[(study.study_name, trial.number)] = (items.tolist(), origin)
-
-    def propose(self, trial: optuna.Trial) -> list[int]:
-        """The candidate drawn for ``trial`` (a running trial of a study that uses this sampler), recorded on it."""
-        items, origin = self._proposals.pop((trial.study.study_name, trial.number))
-        trial.set_user_attr(self.items_attr, items)
-        if origin is not None:
-            trial.set_user_attr(self.origin_attr, origin)
-        return items
-
-    def after_trial(self, study, trial, state, values) -> None:
-        self._proposals.pop((study.study_name, trial.number), None)  # drawn but never taken (the objective failed first)
+        # in the storage, for every worker and a resumed run, and on the frozen trial the live trial reads its attributes from
+        for key, value in ((self.items_attr, items.tolist()), (self.origin_attr, origin)):
+            if value is not None:
+                study._storage.set_trial_user_attr(trial._trial_id, key, value)
+                trial.set_user_attr(key, value)
 
     def select_parent(self, study: optuna.Study, generation: int) -> list[FrozenTrial]:
         """Elites of everything so far, then the best of the newest generation."""

@@ -22,7 +22,7 @@ ITEMS_KEY, ORIGIN_KEY = "FixedCardinalityGASampler:items", "FixedCardinalityGASa
 
 
 def hidden_set_score(trial) -> float:
-    return float(len(GOOD & set(trial.study.sampler.propose(trial))))
+    return float(len(GOOD & set(trial.user_attrs[trial.study.sampler.items_attr])))
 
 
 def make_sampler(**kw):
@@ -138,6 +138,18 @@ def test_enqueued_seed_is_tagged_and_repaired():
     assert "FixedCardinalityGASampler:generation" in study.trials[0].system_attrs
 
 
+def test_the_proposal_is_in_the_storage_before_the_objective_runs(tmp_path):
+    """The hand-off is the storage's: as soon as a trial is asked, any other handle on the storage (another worker,
+    a resumed run) reads its proposal and origin from the trial, and the live trial reads the same."""
+    storage = f"sqlite:///{tmp_path / 's.db'}"
+    study = optuna.create_study(study_name="s", storage=storage, direction="maximize", sampler=make_sampler())
+    trial = study.ask()
+    seen_elsewhere = optuna.load_study(study_name="s", storage=storage).trials[0]
+    assert seen_elsewhere.state == optuna.trial.TrialState.RUNNING
+    assert seen_elsewhere.user_attrs[ITEMS_KEY] == trial.user_attrs[ITEMS_KEY] and valid(trial.user_attrs[ITEMS_KEY])
+    assert seen_elsewhere.user_attrs[ORIGIN_KEY] == trial.user_attrs[ORIGIN_KEY]
+
+
 def test_parallel_threads_n_jobs_2(tmp_path):
     storage = f"sqlite:///{tmp_path}/s.db"
     study = optuna.create_study(direction="maximize", sampler=make_sampler(), storage=storage)
@@ -245,7 +257,7 @@ def test_step_aligned_operators_keep_exactly_k_and_aligned_units_aligned():
 
 def test_a_study_with_step_aligned_operators_is_valid_reproducible_and_has_each_origin():
     def score(trial):
-        return float(sum(trial.study.sampler.propose(trial)) % 7)
+        return float(sum(trial.user_attrs[trial.study.sampler.items_attr]) % 7)
 
     def study(seed):
         st = optuna.create_study(direction="maximize", sampler=lattice_sampler(seed=seed))
@@ -271,7 +283,7 @@ def test_an_operator_whose_draws_are_all_seen_gives_way_to_a_random_individual()
     sampler = FixedCardinalityGASampler(n_items=rows * steps, k=2 * rows, required=required, population_size=8,
                                         n_elites=3, seed=0, n_steps=steps, aligned_rate=1.0, aligned_fraction=0.5)
     study = optuna.create_study(direction="maximize", sampler=sampler)
-    study.optimize(lambda t: float(sum(t.study.sampler.propose(t)) % 5), n_trials=30)
+    study.optimize(lambda t: float(sum(t.user_attrs[t.study.sampler.items_attr]) % 5), n_trials=30)
     drawn = [tuple(t.user_attrs[ITEMS_KEY]) for t in study.trials]
     assert len(set(drawn)) == 30 and all(len(d) == 2 * rows and set(required) <= set(d) for d in drawn)
     first = [t.user_attrs[ORIGIN_KEY] for t in study.trials[:8]]

@@ -556,23 +556,22 @@ def test_killed_run_resumes_without_re_evaluating(tmp_path, tiny_checkpoint, sto
         drop()
 
 
-def test_a_trial_stopped_as_its_sampler_records_the_positions_is_evaluated_again_on_resume(tiny_policy):
-    """Stopped right after the sampler recorded its positions (a SIGKILL there made the kill test above flaky):
-    the objective records the lattice first, so the resumed search still has a schedule to evaluate again."""
+def test_a_trial_stopped_once_its_positions_are_recorded_is_evaluated_again_on_resume(tiny_policy):
+    """Stopped right after the objective took the sampler's positions (a SIGKILL there made the kill test above
+    flaky): the sampler wrote them to the storage in before_trial, so the resumed search evaluates them again."""
     from evo_opt.samplers.fixed_cardinality import FixedCardinalityGASampler
     from evo_opt.search.storage import recover_trials
     from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
 
-    class StoppedAfterProposing(FixedCardinalityGASampler):
-        def propose(self, trial):
-            super().propose(trial)
+    class StoppedBeforeRollouts(RolloutObjective):
+        def _evaluate(self, trial, schedule):
             raise KeyboardInterrupt
 
-    sampler = StoppedAfterProposing(n_items=6 * 10, k=12, required=Schedule.required_items(2, 10), population_size=3,
-                                    n_elites=1, seed=0, **SAMPLER_KEYS)
+    sampler = FixedCardinalityGASampler(n_items=6 * 10, k=12, required=Schedule.required_items(2, 10), population_size=3,
+                                        n_elites=1, seed=0, **SAMPLER_KEYS)
     study = optuna.create_study(direction="maximize", sampler=sampler)
     with pytest.raises(KeyboardInterrupt):
-        study.optimize(RolloutObjective(tiny_policy, "pusht", k=12, protocol=TINY_PROTOCOL), n_trials=1)
+        study.optimize(StoppedBeforeRollouts(tiny_policy, "pusht", k=12, protocol=TINY_PROTOCOL), n_trials=1)
     stopped = study.trials[0]
     assert stopped.state == optuna.trial.TrialState.FAIL and ITEMS_KEY in stopped.user_attrs
     recover_trials(study, log=lambda line: None)
@@ -628,7 +627,7 @@ optuna.logging.set_verbosity(optuna.logging.WARNING)
 storage = open_storage(sys.argv[1])
 sampler = FixedCardinalityGASampler(n_items=30, k=5, required=[0], population_size=4, n_elites=2, seed=0)
 study = optuna.create_study(study_name="j", storage=storage, direction="maximize", sampler=sampler, load_if_exists=True)
-study.optimize(lambda t: float(sum(sampler.propose(t))), n_trials=6)
+study.optimize(lambda t: float(sum(t.user_attrs[sampler.items_attr])), n_trials=6)
 """
     url = f"journal:{tmp_path / 'study.journal'}"
     for _ in range(2):
@@ -915,7 +914,7 @@ def first_draws(sampler, encoding, n: int = 6) -> list:
     drawn = []
     for _ in range(n):
         trial = study.ask()
-        items = sampler.propose(trial) if encoding is None else encoding.suggest(trial)
+        items = trial.user_attrs[sampler.items_attr] if encoding is None else encoding.suggest(trial)
         drawn.append(list(items))
         study.tell(trial, float(sum(items)))
     return drawn
