@@ -11,7 +11,7 @@ from tqdm import tqdm
 
 from evo_opt.common.arguments import Parser, count, episodes, output_file_in_new_folder, positive_int, threads
 from evo_opt.common.workers import use_threads
-from evo_opt.policy.checkpoint import checkpoint_task, load_policy
+from evo_opt.policy.checkpoint import load_policy
 from evo_opt.sim.dagger import run_batch
 from evo_opt.sim.demos import expert_for, save_demos
 from evo_opt.sim.tasks import get_task
@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     use_threads(args.threads)
     try:
         policy = load_policy(args.checkpoint).eval()
-        trained_on = checkpoint_task(args.checkpoint)
+        trained_on = policy.source.task
         if args.task and trained_on and args.task != trained_on:
             raise ValueError(f"{args.checkpoint} is a {trained_on} policy, not a {args.task} one")
         task = get_task(args.task or trained_on or "pusht")

@@ -8,7 +8,7 @@ import sys
 from evo_opt.common.arguments import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_file, positive_int, threads
 from evo_opt.common.files import write_json
 from evo_opt.common.workers import use_threads
-from evo_opt.policy.checkpoint import CheckpointError, checkpoint_task, load_any_policy, weights_digest
+from evo_opt.policy.checkpoint import CheckpointError, load_any_policy
 from evo_opt.policy.schedule import Schedule, ScheduleError
 from evo_opt.policy.schedule_formats import SPEC_HELP
 from evo_opt.sim.evaluate import NOISE_KINDS, evaluate, record_gif
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
         schedule = Schedule.from_spec(args.schedule, policy.config.n_layer, policy.config.num_inference_steps) if args.schedule else None
         if schedule is not None:
             policy.lattice_scheduler(schedule)  # it runs on the policy as loaded, on its own lattice
-        task = args.task or checkpoint_task(args.checkpoint)
+        task = args.task or policy.source.task
         if task is None:
             raise ValueError("the checkpoint names no task; pass --task")
         check_policy_fits(get_task(task), policy.config)
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
           f"(std across {args.groups} groups × {args.episodes}), success {result['success_rate']:.3f}, "
           f"K={result['schedule_k'] or 'full'}, {result['wall_time_s']:.1f} s")
     if args.out:
-        result.update(checkpoint=args.checkpoint, weights_sha256=weights_digest(args.checkpoint))
+        result.update(checkpoint=args.checkpoint, weights_sha256=policy.source.weights_sha256)
         write_json(args.out, result)
     if args.gif:
         seeds = [e["seed"] for e in result["per_episode"][: args.gif_episodes]]

@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     if args.figure_only:
         return _figure_only(args.json)
     # imported once the options are parsed: --help, a bad option and --figure-only answer before torch loads
-    from evo_opt.policy.checkpoint import CheckpointError, checkpoint_task, load_policy
+    from evo_opt.policy.checkpoint import CheckpointError, load_policy
     from evo_opt.search.fidelity import BANK_SEED_START, ObservationBank
     from evo_opt.search.redundancy import redundancy_prior
     from evo_opt.sim.evaluate import default_batch_size
@@ -48,10 +48,10 @@ def main(argv=None) -> int:
     use_threads(args.threads)
     try:
         policy = load_policy(args.checkpoint)
-        task = checkpoint_task(args.checkpoint) or "pusht"
+        task = policy.source.task or "pusht"
         if not 1 <= args.m <= policy.config.num_inference_steps:
             raise ValueError(f"--m {args.m} is outside [1, {policy.config.num_inference_steps}]")
-        searched = searched_rows(args.from_study, args.checkpoint) if args.from_study else None
+        searched = searched_rows(args.from_study, policy.source) if args.from_study else None
         protocol = QUICK | {"n_episodes": args.quick_episodes, "workers": args.workers,
                             "batch_size": args.batch_size or default_batch_size(get_task(task), args.quick_episodes)}
         kept = [] if args.from_study else _kept_rows(args, task, protocol)

@@ -11,7 +11,7 @@ import numpy as np
 from evo_opt.common.arguments import Parser, episodes, output_file, positive_int, threads
 from evo_opt.common.files import write_json
 from evo_opt.common.workers import use_threads
-from evo_opt.policy.checkpoint import CheckpointError, checkpoint_task, load_policy
+from evo_opt.policy.checkpoint import CheckpointError, load_policy
 from evo_opt.search.figures import write_figure
 from evo_opt.search.redundancy import prior_figure, redundancy_prior
 from evo_opt.sim.tasks import check_policy_fits, get_task
@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     use_threads(args.threads)
     try:
         policy = load_policy(args.checkpoint)
-        task = args.task or checkpoint_task(args.checkpoint) or "pusht"
+        task = args.task or policy.source.task or "pusht"
         check_policy_fits(get_task(task), policy.config)
     except (CheckpointError, ValueError) as exc:  # ValueError: an unknown task, or one the policy does not fit
         print(f"error: {exc}", file=sys.stderr)

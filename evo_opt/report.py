@@ -101,9 +101,9 @@ def main(argv=None) -> int:
         return 0
     try:
         policy = load_policy(args.checkpoint)
-        args.task = args.task or checkpoint_task(args.checkpoint) or "pusht"
+        args.task = args.task or policy.source.task or "pusht"
         check_episode_steps(get_task(args.task), args.max_episode_steps)
-        done = {FULL_PRECISION: matching_evaluation(args.full_result, args.checkpoint, args.task, args.episodes, args.groups,
+        done = {FULL_PRECISION: matching_evaluation(args.full_result, policy.source, args.task, args.episodes, args.groups,
                                                     args.workers, max_episode_steps=args.max_episode_steps)} if args.full_result else {}
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
     except ValueError as exc:  # includes ScheduleError, CheckpointError and bad JSON

@@ -17,7 +17,7 @@ from __future__ import annotations
 import copy
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import optuna
 from optuna.trial import TrialState
@@ -25,9 +25,10 @@ from optuna.trial import TrialState
 from evo_opt.sim.evaluate import Episode, LockstepEvaluator, default_batch_size, evaluate
 from evo_opt.policy.flops import flops_report
 from evo_opt.policy.schedule import Schedule
-from evo_opt.sim.tasks import get_task
+from evo_opt.sim.tasks import Task, get_task
 from evo_opt.common.workers import this_process
 from evo_opt.objectives.openloop_pruner import ERROR_STEP
+from evo_opt.objectives.protocol import Protocol  # noqa: F401 (where the objective's callers import it from)
 from evo_opt.objectives.trial_schedule import LATTICE_KEY, lattice_attr, proposed_items, record_schedule
 
 
@@ -39,46 +40,13 @@ CLAIM_KEY = "claimed"  # the trial has been evaluated and now decides whether it
 OPENLOOP_KEY = "openloop_error"  # the schedule's open-loop error, where the objective has a fidelity bank
 
 
-@dataclass(frozen=True)
-class Protocol:
-    quick_episodes: int = 20
-    quick_seed_start: int = 300000
-    formal_episodes: int = 50
-    formal_seed_start: int = 200000
-    final_groups: int = 3
-    final_episodes: int = 50
-    noise_seed: int = 0
-    # the formal evaluation (q_base, verifications) in this many chunks of formal_episodes / formal_chunks
-    # consecutive seeds, chunk c with noise seed noise_seed + c, each kept in the study as it ends, so an
-    # interrupted one goes on at its next chunk; 1 (the default): one noise stream, no chunk kept
-    formal_chunks: int = 1
-    # env worker processes per evaluation (0: in process); part of the protocol since the
-    # policy's noise batches, hence the scores, depend on it
-    env_workers: int = 0
-    # envs in lockstep (None: the task's default_batch_size, else one per episode); also part of
-    # the protocol, for the same reason
-    batch_size: int | None = None
-    # honest selection: a quick score that reaches q_base, or the best of a search that accepted nothing, is
-    # first confirmed on this many fresh episodes (seeds from confirm_seed_start) and judged by the mean of
-    # its quick and confirmation episodes; the best is chosen among the top confirm_top quick scores so
-    # confirmed. 0: the paper's rule (the quick score alone)
-    confirm_episodes: int = 0
-    confirm_seed_start: int = 600000
-    confirm_top: int = 3
-    # end every episode after this many steps (None: the task's benchmark limit, e.g. Push-T's 300); shorter
-    # episodes score lower, so part of the protocol
-    max_episode_steps: int | None = None
-    # the diffusion noise: "batch" (the paper's: one stream per evaluation) or "episode" (each episode's from its
-    # own seed, so a schedule and full precision play the same episodes: acceptance=paired)
-    noise: str = "batch"
-
-
 class RolloutObjective:
     """``fidelity``: an :class:`~evo_opt.search.fidelity.ObservationBank`; each schedule's open-loop error on it is then
     reported (intermediate value at step 0) before its rollouts, which the study's pruner may skip."""
 
-    def __init__(self, policy, task: str, k: int, protocol: Protocol = Protocol(), encoding=None, fidelity=None):
-        self.policy, self.task, self.k, self.protocol, self.fidelity = policy, task, k, protocol, fidelity
+    def __init__(self, policy, task: Task | str, k: int, protocol: Protocol = Protocol(), encoding=None, fidelity=None):
+        self.policy, self.k, self.protocol, self.fidelity = policy, k, protocol, fidelity
+        self.task = get_task(task) if isinstance(task, str) else task  # a Task or its name, resolved once
         cfg = policy.config
         self.n_layers, self.n_steps = cfg.n_layer, cfg.num_inference_steps
         self.solver = policy.schedule_solver  # what the schedules on the policy's lattice name as their solver
@@ -90,8 +58,8 @@ class RolloutObjective:
     def _worker(self):
         if not hasattr(self._local, "policy"):
             self._local.policy = copy.deepcopy(self.policy)
-            task, p = get_task(self.task), self.protocol
-            self._local.evaluator = LockstepEvaluator(task, p.batch_size or default_batch_size(task, p.quick_episodes),
+            p = self.protocol
+            self._local.evaluator = LockstepEvaluator(self.task, p.batch_size or default_batch_size(self.task, p.quick_episodes),
                                                       p.env_workers, max_episode_steps=p.max_episode_steps)
         return self._local
 

@@ -114,10 +114,18 @@ def test_a_breaching_import_breaks_its_contract(tmp_path, module, breach, contra
     assert f"evo_opt.{module} -> {breach.split()[1]}" in proc.stdout
 
 
+# the one private call: the GA writes its proposal on the trial in storage as Optuna's BaseGASampler, its base class,
+# writes the trial's generation (study._storage.set_trial_system_attr(trial._trial_id, ...) in get_trial_generation)
+GA_HAND_OFF = ("samplers/fixed_cardinality.py", "study._storage.set_trial_user_attr(trial._trial_id, key, value)")
+
+
 def test_samplers_and_objectives_use_only_public_optuna_apis():
     """The sampler-objective contract (objectives/trial_schedule.py) stands on Optuna's public APIs: no module of
-    the samplers, the objectives or the contract reaches into a study's storage or a trial's private fields."""
+    the samplers, the objectives or the contract reaches into a study's storage or a trial's private fields, but for
+    the GA's one write of its proposal (GA_HAND_OFF), the idiom of Optuna's own GA samplers."""
     private = ("._storage", "._trial_id", "._get_trials", "._cached_frozen_trial")
     files = [*(ROOT / "samplers").glob("*.py"), *(ROOT / "objectives").glob("*.py")]
-    found = {f"{f.relative_to(ROOT)}: {name}" for f in files for name in private if name in f.read_text()}
+    found = {f"{f.relative_to(ROOT)}:{n}: {line.strip()}" for f in files for n, line in enumerate(f.read_text().splitlines(), 1)
+             if any(name in line for name in private) and (str(f.relative_to(ROOT)), line.strip()) != GA_HAND_OFF}
     assert found == set()
+    assert GA_HAND_OFF[1] in (ROOT / GA_HAND_OFF[0]).read_text()  # the exception names a line that exists

@@ -14,7 +14,8 @@ import pytest
 from optuna.trial import TrialState
 
 from conftest import SHORT_EPISODES, SHORT_STEPS
-from evo_opt.analysis.frontier import FORMAT, METHODS
+from evo_opt.analysis.frontier import FORMAT
+from evo_opt.analysis.frontier_outputs import METHODS
 from evo_opt.objectives.early_stopping import stop_record, verifications
 from evo_opt.objectives.rollout import INTERRUPTED_KEY
 from evo_opt.policy.schedule import Schedule, ScheduleError
@@ -300,14 +301,14 @@ def test_an_unfinished_rung_search_goes_on_on_another_machine_without_evaluating
 
 
 def test_bad_frontier_options_fail_in_one_line_before_any_work(tmp_path, tiny_checkpoint):
-    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods: unknown fast; choose from evo, efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo_ddim, evo_auto"),
+    for option, message in (("frontier.methods=[evo,fast]", "frontier.methods=['evo', 'fast']: expected a list of evo, efficientvla, bac, ddim, dpm++2m, dpm++3m, unipc, evo_ddim, evo_auto"),
                             ("frontier.rungs=[8,0]", "frontier.rungs=[8, 0]: expected a list of positive integers"),
                             ("frontier.cap=0", "frontier.cap=0: expected a positive integer"),
                             ("frontier.descent_seeds=0", "frontier.descent_seeds=0: expected a positive integer"),
-                            ("frontier.descent=half", "frontier.descent='half': choose thin or prior"),
-                            ("frontier.lattice_solver=euler", "frontier.lattice_solver='euler': choose one of ddpm, ddim, dpm++2m, dpm++3m, unipc"),
-                            ("frontier.auto.speedups=[8,1]", "frontier.auto.speedups=[8, 1]: expected a list of numbers above 1"),
-                            ("frontier.auto.solvers=[ddpm]", "frontier.auto.solvers=['ddpm']: choose from ddim, dpm++2m, dpm++3m, unipc"),
+                            ("frontier.descent=half", "frontier.descent='half': expected thin or prior"),
+                            ("frontier.lattice_solver=euler", "frontier.lattice_solver='euler': expected one of ddpm, ddim, dpm++2m, dpm++3m, unipc"),
+                            ("frontier.auto.speedups=[8,1]", "frontier.auto.speedups=[8.0, 1.0]: expected a list of numbers above 1"),
+                            ("frontier.auto.solvers=[ddpm]", "frontier.auto.solvers=['ddpm']: expected a list of ddim, dpm++2m, dpm++3m, unipc"),
                             ("frontier.auto.steps=[0]", "frontier.auto.steps=[0]: expected a list of positive integers"),
                             ("frontier.auto.screen=0", "frontier.auto.screen=0: expected a positive integer"),
                             ("frontier.resume_from=nowhere.json", "frontier.resume_from=nowhere.json: [Errno 2] No such file or directory: 'nowhere.json'"),

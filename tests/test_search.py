@@ -423,13 +423,15 @@ def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, 
     assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith("error:")
     assert "n_episodes 4 (here 6)" in bad.stderr and not (tmp_path / "bad").exists()
     # nor is one of another episode length (here: the benchmark's)
+    from evo_opt.policy.checkpoint import load_policy
     from evo_opt.search.results import matching_evaluation
 
+    source = load_policy(tiny_checkpoint).source
     benchmark = tmp_path / "benchmark.json"
     benchmark.write_text(json.dumps(json.loads(full.read_text()) | {"max_episode_steps": None}))
     with pytest.raises(ValueError, match=f"max_episode_steps None \\(here {SHORT_STEPS}\\)"):
-        matching_evaluation(benchmark, str(tiny_checkpoint), "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
-    assert matching_evaluation(full, str(tiny_checkpoint), "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
+        matching_evaluation(benchmark, source, "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
+    assert matching_evaluation(full, source, "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
 
 
 def free_port() -> int:

@@ -66,7 +66,7 @@ def test_the_time_limit_is_the_envs_own():
 
 
 def test_a_new_task_is_one_registry_entry(monkeypatch):
-    from evo_opt.sim.evaluate import evaluate
+    from evo_opt.sim.evaluate import Evaluation, evaluate
 
     class ZeroPolicy:  # stand-in for a policy: chunks of zero actions
         class config:
@@ -78,6 +78,7 @@ def test_a_new_task_is_one_registry_entry(monkeypatch):
     monkeypatch.setitem(TASKS, "counting", ("tests.test_tasks:CountingTask", None))
     result = evaluate(ZeroPolicy(), "counting", n_episodes=3, seed_start=0, progress=False)
     assert [e["score"] for e in result["per_episode"]] == [3.0, 4.0, 5.0] and result["success_rate"] == 1.0
+    assert list(result) == list(Evaluation.__annotations__)  # the record's keys, in order, are those its type names
     monkeypatch.setitem(TASKS, "needs", ("tests.test_tasks:CountingTask", "no_such_simulator"))
     with pytest.raises(ValueError, match="task 'needs' needs no_such_simulator, not installed here"):
         get_task("needs")

@@ -90,7 +90,7 @@ def point_policy(policy, point: dict):
 
 def run(args, log=print) -> dict:
     # imported here: certify loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import checkpoint_task, load_any_policy, weights_digest
+    from evo_opt.policy.checkpoint import load_any_policy
     from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedSettings, sequential_decision
     from evo_opt.objectives.rollout import Protocol, RolloutObjective
 
@@ -98,10 +98,10 @@ def run(args, log=print) -> dict:
     frontier = json.loads(Path(args.frontier).read_text()) if args.frontier else None
     checkpoint = frontier["checkpoint"] if frontier else args.checkpoint
     policy = load_any_policy(checkpoint)
-    digest = weights_digest(checkpoint)
+    digest = policy.source.weights_sha256
     if frontier and frontier["weights_sha256"] != digest:
         raise ValueError(f"{args.frontier} was made with other weights than those in {checkpoint} now")
-    task = get_task(args.task or (frontier["task"] if frontier else checkpoint_task(checkpoint)))
+    task = get_task(args.task or (frontier["task"] if frontier else policy.source.task))
     check_policy_fits(task, policy.config)
     if frontier:
         plan = frontier_plan(frontier, args.methods, args.tries)

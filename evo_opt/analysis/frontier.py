@@ -38,12 +38,14 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from evo_opt.analysis.baselines import bac, efficientvla
 from evo_opt.analysis.frontier_auto import auto_ladder
-from evo_opt.analysis.frontier_outputs import FORMAT, LABELS, METHODS, UNCACHED_METHODS, write_frontier
+from evo_opt.analysis.frontier_config import Frontier
+from evo_opt.analysis.frontier_outputs import FORMAT, LABELS, UNCACHED_METHODS, write_frontier
 from evo_opt.analysis.frontier_points import Points, SEARCHES_FILE, adopt_frontier, adopt_searches, earlier_frontier, export_searches
 from evo_opt.analysis.frontier_records import accepted_and_prior, descended_seeds, full_point, protocol_of, raised_cap, rung_formal, rung_study, schedule_record, search_record, step_similarity_file, uncached_record, with_final
+from evo_opt.common.typed import validated
 from evo_opt.common.workers import threads_setting, use_threads
 from evo_opt.objectives.early_stopping import TargetEarlyStopping, stop_record
-from evo_opt.policy.schedule import SOLVERS, Schedule
+from evo_opt.policy.schedule import Schedule
 from evo_opt.search.results import brief
 from evo_opt.search.run_folder import default_storage
 from evo_opt.search.runner import search
@@ -56,34 +58,12 @@ _SAME = (*UNCACHED_SETTINGS, ("study", "delta_acc"))
 
 
 def frontier(cfg: DictConfig, command: str, log=print) -> dict:
-    f = cfg.frontier  # its options first, before the imports: bad input is told in seconds
-    unknown = sorted(set(f.methods) - set(METHODS))
-    if unknown:
-        raise ValueError(f"frontier.methods: unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
-    for name in ("rungs", "ddim_steps", "lattice_rungs", "auto.steps"):
-        if not OmegaConf.select(f, name) or any(not isinstance(m, int) or m < 1 for m in OmegaConf.select(f, name)):
-            raise ValueError(f"frontier.{name}={list(OmegaConf.select(f, name))}: expected a list of positive integers")
-    if not isinstance(f.cap, int) or f.cap < 1:
-        raise ValueError(f"frontier.cap={f.cap}: expected a positive integer")
-    if not isinstance(f.descent_seeds, int) or f.descent_seeds < 1:
-        raise ValueError(f"frontier.descent_seeds={f.descent_seeds}: expected a positive integer")
-    if f.descent not in ("thin", "prior"):
-        raise ValueError(f"frontier.descent={f.descent!r}: choose thin or prior")
-    a = f.auto
-    if not a.speedups or any(isinstance(x, bool) or not isinstance(x, (int, float)) or not x > 1 for x in a.speedups):
-        raise ValueError(f"frontier.auto.speedups={list(a.speedups)}: expected a list of numbers above 1")
-    if not set(a.solvers) <= set(UNCACHED_METHODS):
-        raise ValueError(f"frontier.auto.solvers={list(a.solvers)}: choose from {', '.join(UNCACHED_METHODS)}")
-    for name in ("lattices", "screen"):
-        if not isinstance(a[name], int) or a[name] < 1:
-            raise ValueError(f"frontier.auto.{name}={a[name]}: expected a positive integer")
-
-    if f.lattice_solver not in SOLVERS:
-        raise ValueError(f"frontier.lattice_solver={f.lattice_solver!r}: choose one of {', '.join(SOLVERS)}")
+    f = cfg.frontier
+    validated(Frontier, f, "frontier.")  # its options first, before the imports: bad input is told in seconds
     check_study_settings(cfg.study)
     check_runs_dir(cfg.runs_dir)
     # imported here: frontier loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import load_any_policy, weights_digest
+    from evo_opt.policy.checkpoint import load_any_policy
     from evo_opt.objectives.rollout import RolloutObjective
 
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
@@ -97,7 +77,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
             ("evo_auto" in f.methods, "auto.steps", list(f.auto.steps), n, "the policy's")):
         if used and max(values) > high:
             raise ValueError(f"frontier.{name}={values if len(values) > 1 else values[0]}: above {of} {high} steps")
-    earlier = earlier_frontier(f.resume_from, cfg, weights_digest(cfg.study.checkpoint)) if f.resume_from else None
+    earlier = earlier_frontier(f.resume_from, cfg, policy.source.weights_sha256) if f.resume_from else None
     use_threads(threads_setting(cfg.threads))
     folder = Path(cfg.runs_dir) / f"{cfg.study_name}-frontier"
     folder.mkdir(parents=True, exist_ok=True)
@@ -107,7 +87,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     points_study = optuna.create_study(study_name=f"{cfg.study_name}-frontier", storage=storage,
                                        direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study) | {"ddim_steps": None}, "sampler": None, "seed": cfg.seed,
-                "k": None, "weights_sha256": weights_digest(cfg.study.checkpoint),
+                "k": None, "weights_sha256": policy.source.weights_sha256,
                 "acceptance": OmegaConf.to_container(cfg.acceptance)}
     stored = points_study.user_attrs.get("settings")
     if stored is None:
@@ -186,11 +166,8 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
 
 def baseline_points(cfg, policy, objective, point: Points, folder: Path, log) -> list[dict]:
     """EfficientVLA and BAC at every rung, formal protocol."""
-    # imported here: frontier loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import weights_digest
-
     pc, f, points = policy.config, cfg.frontier, []
-    similarity_file = folder / f"similarity-{weights_digest(cfg.study.checkpoint)[:12]}.npy"
+    similarity_file = folder / f"similarity-{policy.source.weights_sha256[:12]}.npy"
     for m in sorted(set(f.rungs), reverse=True):
         if "efficientvla" in f.methods:
             schedule = efficientvla(pc.n_layer, pc.num_inference_steps, m)

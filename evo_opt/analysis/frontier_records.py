@@ -7,23 +7,21 @@ from pathlib import Path
 
 import numpy as np
 import optuna
-from omegaconf import OmegaConf
 
 from evo_opt.analysis.frontier_points import Points
 from evo_opt.analysis.methods import step_similarity
 from evo_opt.common.files import write_atomically
+from evo_opt.common.typed import validated
 from evo_opt.objectives.early_stopping import stop_record
+from evo_opt.objectives.protocol import Protocol
 from evo_opt.objectives.trial_schedule import schedule_of
 from evo_opt.policy.flops import flops_report, reference_flops
 from evo_opt.policy.schedule import Schedule
 from evo_opt.search.results import brief
 
 
-def protocol_of(cfg):
-    # imported here: frontier_records loads without torch, so the commands importing it start fast
-    from evo_opt.objectives.rollout import Protocol
-
-    return Protocol(**OmegaConf.to_container(cfg.study.protocol))
+def protocol_of(cfg) -> Protocol:
+    return validated(Protocol, cfg.study.protocol, "study.protocol.")
 
 
 def raised_cap(done: dict, cap: int, storage, log) -> bool:

@@ -74,22 +74,19 @@ def drawn_rows(policy, task: str, bank, prior, protocol: dict, m: int, n: int, s
     return rows
 
 
-def searched_rows(run_dirs: list[str], checkpoint: str) -> list[dict]:
+def searched_rows(run_dirs: list[str], source) -> list[dict]:
     """Every evaluated schedule of the searches in ``run_dirs`` (once per schedule: its first evaluation), with its
-    quick score, its search and the search's sampler as its kind; the searches must be of ``checkpoint``'s weights
-    (on any lattice: a schedule runs on its own, and its open-loop error is taken against full precision)."""
+    quick score, its search and the search's sampler as its kind; the searches must be of ``source``'s weights (a loaded
+    policy's PolicySource), on any lattice ( a schedule runs on its own, and its open-loop error is taken against full precision)."""
     from optuna.trial import TrialState
 
-    # imported here: openloop loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import weights_digest
-
-    digest, rows, seen = weights_digest(checkpoint), [], set()
+    digest, rows, seen = source.weights_sha256, [], set()
     for run_dir in run_dirs:
         record = run_record(run_dir)
         study = load_run_study(run_dir)
         settings = study.user_attrs.get("settings") or {}
         if record.get("weights_sha256") != digest:
-            raise ValueError(f"{run_dir}: its search is of other weights than {checkpoint}")
+            raise ValueError(f"{run_dir}: its search is of other weights than {source.path}")
         for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
             schedule = schedule_of(trial)
             if schedule.signature() not in seen:

@@ -25,13 +25,13 @@ def schedule_for(spec: str, config):
 def score(checkpoint: str, spec: str, episodes: int, seed_start: int, threads) -> dict:
     """One seed group of ``checkpoint`` under the schedule ``spec`` (``full``: uncached), as ``evaluate`` makes it."""
     # imported here: score_table loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import checkpoint_task, load_policy
+    from evo_opt.policy.checkpoint import load_policy
     from evo_opt.sim.evaluate import evaluate
 
     use_threads(threads)
     policy = load_policy(checkpoint)
     schedule = schedule_for(spec, policy.config)
-    result = evaluate(policy, checkpoint_task(checkpoint) or "pusht", episodes, 1, seed_start, schedule, progress=False)
+    result = evaluate(policy, policy.source.task or "pusht", episodes, 1, seed_start, schedule, progress=False)
     return {"checkpoint": checkpoint, "schedule": spec, "k": result["schedule_k"], "mean_score": result["mean_score"],
             "success_rate": result["success_rate"], "wall_time_s": result["wall_time_s"]}
 

@@ -8,6 +8,8 @@ import os
 import sys
 from pathlib import Path
 
+from evo_opt.common.typed import MAX_EPISODES  # the one bound on episode counts, the Hydra settings' too
+
 # --max-episode-steps of the commands that play episodes (evaluate, report)
 MAX_EPISODE_STEPS_HELP = "end each episode after this many steps (default: the task's limit, e.g. 300 on Push-T)"
 
@@ -30,9 +32,6 @@ def positive_int(text: str) -> int:
 def count(text: str) -> int:
     """argparse type: an integer >= 0."""
     return _integer_at_least(text, 0, "an integer >= 0")
-
-
-MAX_EPISODES = 100_000  # per command: days of rollouts on any machine, and far below what exhausts memory
 
 
 def episodes(text: str) -> int:

@@ -20,12 +20,14 @@ from __future__ import annotations
 import ast
 import hashlib
 import inspect
+import io
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_model
+from safetensors.torch import load, save_model
 
 from evo_opt.common.files import write_atomically
 from evo_opt.policy.diffusion import SCHEDULERS, DiffusionPolicy, PolicyConfig
@@ -36,6 +38,16 @@ WEIGHTS, CONFIG = "model.safetensors", "config.json"
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be read or does not match its config."""
+
+
+@dataclass(frozen=True)
+class PolicySource:
+    """Where a loaded policy came from, as the loaders set it on ``policy.source``: the path it was loaded from, the
+    SHA-256 of the weights file's bytes as read (what names the policy in results and studies) and the task its
+    folder's metadata names (None for a Diffusion Policy ``.ckpt``)."""
+    path: str
+    weights_sha256: str
+    task: str | None = None
 
 
 def save_policy(policy: DiffusionPolicy, folder: str | Path, metadata: dict | None = None) -> None:
@@ -61,13 +73,15 @@ def load_policy(folder: str | Path) -> DiffusionPolicy:
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"{folder / CONFIG}: invalid policy config ({exc})") from None
     try:
-        state = load_file(folder / WEIGHTS)
+        data = (folder / WEIGHTS).read_bytes()  # read once: loaded and digested from the same bytes
+        state = load(data)
     except FileNotFoundError:
         raise CheckpointError(f"{folder}: no {WEIGHTS}") from None
     except (SafetensorError, OSError) as exc:
         raise CheckpointError(f"{folder / WEIGHTS}: unreadable safetensors file ({exc})") from None
     policy = DiffusionPolicy.build(config)
     load_state_strict(policy, state, source=str(folder / WEIGHTS))
+    policy.source = PolicySource(str(folder), hashlib.sha256(data).hexdigest(), (raw.get("metadata") or {}).get("task"))
     return policy.eval()
 
 
@@ -134,7 +148,8 @@ def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) 
             "pass trust_pickle=True (CLI: --trust-pickle) only for files you trust"
         )
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        data = path.read_bytes()
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=False)
     except Exception as exc:  # pickle raises many kinds; one message for all
         raise CheckpointError(f"{path}: cannot unpickle ({type(exc).__name__}: {exc})") from None
     try:
@@ -149,7 +164,9 @@ def load_diffusion_policy_ckpt(path: str | Path, *, trust_pickle: bool = False) 
     if key not in state_dicts:
         raise CheckpointError(f"{path}: training.use_ema is {use_ema} but state_dicts holds no {key!r} "
                               f"(it holds {', '.join(map(repr, state_dicts)) or 'nothing'})")
-    return policy_from_diffusion_policy(policy_cfg, state_dicts[key], source=str(path))
+    policy = policy_from_diffusion_policy(policy_cfg, state_dicts[key], source=str(path))
+    policy.source = PolicySource(str(path), hashlib.sha256(data).hexdigest())
+    return policy
 
 
 def policy_from_diffusion_policy(policy_cfg: dict, state: dict, source: str = "state dict") -> DiffusionPolicy:

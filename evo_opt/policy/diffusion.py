@@ -197,6 +197,7 @@ class DiffusionPolicy(nn.Module):
         # what a schedule on this policy's lattice names as its solver: None for its own sampler or DDIM (a schedule
         # on a shorter lattice naming none is DDIM's), else the with_solver peer's
         self.schedule_solver = None
+        self.source = None  # where it was loaded from (evo_opt.policy.checkpoint.PolicySource); None if built here
 
     @classmethod
     def build(cls, config: PolicyConfig) -> "DiffusionPolicy":
@@ -213,6 +214,7 @@ class DiffusionPolicy(nn.Module):
             setattr(peer, name, module)
         peer.noise_scheduler = solver_scheduler(self.noise_scheduler, solver)
         peer.schedule_solver = None if solver == "ddim" else solver
+        peer.source = self.source
         return peer.train(self.training)
 
     def lattice_scheduler(self, schedule):

@@ -15,10 +15,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from evo_opt.search.config import METRICS
 from evo_opt.search.figures import heatmap
 from evo_opt.sim.evaluate import LockstepEvaluator
 
-METRICS = ("cosine", "mse", "l1", "wasserstein")
 
 
 class ResidualRecorder:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from evo_opt.sim.tasks import get_task
+from evo_opt.sim.tasks import Task, get_task
 
 
 def brief(result: dict) -> dict:
@@ -14,22 +14,22 @@ def brief(result: dict) -> dict:
     return {k: result[k] for k in keys}
 
 
-def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: int, groups: int, workers: int,
+def matching_evaluation(path: str | Path, source, task: Task | str, episodes: int, groups: int, workers: int,
                         batch_size: int | None = None, noise_seed: int = 0, max_episode_steps: int | None = None,
                         noise: str = "batch") -> dict:
     """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
-    this checkpoint's weights under this protocol (test seeds); otherwise ValueError naming what differs."""
+    the weights of ``source`` (a loaded policy's :class:`~evo_opt.policy.checkpoint.PolicySource`) under this protocol
+    (test seeds); otherwise ValueError naming what differs."""
     # imported here: results loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import weights_digest
     from evo_opt.sim.evaluate import default_batch_size
 
     try:
         result = json.loads(Path(path).read_text())
     except OSError as exc:
         raise ValueError(f"{path}: cannot read it ({exc.strerror})") from None
-    spec = get_task(task)
+    spec = get_task(task) if isinstance(task, str) else task
     batch_size = batch_size or default_batch_size(spec, episodes)
-    expected = {"weights_sha256": weights_digest(checkpoint), "task": task, "schedule_k": None, "n_groups": groups,
+    expected = {"weights_sha256": source.weights_sha256, "task": spec.name, "schedule_k": None, "n_groups": groups,
                 "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
                 "batch_size": batch_size, "workers": min(workers, batch_size), "max_episode_steps": max_episode_steps,
                 "noise": noise}
@@ -41,5 +41,5 @@ def matching_evaluation(path: str | Path, checkpoint: str, task: str, episodes: 
     differ = [f"{key} {shown(key, result.get(key))} (here {shown(key, value)})"
               for key, value in expected.items() if result.get(key) != value]
     if differ:
-        raise ValueError(f"{path} is not a full-precision evaluation of {checkpoint} under this protocol: {', '.join(differ)}")
+        raise ValueError(f"{path} is not a full-precision evaluation of {source.path} under this protocol: {', '.join(differ)}")
     return result

@@ -74,7 +74,7 @@ def upload_once(study: optuna.Study, folder: str | Path, paths) -> None:
             upload_artifact(artifact_store=store, file_path=str(path), study_or_trial=study)
 
 
-def study_bank(policy, task: str, n_episodes: int, run_dir, study, log=print):
+def study_bank(policy, task, n_episodes: int, run_dir, study, log=print):
     """A search's open-loop bank (:class:`~evo_opt.search.fidelity.ObservationBank`): recorded once (``n_episodes``
     uncached rollouts from :data:`~evo_opt.search.fidelity.BANK_SEED_START`), kept in the run folder and uploaded as an
     artifact of the study; a resumed search reads it back."""

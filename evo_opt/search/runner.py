@@ -21,13 +21,15 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from evo_opt.common.paired import confidence_text, percent_bounds
+from evo_opt.common.typed import validated
 from evo_opt.common.workers import threads_setting, use_threads
 from evo_opt.objectives.early_stopping import Q_BASE, TargetEarlyStopping, stop_record, verifications
 from evo_opt.objectives.openloop_pruner import OpenLoopPruner
 from evo_opt.objectives.trial_schedule import SAMPLER_KEYS
-from evo_opt.policy.schedule import SOLVERS, Schedule, unit_name
+from evo_opt.policy.schedule import Schedule, unit_name
 from evo_opt.samplers.encodings import ENCODINGS
 from evo_opt.samplers.fixed_cardinality import trial_generation
+from evo_opt.search.config import Openloop
 from evo_opt.search.dashboard import LiveDashboard
 from evo_opt.search.results import matching_evaluation
 from evo_opt.search.run_folder import default_storage, study_bank, this_command, write_run_record
@@ -109,14 +111,15 @@ class Interrupted(Exception):
 
 
 def search(cfg: DictConfig, log=print) -> dict:
-    check_study_settings(cfg.study)  # before the imports: bad input is told in seconds, not after torch loads
+    study_cfg = check_study_settings(cfg.study)  # before the imports: bad input is told in seconds, not after torch loads
+    openloop = validated(Openloop, cfg.openloop, "openloop.")
     check_run_settings(cfg)
     # imported here: runner loads without torch, so the commands importing it start fast
-    from evo_opt.policy.checkpoint import load_any_policy, weights_digest
+    from evo_opt.policy.checkpoint import load_any_policy
     from evo_opt.search.redundancy import prior_heatmap, redundancy_prior, save_study_prior, study_prior
     from evo_opt.search.study_report import publish_files, write_study_report
     from evo_opt.objectives.paired_acceptance import EpisodeStore, PairedAcceptance, PairedScreen, PairedSettings
-    from evo_opt.objectives.rollout import Protocol, RolloutObjective
+    from evo_opt.objectives.rollout import RolloutObjective
 
     acceptance = OmegaConf.to_container(cfg.acceptance)
     paired = PairedSettings(**{k: v for k, v in acceptance.items() if k != "name"}) if acceptance["name"] == "paired" else None
@@ -124,25 +127,21 @@ def search(cfg: DictConfig, log=print) -> dict:
         raise ValueError("acceptance=paired needs study.protocol.noise=episode (paired episodes)")
 
     run_dir = Path(cfg.runs_dir) / cfg.study_name
-    pruner = OpenLoopPruner(parents=cfg.openloop.parents, ratio=cfg.openloop.ratio) if cfg.openloop.prune else None
-    screen, keep = cfg.openloop.screen, cfg.openloop.screen_keep
-    if not (isinstance(screen, int) and screen >= 0 and isinstance(keep, int) and keep >= 1):
-        raise ValueError(f"openloop.screen={screen}, openloop.screen_keep={keep}: expected an integer >= 0 and one >= 1")
+    pruner = OpenLoopPruner(parents=openloop.parents, ratio=openloop.ratio) if openloop.prune else None
     threads = threads_setting(cfg.threads)
     use_threads(threads)
     policy = trained = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
-    check_policy_fits(get_task(cfg.study.task), policy.config)
-    ddim_steps, lattice_solver = cfg.study.get("ddim_steps"), cfg.study.get("lattice_solver", "ddim")
-    if lattice_solver not in SOLVERS:
-        raise ValueError(f"study.lattice_solver={lattice_solver!r}: expected one of {', '.join(SOLVERS)}")
+    task = get_task(study_cfg.task)  # resolved once, passed as the Task from here on
+    check_policy_fits(task, policy.config)
+    ddim_steps = study_cfg.ddim_steps
     if ddim_steps is not None:
-        if not isinstance(ddim_steps, int) or not 1 <= ddim_steps <= policy.config.num_inference_steps:
+        if ddim_steps > policy.config.num_inference_steps:
             raise ValueError(f"study.ddim_steps={ddim_steps} is outside its valid range [1, {policy.config.num_inference_steps}]")
-        policy = policy.with_solver(lattice_solver, ddim_steps)  # the search's lattice: that solver in fewer steps
+        policy = policy.with_solver(study_cfg.lattice_solver, ddim_steps)  # the search's lattice: that solver in fewer steps
     pc = policy.config
     n_units, n_steps = 3 * pc.n_layer, pc.num_inference_steps
-    m = cfg.study.refreshes_per_unit
-    if not isinstance(m, int) or not 1 <= m <= n_steps:
+    m = study_cfg.refreshes_per_unit
+    if m > n_steps:
         raise ValueError(f"study.refreshes_per_unit={m} is outside its valid range [1, {n_steps}] (K = M x {n_units})")
     k = m * n_units
     seeds = seed_schedules(cfg.study.get("seed_schedules") or [], policy, m, k)  # errors before anything is written
@@ -151,10 +150,10 @@ def search(cfg: DictConfig, log=print) -> dict:
         make_sampler(cfg, k, pc.n_layer, n_steps, np.ones((n_units, n_steps)))
     except ValueError as exc:
         raise ValueError(f"sampler={cfg.sampler.name}: {exc}") from None
-    protocol = Protocol(**OmegaConf.to_container(cfg.study.protocol))
+    protocol = study_cfg.protocol
     full_result = None
     if cfg.full_result:
-        full_result = matching_evaluation(cfg.full_result, cfg.study.checkpoint, cfg.study.task, protocol.final_episodes,
+        full_result = matching_evaluation(cfg.full_result, trained.source, task, protocol.final_episodes,
                                           protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed,
                                           protocol.max_episode_steps, protocol.noise)
     if cfg.storage is None:
@@ -164,7 +163,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     study = optuna.create_study(study_name=cfg.study_name, storage=storage, direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study), "sampler": sampler_settings(cfg.sampler),
-                "seed": cfg.seed, "k": k, "weights_sha256": weights_digest(cfg.study.checkpoint), "acceptance": acceptance}
+                "seed": cfg.seed, "k": k, "weights_sha256": trained.source.weights_sha256, "acceptance": acceptance}
     if "settings" not in study.user_attrs:
         study.set_user_attr("settings", settings)
     else:
@@ -179,7 +178,7 @@ def search(cfg: DictConfig, log=print) -> dict:
         if study_prior(study) is None:
             log("computing the redundancy prior from uncached rollouts ...")
             p = cfg.study.prior
-            weights = redundancy_prior(policy, cfg.study.task, metrics=(p.metric,), n_episodes=p.episodes, max_queries=p.max_queries)
+            weights = redundancy_prior(policy, task, metrics=(p.metric,), n_episodes=p.episodes, max_queries=p.max_queries)
             save_study_prior(study, weights[p.metric], p.metric)
         prior, metric = study_prior(study)
         units = [unit_name(b) for b in range(prior.shape[0])]
@@ -187,12 +186,12 @@ def search(cfg: DictConfig, log=print) -> dict:
                                          "prior.json": {"metric": metric, "units": units, "weights": prior.tolist()}})
     sampler, encoding = make_sampler(cfg, k, pc.n_layer, n_steps, prior)
     study = optuna.load_study(study_name=cfg.study_name, storage=storage, sampler=sampler, pruner=pruner)
-    bank = study_bank(policy, cfg.study.task, cfg.openloop.bank_episodes, run_dir, study, log) if pruner or screen else None
-    if screen:
-        enqueue_seeds(study, screened_seeds(study, policy, bank, m, screen, keep, cfg.seed, log), 0, log)
-    objective = RolloutObjective(policy, cfg.study.task, k, protocol, encoding, fidelity=bank if pruner else None)
+    bank = study_bank(policy, task, openloop.bank_episodes, run_dir, study, log) if pruner or openloop.screen else None
+    if openloop.screen:
+        enqueue_seeds(study, screened_seeds(study, policy, bank, m, openloop.screen, openloop.screen_keep, cfg.seed, log), 0, log)
+    objective = RolloutObjective(policy, task, k, protocol, encoding, fidelity=bank if pruner else None)
     # full precision: the policy as trained (with ddim_steps the target stays its score, not its DDIM sampling's)
-    full = objective if ddim_steps is None else RolloutObjective(trained, cfg.study.task, k, protocol)
+    full = objective if ddim_steps is None else RolloutObjective(trained, task, k, protocol)
     if paired is not None:
         store = EpisodeStore(study, paired.chunk)
         objective.screen = PairedScreen(objective, full, paired, store)
@@ -214,7 +213,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     stopper.reopen_if_cap_raised(study)
     stopper.verify_pending(study)
     live = LiveDashboard(title=cfg.study_name, policy=cfg.study.checkpoint, weights_sha256=settings["weights_sha256"],
-                         task=cfg.study.task, n_layers=pc.n_layer, n_steps=n_steps, k=k, protocol=protocol,
+                         task=task.name, n_layers=pc.n_layer, n_steps=n_steps, k=k, protocol=protocol,
                          delta_acc=cfg.study.delta_acc, cap=cfg.study.max_evaluations, paired=paired)
     live.describe(study)
     if stop_record(study) is None:

@@ -4,15 +4,16 @@ study's settings before any work (one line naming the key, the value and what wa
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
-from evo_opt.common.arguments import MAX_EPISODES, folder_to_make
+from evo_opt.common.arguments import folder_to_make
+from evo_opt.common.typed import validated
 import evo_opt.samplers as samplers_pkg
+from evo_opt.search.config import Study
 from evo_opt.sim.env_groups import check_episode_steps
 from evo_opt.sim.tasks import get_task
 import evo_opt.studies as studies_pkg
@@ -68,51 +69,16 @@ def check_runs_dir(runs_dir) -> None:
         raise ValueError(f"runs_dir={runs_dir}: {exc}") from None
 
 
-def check_study_settings(study: DictConfig) -> None:
-    """The preset's numbers, before any work or any study is created: ValueError (one line) naming the first bad one."""
-    def integer(value, low: int) -> bool:
-        return isinstance(value, int) and not isinstance(value, bool) and value >= low
-
-    checks = [("max_evaluations", study.max_evaluations, "a positive integer or null",
-               study.max_evaluations is None or integer(study.max_evaluations, 1)),
-              ("delta_acc", study.delta_acc, "a finite number",
-               isinstance(study.delta_acc, (int, float)) and not isinstance(study.delta_acc, bool) and math.isfinite(study.delta_acc)),
-              ("verify_seeds", study.get("verify_seeds", 0), "an integer >= 0", integer(study.get("verify_seeds", 0), 0))]
-    prior = study.get("prior") or {}
-    for name in ("episodes", "max_queries"):
-        if name in prior:
-            checks.append((f"prior.{name}", prior[name], "a positive integer", integer(prior[name], 1)))
-    if "metric" in prior:
-        # imported here: settings loads without torch, so the commands importing it start fast
-        from evo_opt.search.redundancy import METRICS
-
-        checks.append(("prior.metric", prior["metric"], f"one of {', '.join(METRICS)}", prior["metric"] in METRICS))
-    p = study.protocol
-
-    for name in ("quick_episodes", "formal_episodes", "final_groups", "final_episodes"):
-        checks.append((f"protocol.{name}", p[name], f"a positive integer up to {MAX_EPISODES}",
-                       integer(p[name], 1) and p[name] <= MAX_EPISODES))
-    for name in ("quick_seed_start", "formal_seed_start", "noise_seed", "env_workers", "confirm_episodes", "confirm_seed_start"):
-        value = p.get(name, 0)
-        checks.append((f"protocol.{name}", value, "an integer >= 0", integer(value, 0)))
-    noise = p.get("noise", "batch")
-    checks.append(("protocol.noise", noise, "batch or episode", noise in ("batch", "episode")))
-    batch = p.get("batch_size")
-    checks.append(("protocol.batch_size", batch, "a positive integer or null", batch is None or integer(batch, 1)))
-    top = p.get("confirm_top", 3)
-    checks.append(("protocol.confirm_top", top, "a positive integer", integer(top, 1)))
-    chunks = p.get("formal_chunks", 1)
-    checks.append(("protocol.formal_chunks", chunks, f"a positive integer that divides formal_episodes ({p.formal_episodes})",
-                   integer(chunks, 1) and integer(p.formal_episodes, 1) and p.formal_episodes % chunks == 0))
-    for name, value, expected, ok in checks:
-        if not ok:
-            raise ValueError(f"study.{name}={value!r}: expected {expected}")
-
-    task = get_task(study.task)  # an unknown task is told as such, outside the protocol's prefix
+def check_study_settings(study: DictConfig) -> Study:
+    """The preset as a :class:`~evo_opt.search.config.Study`, before any work or any study is created: ValueError (one
+    line) naming the first bad setting, by its type or, for what depends on the task, by the task."""
+    typed = validated(Study, study, "study.")
+    task = get_task(typed.task)  # an unknown task is told as such, outside the protocol's prefix
     try:
-        check_episode_steps(task, p.get("max_episode_steps"))
+        check_episode_steps(task, typed.protocol.max_episode_steps)
     except ValueError as exc:
         raise ValueError(f"study.protocol.{exc}") from None
+    return typed
 
 
 def check_groups(argv: list[str]) -> None:

@@ -104,7 +104,7 @@ def write_study_report(study: optuna.Study, objective, run_dir: Path, final_eval
     write_text(run_dir / "best_schedule.txt", schedule.to_table() + "\n")
     evaluated = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     summary = {
-        "study": study.study_name, "task": objective.task, "k": schedule.k, "stop": stop_record(study),
+        "study": study.study_name, "task": objective.task.name, "k": schedule.k, "stop": stop_record(study),
         "q_base": study.user_attrs.get(Q_BASE), "verifications": verifications(study),
         "evaluated_schedules": len(evaluated), "best_trial": trial.number, "best_quick": trial.value,
         "search_wall_time_s": sum((t.duration.total_seconds() for t in evaluated if t.duration), 0.0),

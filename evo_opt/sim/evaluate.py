@@ -32,6 +32,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 import torch
@@ -49,6 +50,32 @@ class Episode:
     score: float
     success: bool
     steps: int
+
+
+class Evaluation(TypedDict):
+    """What :func:`evaluate` returns, the record that ``evaluate --out`` files, studies' trials and frontiers hold as
+    JSON (one shape in memory and on disk, LeRobot's evaluation JSON): the aggregates, then how it was played."""
+    n_episodes: int
+    n_groups: int
+    mean_score: float
+    success_rate: float
+    group_mean_scores: list[float]
+    group_success_rates: list[float]
+    std_across_groups: float
+    ci95: list[float] | None  # 95% interval of the mean over episodes (None for one episode)
+    mean_steps: float
+    wall_time_s: float
+    task: str
+    schedule_k: int | None  # None: the uncached policy
+    schedule_signature: str | None
+    schedule_lattice: str | None
+    seed_start: int
+    noise_seed: int
+    noise: str
+    batch_size: int
+    workers: int
+    max_episode_steps: int | None
+    per_episode: list[dict]  # Episode's fields and its group
 
 
 class LockstepEvaluator:
@@ -228,7 +255,7 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
              schedule=None, batch_size: int | None = None, noise_seed: int = 0, progress: bool | None = None,
              evaluator: LockstepEvaluator | None = None, workers: int = 0, desc: str = "episodes",
              done_groups: list[list[Episode]] = (), on_group=None, max_episode_steps: int | None = None,
-             noise: str = "batch") -> dict:
+             noise: str = "batch") -> Evaluation:
     """Evaluate ``policy`` (under ``schedule`` if given) on ``n_groups`` × ``n_episodes`` seeds.
 
     Group g uses reset seeds ``seed_start + g * n_episodes + i`` (default start: the task's test
