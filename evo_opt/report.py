@@ -13,6 +13,7 @@ from evo_opt.analysis.report import ablation_markdown, ablation_rows, latency_ma
 from evo_opt.common.arguments import MAX_EPISODE_STEPS_HELP, Parser, count, episodes, output_folder, positive_int, threads
 from evo_opt.common.files import write_json, write_text
 from evo_opt.common.workers import use_threads
+from evo_opt.objectives.protocol import Protocol
 from evo_opt.policy.checkpoint import checkpoint_task, load_policy
 from evo_opt.search.figures import trajectories_figure, write_figure
 from evo_opt.search.results import matching_evaluation
@@ -103,8 +104,9 @@ def main(argv=None) -> int:
         policy = load_policy(args.checkpoint)
         args.task = args.task or policy.source.task or "pusht"
         check_episode_steps(get_task(args.task), args.max_episode_steps)
-        done = {FULL_PRECISION: matching_evaluation(args.full_result, policy.source, args.task, args.episodes, args.groups,
-                                                    args.workers, max_episode_steps=args.max_episode_steps)} if args.full_result else {}
+        played = Protocol(final_episodes=args.episodes, final_groups=args.groups, env_workers=args.workers,
+                          max_episode_steps=args.max_episode_steps)  # as run_comparison plays full precision
+        done = {FULL_PRECISION: matching_evaluation(args.full_result, policy.source, args.task, played)} if args.full_result else {}
         methods, similarity = method_schedules(policy, args.task, args.m, named, args.bubble_units)
     except ValueError as exc:  # includes ScheduleError, CheckpointError and bad JSON
         print(f"error: {exc}", file=sys.stderr)

@@ -430,8 +430,8 @@ def test_run_takes_the_uncached_final_evaluation_from_a_matching_file(tmp_path, 
     benchmark = tmp_path / "benchmark.json"
     benchmark.write_text(json.dumps(json.loads(full.read_text()) | {"max_episode_steps": None}))
     with pytest.raises(ValueError, match=f"max_episode_steps None \\(here {SHORT_STEPS}\\)"):
-        matching_evaluation(benchmark, source, "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
-    assert matching_evaluation(full, source, "pusht", 2, 2, 0, max_episode_steps=SHORT_STEPS)
+        matching_evaluation(benchmark, source, "pusht", TINY_PROTOCOL)
+    assert matching_evaluation(full, source, "pusht", TINY_PROTOCOL)
 
 
 def free_port() -> int:

@@ -67,7 +67,8 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     from evo_opt.objectives.rollout import RolloutObjective
 
     policy = load_any_policy(cfg.study.checkpoint, trust_pickle=cfg.trust_pickle)
-    check_policy_fits(get_task(cfg.study.task), policy.config)
+    task = get_task(cfg.study.task)  # resolved once, passed as the Task from here on
+    check_policy_fits(task, policy.config)
     n = policy.config.num_inference_steps
     for used, name, values, high, of in (
             (set(UNCACHED_METHODS) & set(f.methods), "ddim_steps", list(f.ddim_steps), n, "the policy's"),
@@ -83,7 +84,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     storage_url = cfg.storage or default_storage(folder)
     storage = open_storage(storage_url)
-    pc, task, protocol = policy.config, cfg.study.task, protocol_of(cfg)
+    pc, protocol = policy.config, protocol_of(cfg)
     points_study = optuna.create_study(study_name=f"{cfg.study_name}-frontier", storage=storage,
                                        direction="maximize", load_if_exists=True)
     settings = {"study": OmegaConf.to_container(cfg.study) | {"ddim_steps": None}, "sampler": None, "seed": cfg.seed,
@@ -104,7 +105,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         raise ValueError(f"frontier.report_only: {storage_url} holds no frontier of {cfg.study_name} yet")
     q_base = TargetEarlyStopping(objective, log=log).q_base(points_study)
     target = q_base - cfg.study.delta_acc
-    log(f"frontier of {cfg.study.checkpoint} on {task}: q_base {q_base:.3f}, target {target:.3f}, storage {storage_url}")
+    log(f"frontier of {cfg.study.checkpoint} on {task.name}: q_base {q_base:.3f}, target {target:.3f}, storage {storage_url}")
 
     point = Points(points_study, target, command, log, report_only=f.report_only)
     points = []
@@ -137,7 +138,7 @@ def frontier(cfg: DictConfig, command: str, log=print) -> dict:
         points_study.set_user_attr("final_uncached", brief(objective.final(None, points_study)))
     full = full_point(policy, points_study)
     result = {
-        "format": FORMAT, "task": task, "checkpoint": cfg.study.checkpoint, "weights_sha256": settings["weights_sha256"],
+        "format": FORMAT, "task": task.name, "checkpoint": cfg.study.checkpoint, "weights_sha256": settings["weights_sha256"],
         "study": cfg.study_name, "storage": storage_url, "protocol": OmegaConf.to_container(cfg.study.protocol),
         "q_base": q_base, "q_base_eval": points_study.user_attrs.get("q_base_eval"), "delta_acc": cfg.study.delta_acc, "target": target, "full": full,
         "points": points, "cheapest_accepted": cheapest, "command": command,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from evo_opt.objectives.protocol import Protocol
 from evo_opt.sim.tasks import Task, get_task
 
 
@@ -14,12 +15,10 @@ def brief(result: dict) -> dict:
     return {k: result[k] for k in keys}
 
 
-def matching_evaluation(path: str | Path, source, task: Task | str, episodes: int, groups: int, workers: int,
-                        batch_size: int | None = None, noise_seed: int = 0, max_episode_steps: int | None = None,
-                        noise: str = "batch") -> dict:
+def matching_evaluation(path: str | Path, source, task: Task | str, protocol: Protocol) -> dict:
     """A full-precision evaluation JSON (``python -m evo_opt.evaluate --out``) if it was made with
-    the weights of ``source`` (a loaded policy's :class:`~evo_opt.policy.checkpoint.PolicySource`) under this protocol
-    (test seeds); otherwise ValueError naming what differs."""
+    the weights of ``source`` (a loaded policy's :class:`~evo_opt.policy.checkpoint.PolicySource`) under ``protocol``'s
+    final evaluation (test seeds); otherwise ValueError naming what differs."""
     # imported here: results loads without torch, so the commands importing it start fast
     from evo_opt.sim.evaluate import default_batch_size
 
@@ -28,11 +27,12 @@ def matching_evaluation(path: str | Path, source, task: Task | str, episodes: in
     except OSError as exc:
         raise ValueError(f"{path}: cannot read it ({exc.strerror})") from None
     spec = get_task(task) if isinstance(task, str) else task
-    batch_size = batch_size or default_batch_size(spec, episodes)
-    expected = {"weights_sha256": source.weights_sha256, "task": spec.name, "schedule_k": None, "n_groups": groups,
-                "n_episodes": groups * episodes, "seed_start": spec.test_seed_start, "noise_seed": noise_seed,
-                "batch_size": batch_size, "workers": min(workers, batch_size), "max_episode_steps": max_episode_steps,
-                "noise": noise}
+    p = protocol
+    batch_size = p.batch_size or default_batch_size(spec, p.final_episodes)
+    expected = {"weights_sha256": source.weights_sha256, "task": spec.name, "schedule_k": None, "n_groups": p.final_groups,
+                "n_episodes": p.final_groups * p.final_episodes, "seed_start": spec.test_seed_start,
+                "noise_seed": p.noise_seed, "batch_size": batch_size, "workers": min(p.env_workers, batch_size),
+                "max_episode_steps": p.max_episode_steps, "noise": p.noise}
     result = {"noise": "batch", **result}  # files written before 2026-12-24: one noise stream per batch
 
     def shown(key, value):  # digests by their first 12 hex digits

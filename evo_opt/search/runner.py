@@ -153,9 +153,7 @@ def search(cfg: DictConfig, log=print) -> dict:
     protocol = study_cfg.protocol
     full_result = None
     if cfg.full_result:
-        full_result = matching_evaluation(cfg.full_result, trained.source, task, protocol.final_episodes,
-                                          protocol.final_groups, protocol.env_workers, protocol.batch_size, protocol.noise_seed,
-                                          protocol.max_episode_steps, protocol.noise)
+        full_result = matching_evaluation(cfg.full_result, trained.source, task, protocol)
     if cfg.storage is None:
         run_dir.mkdir(parents=True, exist_ok=True)  # the default SQLite file lives in the run folder
     storage_url = cfg.storage or default_storage(run_dir)
