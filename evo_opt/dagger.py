@@ -13,8 +13,8 @@ from evo_opt.common.arguments import Parser, count, episodes, output_file_in_new
 from evo_opt.common.workers import use_threads
 from evo_opt.policy.checkpoint import load_policy
 from evo_opt.sim.dagger import run_batch
-from evo_opt.sim.demos import expert_for, save_demos
-from evo_opt.sim.tasks import get_task
+from evo_opt.sim.demos import save_demos
+from evo_opt.sim.tasks import get_expert, get_task
 
 
 def main(argv=None) -> int:
@@ -40,7 +40,7 @@ def main(argv=None) -> int:
         if args.task and trained_on and args.task != trained_on:
             raise ValueError(f"{args.checkpoint} is a {trained_on} policy, not a {args.task} one")
         task = get_task(args.task or trained_on or "pusht")
-        Expert = expert_for(task.name)  # fails here, before any episode, for a task without a scripted expert
+        Expert = get_expert(task.name)  # fails here, before any episode, for a task without a scripted expert
         args.batch_size = args.batch_size or task.default_batch_size or 20
         if policy.config.obs_dim != task.obs_dim:
             raise ValueError(f"{args.checkpoint} takes {policy.config.obs_dim}-dim observations; {task.name} gives {task.obs_dim}")

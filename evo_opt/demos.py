@@ -10,12 +10,13 @@ import numpy as np
 
 from evo_opt.common.arguments import Parser, count, episodes, output_file_in_new_folder
 from evo_opt.sim.demos import expert_episodes, save_demos
+from evo_opt.sim.tasks import EXPERTS, TASKS
 
 
 def main(argv=None) -> int:
-    ap = Parser(description="Deterministic scripted-expert demonstrations (Push-T, and the robosuite tasks Lift, Can, Square).")
-    ap.add_argument("--task", default="pusht", choices=["pusht", "lift", "can", "square", "pusht_image", "lift_image",
-                                                        "can_image", "square_image"])
+    ap = Parser(description="Deterministic scripted-expert demonstrations (Push-T, the robosuite tasks Lift, Can, Square, "
+                            "Block Push).")
+    ap.add_argument("--task", default="pusht", choices=[n for n in TASKS if n.removesuffix("_image") in EXPERTS])
     ap.add_argument("--episodes", type=episodes, default=150, help="episodes to attempt")
     ap.add_argument("--seed", type=count, default=0, help="master seed")
     ap.add_argument("--out", type=output_file_in_new_folder, default="data/pusht_demos.npz")

@@ -17,7 +17,6 @@ from __future__ import annotations
 import copy
 import threading
 import time
-from dataclasses import asdict
 
 import optuna
 from optuna.trial import TrialState
@@ -156,7 +155,7 @@ class RolloutObjective:
         kept = list(study.user_attrs.get(key, [])) if study is not None else []
 
         def keep(group):
-            kept.append([asdict(e) for e in group])
+            kept.append([e.record() for e in group])
             study.set_user_attr(key, kept)
 
         done = [[Episode(**e) for e in group] for group in kept]

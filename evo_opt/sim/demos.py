@@ -28,9 +28,7 @@ from joblib import Parallel, delayed
 from tqdm import tqdm
 
 from evo_opt.common.files import write_atomically
-from evo_opt.sim.tasks import get_task
-from evo_opt.sim.tasks.pusht_expert import PushTExpert
-from evo_opt.sim.tasks.robosuite_experts import EXPERTS
+from evo_opt.sim.tasks import get_expert, get_task
 
 SEED_STRIDE = 100000
 NOISE_CORRELATION = 0.9  # per control step (10 Hz): offsets persist for about a second
@@ -128,20 +126,9 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
     }
 
 
-def expert_for(name: str):
-    """The scripted expert class of task ``name`` (an image task's is its low-dim task's: experts act on the
-    simulator's state)."""
-    name = name.removesuffix("_image")
-    if name == "pusht":
-        return PushTExpert
-    if name not in EXPERTS:
-        raise ValueError(f"no scripted expert for task {name!r}")
-    return EXPERTS[name]
-
-
 def _make_task(name: str):
     """(task, expert class) for a task that has a scripted expert."""
-    return get_task(name), expert_for(name)
+    return get_task(name), get_expert(name)
 
 
 _worker_envs = {}  # one env per task in this process (a pool worker's, or main's), built at its first episode

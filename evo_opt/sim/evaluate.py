@@ -50,9 +50,14 @@ class Episode:
     score: float
     success: bool
     steps: int
+    values: dict | None = None  # the task's own per-episode metrics where it has some (Block Push's p1, p2)
+
+    def record(self) -> dict:
+        """As results keep it (``values`` only where the task has some)."""
+        return {k: v for k, v in asdict(self).items() if k != "values" or v is not None}
 
 
-class Evaluation(TypedDict):
+class _Evaluation(TypedDict):
     """What :func:`evaluate` returns, the record that ``evaluate --out`` files, studies' trials and frontiers hold as
     JSON (one shape in memory and on disk, LeRobot's evaluation JSON): the aggregates, then how it was played."""
     n_episodes: int
@@ -76,6 +81,10 @@ class Evaluation(TypedDict):
     workers: int
     max_episode_steps: int | None
     per_episode: list[dict]  # Episode's fields and its group
+
+
+class Evaluation(_Evaluation, total=False):
+    values: dict  # the mean of each of the task's per-episode metrics, where it has some (Block Push's p1, p2)
 
 
 class LockstepEvaluator:
@@ -215,8 +224,10 @@ class _GroupRun:
             self.steps[i] += len(rewards)
             if done:
                 score, success = self.task.episode_metrics(self.rewards[i], self.infos[i])
+                values = self.task.episode_values(self.infos[i]) if hasattr(self.task, "episode_values") else None
                 position, seed = self.episodes[i]
-                self.finished[position] = Episode(seed=seed, score=float(score), success=bool(success), steps=int(self.steps[i]))
+                self.finished[position] = Episode(seed=seed, score=float(score), success=bool(success),
+                                                  steps=int(self.steps[i]), values=values)
                 self.live[i] = False
                 ended.append(i)
         refill = {i: self.queue.popleft() for i in ended[: len(self.queue)]}
@@ -293,8 +304,11 @@ def evaluate(policy, task, n_episodes: int = 50, n_groups: int = 1, seed_start: 
         schedule_lattice=None if schedule is None else schedule.lattice_name(policy.config.num_inference_steps),
         seed_start=seed_start, noise_seed=noise_seed, noise=noise, batch_size=evaluator.batch_size, workers=evaluator.workers,
         max_episode_steps=evaluator.max_episode_steps,
-        per_episode=[asdict(e) | {"group": g} for g, group in enumerate(groups) for e in group],
+        per_episode=[e.record() | {"group": g} for g, group in enumerate(groups) for e in group],
     )
+    values = [e.values for group in groups for e in group if e.values is not None]
+    if values:
+        result["values"] = {key: float(np.mean([v[key] for v in values])) for key in values[0]}
     return result
 
 

@@ -41,6 +41,10 @@ class Task(Protocol):
     def copy_state(self, src: gym.Env, dst: gym.Env) -> None:
         """Put ``dst`` into ``src``'s state, so that it then steps like ``src`` (DAgger's takeovers)."""
 
+    # optional: a multi-stage task's own metrics of an episode from its infos, e.g. Block Push's {"p1": 1.0, "p2": 0.0};
+    # the evaluator records them per episode and their means as the result's "values"
+    # def episode_values(self, infos: list[dict]) -> dict[str, float]: ...
+
 
 # name -> (the Task class as "module:attribute", the optional module its simulator needs, or None);
 # a task that needs a module is offered by the extra of the same name (pip install 'evo_opt[robosuite]')
@@ -52,7 +56,15 @@ TASKS = {"pusht": ("evo_opt.sim.tasks.pusht:PushTTask", None),
          "square": ("evo_opt.sim.tasks.robosuite_tasks:SquareTask", "robosuite"),
          "lift_image": ("evo_opt.sim.tasks.robosuite_tasks:LiftImageTask", "robosuite"),
          "can_image": ("evo_opt.sim.tasks.robosuite_tasks:CanImageTask", "robosuite"),
-         "square_image": ("evo_opt.sim.tasks.robosuite_tasks:SquareImageTask", "robosuite")}
+         "square_image": ("evo_opt.sim.tasks.robosuite_tasks:SquareImageTask", "robosuite"),
+         "blockpush": ("evo_opt.sim.tasks.blockpush:BlockPushTask", "mujoco")}
+
+# task name -> its scripted expert class (privileged state: an image task's is its low-dim task's), imported when asked
+EXPERTS = {"pusht": "evo_opt.sim.tasks.pusht_expert:PushTExpert",
+           "lift": "evo_opt.sim.tasks.robosuite_experts:LiftExpert",
+           "can": "evo_opt.sim.tasks.robosuite_experts:CanExpert",
+           "square": "evo_opt.sim.tasks.robosuite_experts:SquareExpert",
+           "blockpush": "evo_opt.sim.tasks.blockpush_expert:BlockPushExpert"}
 
 
 def get_task(name: str) -> Task:
@@ -63,6 +75,16 @@ def get_task(name: str) -> Task:
         raise ValueError(f"task {name!r} needs {needs}, not installed here: pip install 'evo_opt[{needs}]'")
     module, attribute = target.split(":")
     return getattr(importlib.import_module(module), attribute)()
+
+
+def get_expert(name: str):
+    """The scripted expert class of task ``name`` (``_image`` tasks: their low-dim task's)."""
+    name = name.removesuffix("_image")
+    if name not in EXPERTS:
+        raise ValueError(f"no scripted expert for task {name!r}")
+    get_task(name)  # an expert needs its task's simulator: told as get_task tells it
+    module, attribute = EXPERTS[name].split(":")
+    return getattr(importlib.import_module(module), attribute)
 
 
 def check_policy_fits(task: Task, config) -> None:

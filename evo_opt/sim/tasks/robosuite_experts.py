@@ -241,7 +241,3 @@ class SquareExpert(WaypointExpert):
                 self.phase = 7
             return self.move(eef, eef, 0.0, -1.0)
         return self.move(eef, eef + [0, 0, 0.1], 0.0, -1.0)  # back off
-
-
-
-EXPERTS = {"lift": LiftExpert, "can": CanExpert, "square": SquareExpert}
