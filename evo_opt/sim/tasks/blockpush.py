@@ -29,16 +29,19 @@ CONTROL_DT, SUBSTEPS = 0.1, 20
 MAX_STEP = 0.03  # m per control step: 0.3 m/s
 HALF = 0.02  # a block's half side
 TOLERANCE = 0.05  # a block is in a target when its centre is this close to the target's
-WORKSPACE = np.array([[-0.28, -0.28], [0.28, 0.28]])  # where the effector target may go
-TARGETS = np.array([[0.16, -0.13], [0.16, 0.13]])  # the targets' nominal centres (each jittered at reset)
+WORKSPACE = np.array([[0.1, -0.5], [0.75, 0.5]])  # where the effector target may go
+# the original's start: blocks around (0.4, -0.2), targets 24 cm apart around (0.4, 0.2), the effector at (0.3, -0.4)
+BLOCK_CENTRE, BLOCK_SPREAD, MIN_BLOCK_DIST = np.array([0.4, -0.2]), np.array([0.1, 0.15]), 0.1
+TARGET_CENTRE, TARGET_OFFSET, TARGET_SPREAD = np.array([0.4, 0.2]), 0.12, np.array([0.005, 0.0075])
+EFFECTOR_START = np.array([0.3, -0.4])
 
 XML = f"""
 <mujoco model="blockpush">
   <option timestep="{CONTROL_DT / SUBSTEPS}"/>
   <default><geom friction="0.6 0.005 0.0001" solref="0.01 1"/></default>
   <worldbody>
-    <geom name="table" type="plane" size="0.4 0.4 0.01" rgba="0.85 0.85 0.8 1" contype="1" conaffinity="1"/>
-    <body name="effector" mocap="true" pos="-0.2 0 {HALF}">
+    <geom name="table" type="plane" pos="0.4 0 0" size="0.6 0.6 0.01" rgba="0.85 0.85 0.8 1" contype="1" conaffinity="1"/>
+    <body name="effector" mocap="true" pos="{EFFECTOR_START[0]} {EFFECTOR_START[1]} {HALF}">
       <geom type="cylinder" size="0.015 {HALF}" rgba="0.2 0.2 0.8 1" contype="2" conaffinity="2"/>
     </body>
     <body name="block" pos="0 0.05 {HALF}"><freejoint/>
@@ -47,16 +50,17 @@ XML = f"""
     <body name="block2" pos="0 -0.05 {HALF}"><freejoint/>
       <geom type="box" size="{HALF} {HALF} {HALF}" mass="0.05" rgba="0.2 0.7 0.2 1" contype="3" conaffinity="3"/>
     </body>
-    <site name="target" type="box" size="0.03 0.03 0.001" pos="{TARGETS[0][0]} {TARGETS[0][1]} 0" rgba="0.8 0.2 0.2 0.3"/>
-    <site name="target2" type="box" size="0.03 0.03 0.001" pos="{TARGETS[1][0]} {TARGETS[1][1]} 0" rgba="0.2 0.7 0.2 0.3"/>
+    <site name="target" type="box" size="0.03 0.03 0.001" pos="0.28 0.2 0" rgba="0.8 0.2 0.2 0.3"/>
+    <site name="target2" type="box" size="0.03 0.03 0.001" pos="0.52 0.2 0" rgba="0.2 0.7 0.2 0.3"/>
   </worldbody>
 </mujoco>
 """
 
 
 def yaw(quat_wxyz) -> float:
+    """The heading in [0, pi), as the original reports it (a block's and a target's look the same turned by pi)."""
     w, x, y, z = quat_wxyz
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)) % np.pi)
 
 
 def in_targets(blocks: np.ndarray, targets: np.ndarray) -> tuple[bool, bool]:
@@ -85,17 +89,18 @@ class BlockPushEnv(gym.Env):
         super().reset(seed=seed)
         rng = self.np_random
         mujoco.mj_resetData(self.model, self.data)
-        for site, nominal in zip(self._target_sites, TARGETS):
-            self.model.site_pos[site][:2] = nominal + rng.uniform(-0.02, 0.02, 2)
-            self.model.site_quat[site] = _quat(rng.uniform(-np.pi, np.pi))
+        side = rng.choice([-1.0, 1.0])  # which target is on the left: drawn, as the original flips them
+        for site, offset in zip(self._target_sites, (side * TARGET_OFFSET, -side * TARGET_OFFSET)):
+            self.model.site_pos[site][:2] = TARGET_CENTRE + [offset, 0.0] + rng.uniform(-TARGET_SPREAD, TARGET_SPREAD)
+            self.model.site_quat[site] = _quat(np.pi + rng.uniform(-np.pi / 30, np.pi / 30))
         while True:  # two blocks apart from each other
-            xy = np.stack([rng.uniform([-0.14, -0.14], [-0.02, 0.14]) for _ in range(2)])
-            if np.linalg.norm(xy[0] - xy[1]) > 0.09:
+            xy = BLOCK_CENTRE + rng.uniform(-BLOCK_SPREAD, BLOCK_SPREAD, (2, 2))
+            if np.linalg.norm(xy[0] - xy[1]) > MIN_BLOCK_DIST:
                 break
         for adr, p in zip(self._block_qpos, xy):
             self.data.qpos[adr:adr + 3] = [p[0], p[1], HALF]
-            self.data.qpos[adr + 3:adr + 7] = _quat(rng.uniform(-np.pi, np.pi))
-        self.effector_target = np.array([-0.24, 0.0]) + rng.uniform(-0.02, 0.02, 2)
+            self.data.qpos[adr + 3:adr + 7] = _quat(rng.uniform(0, np.pi))
+        self.effector_target = EFFECTOR_START.copy()
         self.data.mocap_pos[0][:2] = self.effector_target
         mujoco.mj_forward(self.model, self.data)
         return self.get_obs(), self._info()
