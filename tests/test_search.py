@@ -341,7 +341,7 @@ def test_run_with_open_loop_pruning_records_its_bank_once_and_skips_rollouts(tmp
     skipped = [t for t in study.trials if t.state == optuna.trial.TrialState.PRUNED and "duplicate_of" not in t.user_attrs]
     assert all("episode_scores" not in t.user_attrs for t in skipped)
     bad = run_cli(tmp_path / "bad", tiny_checkpoint, "openloop.prune=true", "openloop.parents=0")
-    assert bad.returncode == 2 and bad.stderr.startswith("error: OpenLoopPruner: need parents >= 1")
+    assert bad.returncode == 2 and bad.stderr == "error: openloop.parents=0: expected a positive integer\n"
 
 
 def test_the_open_loop_screen_seeds_the_search_with_its_lowest_errors_once(tmp_path, tiny_checkpoint):
