@@ -11,8 +11,17 @@ from evo_opt.sim.tasks import Task, get_task
 
 
 def brief(result: dict) -> dict:
-    keys = ("mean_score", "std_across_groups", "success_rate", "group_mean_scores", "ci95", "n_episodes", "wall_time_s")
-    return {k: result[k] for k in keys}
+    """What studies, frontiers and tables keep of an evaluation: its aggregates, and the task's own metrics' means
+    (``values``, e.g. Block Push's p1 and p2) where it has some.
+
+    >>> r = {"mean_score": 0.5, "std_across_groups": 0.0, "success_rate": 0.0, "group_mean_scores": [0.5], "ci95": None,
+    ...      "n_episodes": 1, "wall_time_s": 2.0, "per_episode": []}
+    >>> "values" in brief(r), brief(r | {"values": {"p1": 1.0, "p2": 0.0}})["values"]
+    (False, {'p1': 1.0, 'p2': 0.0})
+    """
+    keys = ("mean_score", "std_across_groups", "success_rate", "group_mean_scores", "ci95", "n_episodes", "wall_time_s",
+            "values")
+    return {k: result[k] for k in keys if k in result or k != "values"}
 
 
 def matching_evaluation(path: str | Path, source, task: Task | str, protocol: Protocol) -> dict:
