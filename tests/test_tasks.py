@@ -78,7 +78,9 @@ def test_a_new_task_is_one_registry_entry(monkeypatch):
     monkeypatch.setitem(TASKS, "counting", ("tests.test_tasks:CountingTask", None))
     result = evaluate(ZeroPolicy(), "counting", n_episodes=3, seed_start=0, progress=False)
     assert [e["score"] for e in result["per_episode"]] == [3.0, 4.0, 5.0] and result["success_rate"] == 1.0
-    assert list(result) == list(Evaluation.__annotations__)  # the record's keys, in order, are those its type names
+    # the record's keys, in order, are those its type names (values: only for a task with its own metrics)
+    assert list(result) == [k for k in Evaluation.__annotations__ if k in Evaluation.__required_keys__]
+    assert Evaluation.__optional_keys__ == {"values"}
     monkeypatch.setitem(TASKS, "needs", ("tests.test_tasks:CountingTask", "no_such_simulator"))
     with pytest.raises(ValueError, match="task 'needs' needs no_such_simulator, not installed here"):
         get_task("needs")
