@@ -50,7 +50,7 @@ class BlockPushExpert:
         line = (goal - block) / max(np.linalg.norm(goal - block), 1e-9)
         if self.backoff:  # away from the block just placed, so as not to drag it along
             self.backoff -= 1
-            return self._toward(effector, effector - line * MAX_STEP + _perp(line) * 0.0)
+            return self._toward(effector, effector - line * MAX_STEP)
         offset = effector - block
         along, across = float(offset @ line), float(offset @ _perp(line))
         if self.pushing and (abs(across) > 0.02 or along < -CONTACT - 0.03):
