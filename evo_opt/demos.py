@@ -42,6 +42,8 @@ def main(argv=None) -> int:
     rate = n_succ / max(n_att, 1)
     summary = (f"[{args.task}] attempted {n_att}, successes {n_succ}, success rate {rate:.3f}, "
                f"mean steps to success {mean_steps:.1f}, wall {wall:.1f}s ({wall / max(n_att, 1):.2f}s/episode)")
+    if stats and "values" in stats[0]:  # a multi-stage task's own metrics (p1, p2, ..), their means over the episodes
+        summary += "; " + ", ".join(f"{k} {np.mean([s['values'][k] for s in stats]):.3f}" for k in stats[0]["values"])
     if args.eval_only:
         fails = [s["seed"] for s in stats if not s["success"]]
         if fails:

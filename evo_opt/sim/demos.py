@@ -92,7 +92,7 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
     task = task or get_task("pusht")
     obs, _ = env.reset(seed=int(reset_seed))
     expert.reset(env)
-    obs_l, act_l, rewards = [], [], []
+    obs_l, act_l, rewards, infos = [], [], [], []
     max_progress = 0.0
     success_step = None
     offset = None
@@ -108,6 +108,7 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
             a = np.clip(a + offset, low, high).astype(np.float32)
         obs, r, terminated, truncated, info = env.step(a)
         rewards.append(float(r))
+        infos.append(info)
         max_progress = max(max_progress, task.progress(info))
         if success_step is None and max_progress >= task.success_progress:
             success_step = t + 1
@@ -123,7 +124,7 @@ def run_expert_episode(env, expert, reset_seed: int, max_steps: int = 300, extra
         "steps": success_step if success_step is not None else len(act_l),
         "max_progress": max_progress,
         "score": max(rewards) if rewards else 0.0,
-    }
+    } | ({"values": task.episode_values(infos)} if hasattr(task, "episode_values") else {})
 
 
 def _make_task(name: str):
@@ -159,7 +160,8 @@ def expert_episodes(args) -> tuple[list[dict], list[dict]]:
     bar = tqdm(results, total=args.episodes, desc=f"{args.task} expert", dynamic_ncols=True)
     for ep in bar:  # in episode order whatever the number of workers: the file is reproducible
         stats.append({"seed": ep["seed"], "success": ep["success"], "steps": ep["steps"],
-                      "max_progress": round(ep["max_progress"], 4), "noisy": ep["noisy"]})
+                      "max_progress": round(ep["max_progress"], 4), "noisy": ep["noisy"]}
+                     | ({"values": ep["values"]} if "values" in ep else {}))
         if ep["success"] and not args.eval_only:
             kept.append(ep)
         bar.set_postfix(succ=f"{sum(s['success'] for s in stats)}/{len(stats)}")

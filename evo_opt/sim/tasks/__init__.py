@@ -57,14 +57,16 @@ TASKS = {"pusht": ("evo_opt.sim.tasks.pusht:PushTTask", None),
          "lift_image": ("evo_opt.sim.tasks.robosuite_tasks:LiftImageTask", "robosuite"),
          "can_image": ("evo_opt.sim.tasks.robosuite_tasks:CanImageTask", "robosuite"),
          "square_image": ("evo_opt.sim.tasks.robosuite_tasks:SquareImageTask", "robosuite"),
-         "blockpush": ("evo_opt.sim.tasks.blockpush:BlockPushTask", "mujoco")}
+         "blockpush": ("evo_opt.sim.tasks.blockpush:BlockPushTask", "mujoco"),
+         "kitchen": ("evo_opt.sim.tasks.kitchen:KitchenTask", "gymnasium_robotics")}
 
 # task name -> its scripted expert class (privileged state: an image task's is its low-dim task's), imported when asked
 EXPERTS = {"pusht": "evo_opt.sim.tasks.pusht_expert:PushTExpert",
            "lift": "evo_opt.sim.tasks.robosuite_experts:LiftExpert",
            "can": "evo_opt.sim.tasks.robosuite_experts:CanExpert",
            "square": "evo_opt.sim.tasks.robosuite_experts:SquareExpert",
-           "blockpush": "evo_opt.sim.tasks.blockpush_expert:BlockPushExpert"}
+           "blockpush": "evo_opt.sim.tasks.blockpush_expert:BlockPushExpert",
+           "kitchen": "evo_opt.sim.tasks.kitchen_expert:KitchenExpert"}
 
 
 def get_task(name: str) -> Task:
