@@ -245,3 +245,17 @@ def test_redraw_draws_a_frontier_and_a_prior_from_their_committed_json(tmp_path)
         html = (tmp_path / f"{stem}.html").read_text()
         assert '"type":"heatmap"' in html if stem.endswith("redundancy") else '"type":"scatter"' in html
     assert report_main(["--redraw", "--out", str(tmp_path / "none")]) == 2
+
+
+def test_the_methods_table_gives_a_multi_stage_tasks_p_x_their_own_columns():
+    from evo_opt.analysis.methods import methods_markdown
+
+    def row(method, score, values=None):
+        return {"method": method, "k": None, "gflops": 1.0, "flops_speedup": 1.0, "mean_score": score, "std_across_groups": 0.0,
+                "success_rate": score, "group_mean_scores": [score] * 3, "n_episodes": 150} | ({"values": values} if values else {})
+
+    staged = methods_markdown([row("Full precision", 0.9, {"p1": 0.97, "p2": 0.83}), row("EVO", 0.5, {"p1": 0.6, "p2": 0.4})], "blockpush")
+    header, _, full, evo = staged.splitlines()
+    assert header.endswith("| success | p1 | p2 |") and full.endswith("| 0.97 | 0.83 |") and evo.endswith("| 0.60 | 0.40 |")
+    plain = methods_markdown([row("Full precision", 0.9)], "lift").splitlines()[0]
+    assert plain.endswith("| success |")

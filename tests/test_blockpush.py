@@ -18,7 +18,7 @@ def play(env, actions):
 
 def test_a_seed_fixes_the_start_and_the_steps():
     a, b = TASK.make_env(), TASK.make_env()
-    actions = np.random.default_rng(0).uniform(-0.03, 0.03, (40, 2))
+    actions = np.random.default_rng(0).uniform((0.1, -0.5), (0.75, 0.5), (40, 2))
     first, _ = a.reset(seed=7)
     assert np.array_equal(first, b.reset(seed=7)[0]) and not np.array_equal(first, b.reset(seed=8)[0])
     b.reset(seed=7)
@@ -44,11 +44,12 @@ def test_p1_and_p2_read_the_blocks_against_the_targets():
              "both, crossed": (targets[::-1] + 0.01, (1, 1)), "both on one target": (np.stack([targets[0], targets[0] + 0.045]), (1, 0))}
     for name, (blocks, expected) in cases.items():
         assert in_targets(blocks, targets) == tuple(map(bool, expected)), name
+    hold = env.unwrapped.effector_target.copy()
     put_blocks(env, np.stack([targets[1], far[1]]))
-    _, reward, terminated, _, info = env.step(np.zeros(2))
+    _, reward, terminated, _, info = env.step(hold)
     assert (info["p1"], info["p2"], reward, terminated) == (1.0, 0.0, 0.5, False)
     put_blocks(env, targets[::-1])
-    _, reward, terminated, _, info = env.step(np.zeros(2))
+    _, reward, terminated, _, info = env.step(hold)
     assert (info["p1"], info["p2"], reward, terminated) == (1.0, 1.0, 1.0, True)
     infos = [{"p1": 0.0, "p2": 0.0}, {"p1": 1.0, "p2": 0.0}, {"p1": 0.0, "p2": 0.0}]
     assert TASK.episode_values(infos) == {"p1": 1.0, "p2": 0.0}
@@ -58,7 +59,7 @@ def test_p1_and_p2_read_the_blocks_against_the_targets():
 def test_an_idle_effector_scores_nothing():
     env = TASK.make_env()
     env.reset(seed=3)
-    infos = [step[-1] for step in play(env, np.zeros((30, 2)))]
+    infos = [step[-1] for step in play(env, np.repeat(env.unwrapped.effector_target[None], 30, 0))]
     assert TASK.episode_values(infos) == {"p1": 0.0, "p2": 0.0}
 
 
@@ -76,23 +77,21 @@ def test_the_expert_reaches_the_first_target_in_a_short_episode():
 def test_a_copied_state_steps_as_its_source():
     a, b = TASK.make_env(), TASK.make_env()
     a.reset(seed=4), b.reset(seed=5)
-    play(a, np.full((10, 2), 0.02))
+    play(a, np.full((10, 2), 0.4))
     TASK.copy_state(a, b)
-    actions = np.random.default_rng(1).uniform(-0.03, 0.03, (20, 2))
+    actions = np.random.default_rng(1).uniform((0.1, -0.5), (0.75, 0.5), (20, 2))
     assert all(np.allclose(x[0], y[0]) for x, y in zip(play(a, actions), play(b, actions)))
 
 
 def test_an_evaluation_records_each_episodes_p1_and_p2_and_their_means():
-    import torch
-
     from evo_opt.sim.evaluate import evaluate
 
-    class StillPolicy:  # stand-in for a policy: chunks of zero displacements, so no block moves
+    class StillPolicy:  # stand-in for a policy: the effector target where it is (obs[8:10]), so no block moves
         class config:
             n_obs_steps, n_action_steps, obs_dim, action_dim, obs_shapes = 2, 8, 16, 2, None
 
         def predict_action(self, obs_dict, generator=None):
-            return {"action": torch.zeros(obs_dict["obs"].shape[0], 8, 2)}
+            return {"action": obs_dict["obs"][:, -1:, 8:10].repeat(1, 8, 1)}
 
     result = evaluate(StillPolicy(), "blockpush", n_episodes=2, progress=False)
     assert result["values"] == {"p1": 0.0, "p2": 0.0} and result["mean_score"] == 0.0

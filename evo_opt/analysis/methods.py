@@ -94,13 +94,17 @@ def compare_methods(policy, task: str, methods: dict, episodes: int = 50, groups
 
 
 def methods_markdown(rows: list[dict], task: str) -> str:
+    """The paper's table; a multi-stage task's p_x (the share of the episodes that reached stage x) in columns of
+    their own."""
     full = rows[0]["mean_score"]
-    lines = [f"| method ({task}) | K | GFLOP / query | FLOPs speed-up | score (mean ± std, {len(rows[0]['group_mean_scores'])} × {rows[0]['n_episodes'] // len(rows[0]['group_mean_scores'])}) | % of full | success |",
-             "|---|---|---|---|---|---|---|"]
+    stages = list(rows[0].get("values", {}))
+    groups = len(rows[0]["group_mean_scores"])
+    lines = [f"| method ({task}) | K | GFLOP / query | FLOPs speed-up | score (mean ± std, {groups} × {rows[0]['n_episodes'] // groups}) "
+             "| % of full | success |" + "".join(f" {x} |" for x in stages), "|---|---|---|---|---|---|---|" + "---|" * len(stages)]
     for r in rows:
         lines.append(f"| {r['method']} | {r['k'] or '-'} | {r['gflops']:.3f} | {r['flops_speedup']:.2f}× | "
                      f"{r['mean_score']:.3f} ± {r['std_across_groups']:.3f} | {100 * r['mean_score'] / max(full, 1e-9):.1f}% | "
-                     f"{r['success_rate']:.2f} |")
+                     f"{r['success_rate']:.2f} |" + "".join(f" {r['values'][x]:.2f} |" for x in stages))
     return "\n".join(lines) + "\n"
 
 

@@ -6,9 +6,11 @@ both blocks sat in the two targets at once; the score the search maximises is ``
 so a schedule that loses the second block scores below one that keeps it, and it is 1 exactly on a p2 episode).
 
 Observation (16, Diffusion Policy's ``blockpush`` low-dim order): block xy, block yaw, block2 xy, block2 yaw,
-effector xy, effector target xy, target xy, target yaw, target2 xy, target2 yaw. Action (2): the effector target's
-displacement per control step (m), clipped to ``MAX_STEP``; the effector is a kinematic (mocap) cylinder that moves
-to its target over the step's physics substeps.
+effector xy, effector target xy, target xy, target yaw, target2 xy, target2 yaw. Action (2): the effector target's next position
+(m, absolute, as Push-T's agent target), kept within ``MAX_STEP`` of the current one and within the workspace; the
+effector is a kinematic (mocap) cylinder that moves to its target over the step's physics substeps. (Absolute, not
+the original's displacement: a chunk of positions is a smooth path, which Diffusion Policy fits far better than the
+displacements' sharp turns; its first policy here, on displacements, never pushed a block in.)
 
 Differences from the original (pybullet, an xArm's end effector at a fixed height): the effector is a mocap body, not
 an arm under IK; the workspace, block size (4 cm cubes), target tolerance (5 cm), randomisation ranges, friction and
@@ -71,7 +73,7 @@ def in_targets(blocks: np.ndarray, targets: np.ndarray) -> tuple[bool, bool]:
 
 class BlockPushEnv(gym.Env):
     """The bare env: ``reset(seed)`` draws the blocks', targets' and effector's start; ``step`` moves the effector
-    target by the action; ``info`` holds ``p1``/``p2`` of this step and ``reached`` (blocks in targets, 0-2)."""
+    target to the action; ``info`` holds ``p1``/``p2`` of this step and ``reached`` (blocks in targets, 0-2)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / CONTROL_DT)}
 
@@ -80,7 +82,7 @@ class BlockPushEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self.render_mode, self._renderer = render_mode, None
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
-        self.action_space = gym.spaces.Box(-MAX_STEP, MAX_STEP, (ACTION_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(*WORKSPACE.astype(np.float32), dtype=np.float32)
         self._block_qpos = [self.model.jnt_qposadr[self.model.body_jntadr[self.model.body(n).id]] for n in ("block", "block2")]
         self._target_sites = [self.model.site(n).id for n in ("target", "target2")]
         self.effector_target = np.zeros(2)
@@ -107,7 +109,8 @@ class BlockPushEnv(gym.Env):
 
     def step(self, action):
         start = self.data.mocap_pos[0][:2].copy()
-        self.effector_target = np.clip(self.effector_target + np.clip(action, -MAX_STEP, MAX_STEP), *WORKSPACE)
+        step = np.clip(np.asarray(action, dtype=float) - self.effector_target, -MAX_STEP, MAX_STEP)
+        self.effector_target = np.clip(self.effector_target + step, *WORKSPACE)
         for i in range(1, SUBSTEPS + 1):  # the effector glides to its target over the step
             self.data.mocap_pos[0][:2] = start + (self.effector_target - start) * i / SUBSTEPS
             mujoco.mj_step(self.model, self.data)

@@ -23,7 +23,7 @@ DONE = 0.015  # a block this close to its target's centre is in (well inside the
 
 
 class BlockPushExpert:
-    """``reset(env)`` after ``env.reset(...)``, then ``act(env)`` each step (an effector displacement)."""
+    """``reset(env)`` after ``env.reset(...)``, then ``act(env)`` each step (the effector target's next position)."""
 
     def __init__(self, rng: np.random.Generator | None = None, noise: float = 1.0, swap: float = 0.25):
         self.rng = rng if rng is not None else np.random.default_rng()
@@ -47,8 +47,11 @@ class BlockPushExpert:
         while self.plan and np.linalg.norm(u.blocks()[self.plan[0][0]] - u.targets()[self.plan[0][1]]) < DONE:
             self.plan.pop(0)
             self.backoff = 4
+        return (effector + self._displacement(u, effector)).astype(np.float32)
+
+    def _displacement(self, u, effector) -> np.ndarray:
         if not self.plan:
-            return np.zeros(2, dtype=np.float32)
+            return np.zeros(2)
         block, goal = u.blocks()[self.plan[0][0]], u.targets()[self.plan[0][1]]
         line = (goal - block) / max(np.linalg.norm(goal - block), 1e-9)
         if self.backoff:  # away from the block just placed, so as not to drag it along
