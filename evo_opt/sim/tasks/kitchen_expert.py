@@ -1,11 +1,10 @@
 """A scripted Kitchen expert on privileged state: four subtasks one after another, in an order drawn per episode.
 
-The subtasks need no lifting: open the microwave (grasp its handle, pull it along the door's arc), turn the bottom
-burner's knob (grasp, turn the wrist), flip the light switch and slide the sliding cabinet (push each). Each is a
-list of moves, waypoints of the end effector anchored at the subtask's handle when it begins; the arm follows them
-with damped least-squares inverse kinematics on the simulator's Jacobian, turned into the env's joint-velocity
-action. Multimodal as the original demonstrations: the order of the four varies (24 orders).
-"""
+The subtasks need no lifting: open the microwave (pinch its handle, pull it along the door's arc), turn the bottom
+and the top burner's knob (grasp the bar, turn the wrist) and slide the sliding cabinet (push it). Each is a list of
+moves, waypoints of the end effector anchored at the subtask's handle when it begins; the arm follows them with
+damped least-squares inverse kinematics on the simulator's Jacobian, turned into the env's joint-velocity action.
+Multimodal as the original demonstrations: the order of the four varies (24 orders)."""
 
 from __future__ import annotations
 
@@ -95,7 +94,8 @@ class KitchenExpert:
         mujoco.mj_jacSite(m, d, jac_pos, jac_rot, self.site)
         jac = np.vstack([jac_pos, jac_rot])[:, :7]
         pinv = jac.T @ np.linalg.inv(jac @ jac.T + 1e-4 * np.eye(6))
-        dq = pinv @ np.concatenate([linear, angular]) + (np.eye(7) - pinv @ jac) @ (move.posture * (self.posture - d.qpos[:7]))
+        null_space = np.eye(7) - pinv @ jac
+        dq = pinv @ np.concatenate([linear, angular]) + null_space @ (move.posture * (self.posture - d.qpos[:7]))
         # the actuators are position servos: lead them by the force that holds the arm against gravity
         hold = d.qfrc_bias[:9] / m.actuator_gainprm[:9, 0]
         action = (np.concatenate([dq, move.grip - d.qpos[7:9]]) + hold) / (CONTROL_DT * VELOCITY_SCALE)
@@ -135,7 +135,8 @@ def _microwave(u) -> list[Move]:
     grasp = _site(u, "microhandle_site") + [0.015, 0.0, 0.07]
     arc = _arc(u, "microwave", "microhandle_site", np.linspace(-0.06, -1.0, 16))
     door = [Move(p + [0.015, 0.0, 0.07], steps=3, until_done=True) for p in arc]
-    return [Move(grasp + BACK, OPEN, tol=0.04), Move(grasp, OPEN, tol=None, steps=7), Move(grasp, CLOSED, tol=None, steps=4), *door,
+    return [Move(grasp + BACK, OPEN, tol=0.04), Move(grasp, OPEN, tol=None, steps=7),
+            Move(grasp, CLOSED, tol=None, steps=4), *door,
             Move(np.zeros(3), OPEN, tol=None, steps=2, relative=True), Move(BACK, OPEN, tol=0.03, relative=True)]
 
 
