@@ -9,7 +9,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from evo_opt.common.arguments import Parser, count, device, positive_int, threads
-from evo_opt.policy.diffusion import PREDICTION_TYPES
+from evo_opt.policy.diffusion import PREDICTION_TYPES, PolicyConfig
 from evo_opt.sim.train import PRESETS, RECIPES, budget_steps, train
 
 
@@ -45,6 +45,10 @@ def parse_args(argv=None):
     parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default=None,
                         help="what the model outputs: the noise (epsilon, the default), the clean actions (sample) or the velocity (v_prediction); "
                              "with --init-from, the policy's own unless given")
+    most = PolicyConfig.horizon - PolicyConfig.n_obs_steps + 1
+    parser.add_argument("--n-action-steps", type=positive_int, default=PolicyConfig.n_action_steps,
+                        help=f"actions executed per query, 1 to {most} (Diffusion Policy: {PolicyConfig.n_action_steps}; fewer react "
+                             "sooner, at as many more queries); with --init-from, the policy's own")
     parser.add_argument("--seed", type=count, default=0)
     parser.add_argument("--threads", type=threads, default="auto", help="torch threads (auto: the cores divided by the evo_opt processes running here)")
     parser.add_argument("--device", type=device, default="cpu", help="torch device to train on, e.g. cuda (the EMA policy is exported for the CPU)")
@@ -61,6 +65,9 @@ def parse_args(argv=None):
     if recipe.recipe:
         parser.set_defaults(**recipe_defaults(parser, recipe.recipe))
     args = parser.parse_args(argv)
+    if args.n_action_steps > most:
+        parser.error(f"argument --n-action-steps: at most {most} (horizon {PolicyConfig.horizon}, {PolicyConfig.n_obs_steps} "
+                     f"observation steps), got {args.n_action_steps}")
     if args.time_budget is not None:
         if not args.probe_log:
             parser.error("--time-budget needs --probe-log")

@@ -322,3 +322,22 @@ def test_an_image_task_s_demos_train_a_hybrid_policy_whose_encoder_learns_and_is
     ema_shadow = state["ema"]["shadow_params"]
     assert len(ema_shadow) == len(policy.trained_parameters()) > len(list(policy.model.parameters()))
     assert evaluate(policy, "pusht_image", 1, seed_start=0, progress=False)["n_episodes"] == 1
+
+
+def test_the_actions_executed_per_query_are_an_option_of_training(tmp_path):
+    """--n-action-steps sets the trained policy's chunk (Diffusion Policy's 8 by default); more than the horizon
+    leaves after the observation steps is refused in one line before any work."""
+    from evo_opt.demos import main as demos_main
+    from evo_opt.policy.checkpoint import load_policy
+    from evo_opt.train import parse_args
+
+    with pytest.raises(SystemExit):
+        parse_args(["--demos", "d.npz", "--out", str(tmp_path / "never"), "--n-action-steps", "16"])
+    assert not (tmp_path / "never").exists()
+    demos = tmp_path / "demos.npz"
+    assert demos_main(["--task", "pusht", "--episodes", "1", "--out", str(demos)]) == 0
+    out = tmp_path / "run"
+    assert train_main(["--demos", str(demos), "--out", str(out), "--preset", "tiny", "--steps", "2", "--batch-size", "4",
+                       "--warmup", "1", "--eval-every", "2", "--eval-episodes", "0", "--threads", "1", "--n-action-steps", "3"]) == 0
+    assert load_policy(out / "ema").config.n_action_steps == 3
+    assert parse_args(["--demos", "d.npz", "--out", "x"]).n_action_steps == 8

@@ -71,7 +71,7 @@ def train(args) -> Path:
     task = args.task or demos["meta"].get("task")
     shapes = get_task(task).obs_shapes if task else None  # an image task: the hybrid policy
     config = PolicyConfig(**hybrid_fields(shapes, demos["obs"].shape[1], args.crop), action_dim=demos["action"].shape[1],
-                          p_drop_attn=args.p_drop_attn, **PRESETS[args.preset])
+                          p_drop_attn=args.p_drop_attn, n_action_steps=args.n_action_steps, **PRESETS[args.preset])
     config = config.with_prediction_type(args.prediction_type)
 
     torch.manual_seed(args.seed)
