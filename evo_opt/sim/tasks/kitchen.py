@@ -60,12 +60,14 @@ class KitchenEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options=None):
         super().reset(seed=seed)
         obs, _ = self.kitchen.reset(seed=seed)
-        return self._flat(obs), self._info()
+        self.raw_obs = self._flat(obs)  # the last observation (drawing it again would draw new noise)
+        return self.raw_obs, self._info()
 
     def step(self, action):
         obs, _, _, _, _ = self.kitchen.step(np.asarray(action, dtype=np.float64))
         info = self._info()
-        return self._flat(obs), progress(info), bool(info["p4"]), False, info
+        self.raw_obs = self._flat(obs)
+        return self.raw_obs, progress(info), bool(info["p4"]), False, info
 
     def completed(self) -> list[str]:
         return list(self.kitchen.episode_task_completions)
